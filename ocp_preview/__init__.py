@@ -1,0 +1,1 @@
+"""ocp-preview: coupled ZMP preview and hand impedance adaptation for humanoids."""

@@ -1,0 +1,66 @@
+"""Seeded random valid instances, for tests, property checks and benchmarks."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ocp_preview.models.hand import FecMode, desired_acceleration
+from ocp_preview.problem.instance import GainBounds, PreviewInstance, Weights
+
+_DEFAULT_BOUNDS = GainBounds()
+
+
+def random_spd(rng: np.random.Generator, low: float, high: float) -> np.ndarray:
+    """A random 3x3 symmetric positive definite matrix with eigenvalues in [low, high]."""
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    m = q @ np.diag(rng.uniform(low, high, 3)) @ q.T
+    return 0.5 * (m + m.T)
+
+
+def random_instance(
+    rng: np.random.Generator,
+    n_steps: int = 20,
+    fec_mode: FecMode | str = FecMode.COUPLED,
+    *,
+    dt_s: float = 0.01,
+    force_scale_n: float = 5.0,
+    weights: Weights | None = None,
+    bounds: GainBounds | None = _DEFAULT_BOUNDS,
+    g_scale_s1: float = 0.5,
+) -> PreviewInstance:
+    """A physically plausible random instance (iCub-like mass, light hand, smooth references)."""
+    n = n_steps
+    t = dt_s * np.arange(1, n + 1)
+    mass = rng.uniform(20.0, 40.0)
+    z = rng.uniform(0.4, 0.6)
+    me = random_spd(rng, 0.2, 2.0)
+    g = g_scale_s1 * rng.normal(size=(3, 3))
+    amp = rng.uniform(0.0, 0.05, 3)
+    om = rng.uniform(0.5, 3.0, 3)
+    ph = rng.uniform(0, 2 * math.pi, 3)
+    e_c = np.array([0.2, -0.1, 0.6])
+    eref = e_c + amp * np.sin(np.outer(t, om) + ph)
+    edref = amp * om * np.cos(np.outer(t, om) + ph)
+    eddref = -amp * om**2 * np.sin(np.outer(t, om) + ph)
+    t_c = rng.uniform(0, n * dt_s)
+    width = max(0.1, 0.5 * n * dt_s)
+    s = np.clip((t - t_c) / width + 0.5, 0.0, 1.0)
+    bump = 0.5 * (1 - np.cos(2 * math.pi * s))
+    f = np.outer(bump, rng.normal(size=3) * force_scale_n)
+    e0 = e_c + rng.normal(scale=0.01, size=3)
+    ed0 = rng.normal(scale=0.05, size=3)
+    kbar, cbar = 50.0, 2 * math.sqrt(50.0)
+    a0 = desired_acceleration(kbar, cbar, e0, ed0, e_c, np.zeros(3), np.zeros(3))
+    chat0 = np.vstack([rng.normal(scale=0.02, size=2), rng.normal(scale=0.05, size=2),
+                       rng.normal(scale=0.1, size=2)])
+    pref = chat0[0] + 0.05 * np.column_stack([np.sin(2 * t), np.cos(3 * t) - 1])
+    if weights is None:
+        weights = Weights(w_e=1e7, w_p=1e6, w_eh=10.0, w_ph=1.0)
+    return PreviewInstance(
+        dt_s=dt_s, n_steps=n, mass_kg=mass, com_height_m=z, chat0=chat0, e0_m=e0, ed0_m_s=ed0,
+        edd0_m_s2=a0 + rng.normal(scale=0.1, size=3), a0_m_s2=a0, f0_n=f[0] * 0.5, me_kg=me,
+        g_s1=g, eref_m=eref, edref_m_s=edref, eddref_m_s2=eddref, f_n=f, pref_m=pref,
+        weights=weights, kbar_s2=kbar, cbar_s1=cbar, fec_mode=FecMode(fec_mode), bounds=bounds,
+    )

@@ -1,0 +1,274 @@
+"""One preview problem (FORMULATION section 8): a frozen, validated dataclass and its JSON file.
+
+Error messages name the JSON field (``F[12, 2]``, ``weights.w_p``), since that is what a user
+edits. Preview step i = 1..N is row i-1 of every N-row array.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ocp_preview.errors import InfeasibleModelError, InvalidInputError
+from ocp_preview.models.hand import FecMode
+from ocp_preview.problem.validation import as_array, as_float, as_int
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Weights of the cost Eq. 13 (FORMULATION section 4).
+
+    w_e: hand task (1/m^2 scale through de); w_p: ZMP task (1/m^2); w_eh: gain regularisation;
+    w_ph: CoM jerk regularisation (s^6/m^2); w_pos, w_vel, w_acc: weights of the position,
+    velocity and acceleration terms inside de (default position only).
+    """
+
+    w_e: float
+    w_p: float
+    w_eh: float
+    w_ph: float
+    w_pos: float = 1.0
+    w_vel: float = 0.0
+    w_acc: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("w_e", "w_eh", "w_ph", "w_pos", "w_vel", "w_acc"):
+            object.__setattr__(self, name, as_float(f"weights.{name}", getattr(self, name), low=0.0))
+        # Eq. 14 divides by w_p: the balance task must be present.
+        object.__setattr__(self, "w_p", as_float("weights.w_p", self.w_p, low=0.0, low_open=True))
+
+    def to_dict(self) -> dict[str, float]:
+        return {k: getattr(self, k) for k in ("w_e", "w_p", "w_eh", "w_ph", "w_pos", "w_vel", "w_acc")}
+
+    @classmethod
+    def from_dict(cls, d: Any) -> Weights:
+        if not isinstance(d, dict):
+            raise InvalidInputError("weights", f"expected an object, got {type(d).__name__}")
+        required = ("w_e", "w_p", "w_eh", "w_ph", "w_pos", "w_vel", "w_acc")
+        _check_keys("weights", d, required, ())
+        return cls(**{k: d[k] for k in required})
+
+
+@dataclass(frozen=True)
+class GainBounds:
+    """Box bounds on the impedance gains: K in [k_min, k_max] (1/s^2), C in [c_min, c_max] (1/s)."""
+
+    k_min: float = 0.0
+    k_max: float = 500.0
+    c_min: float = 0.0
+    c_max: float = 100.0
+
+    def __post_init__(self) -> None:
+        for name in ("k_min", "k_max", "c_min", "c_max"):
+            object.__setattr__(self, name, as_float(f"bounds.{_BOUND_KEYS[name]}", getattr(self, name)))
+        if self.k_min > self.k_max:
+            raise InvalidInputError("bounds.K_min", f"must be <= K_max = {self.k_max}, got {self.k_min}")
+        if self.c_min > self.c_max:
+            raise InvalidInputError("bounds.C_min", f"must be <= C_max = {self.c_max}, got {self.c_min}")
+
+    def to_dict(self) -> dict[str, float]:
+        return {v: getattr(self, k) for k, v in _BOUND_KEYS.items()}
+
+    @classmethod
+    def from_dict(cls, d: Any) -> GainBounds | None:
+        if d is None:
+            return None
+        if not isinstance(d, dict):
+            raise InvalidInputError("bounds", f"expected an object or null, got {type(d).__name__}")
+        _check_keys("bounds", d, tuple(_BOUND_KEYS.values()), ())
+        return cls(**{k: d[v] for k, v in _BOUND_KEYS.items()})
+
+
+_BOUND_KEYS = {"k_min": "K_min", "k_max": "K_max", "c_min": "C_min", "c_max": "C_max"}
+
+#: Python attribute -> JSON key (FORMULATION section 8).
+_JSON_KEYS = {
+    "dt_s": "dt", "n_steps": "N", "mass_kg": "M", "com_height_m": "z", "gravity_m_s2": "g",
+    "chat0": "chat0", "e0_m": "e0", "ed0_m_s": "ed0", "edd0_m_s2": "edd0", "a0_m_s2": "a0",
+    "f0_n": "F0", "me_kg": "Me", "g_s1": "G", "eref_m": "eref", "edref_m_s": "edref",
+    "eddref_m_s2": "eddref", "f_n": "F", "pref_m": "pref", "weights": "weights",
+    "kbar_s2": "Kbar", "cbar_s1": "Cbar", "fec_mode": "fec_mode", "bounds": "bounds",
+}
+
+
+def _check_keys(where: str, d: dict, required: tuple[str, ...], optional: tuple[str, ...]) -> None:
+    missing = [k for k in required if k not in d]
+    if missing:
+        raise InvalidInputError(f"{where}.{missing[0]}" if where else missing[0], "missing field")
+    unknown = sorted(set(d) - set(required) - set(optional))
+    if unknown:
+        raise InvalidInputError(f"{where}.{unknown[0]}" if where else unknown[0],
+                                f"unknown field (expected one of {sorted(required + optional)})")
+
+
+@dataclass(frozen=True)
+class PreviewInstance:
+    """The data of one preview solve at time t_k (SI units, world frame, FORMULATION section 8).
+
+    chat0: CoM state (3 x 2): rows c (m), cd (m/s), cdd (m/s^2); columns x, y.
+    e0_m, ed0_m_s, edd0_m_s2: current hand state; a0_m_s2: Eq. 4 with the gains now in force;
+    f0_n: current hand force (N). me_kg: operational-space mass (3x3, SPD); g_s1: Jd J+ (3x3).
+    eref_m, edref_m_s, eddref_m_s2, f_n: hand reference and previewed hand force (N x 3);
+    pref_m: ZMP reference (N x 2). kbar_s2, cbar_s1: gain references of the regularisation.
+    bounds: gain bounds, None for the paper's unconstrained problem.
+    """
+
+    dt_s: float
+    n_steps: int
+    mass_kg: float
+    com_height_m: float
+    chat0: np.ndarray
+    e0_m: np.ndarray
+    ed0_m_s: np.ndarray
+    edd0_m_s2: np.ndarray
+    a0_m_s2: np.ndarray
+    f0_n: np.ndarray
+    me_kg: np.ndarray
+    g_s1: np.ndarray
+    eref_m: np.ndarray
+    edref_m_s: np.ndarray
+    eddref_m_s2: np.ndarray
+    f_n: np.ndarray
+    pref_m: np.ndarray
+    weights: Weights
+    kbar_s2: float = 50.0
+    cbar_s1: float = 2.0 * math.sqrt(50.0)
+    fec_mode: FecMode = FecMode.COUPLED
+    bounds: GainBounds | None = field(default_factory=GainBounds)
+    gravity_m_s2: float = 9.81
+
+    def __post_init__(self) -> None:
+        k = _JSON_KEYS
+        s = object.__setattr__
+        s(self, "dt_s", as_float(k["dt_s"], self.dt_s, low=0.0, low_open=True))
+        s(self, "n_steps", as_int(k["n_steps"], self.n_steps, low=1))
+        s(self, "mass_kg", as_float(k["mass_kg"], self.mass_kg, low=0.0, low_open=True))
+        s(self, "com_height_m", as_float(k["com_height_m"], self.com_height_m, low=0.0, low_open=True))
+        s(self, "gravity_m_s2", as_float(k["gravity_m_s2"], self.gravity_m_s2, low=0.0, low_open=True))
+        n = self.n_steps
+        shapes = {
+            "chat0": (3, 2), "e0_m": (3,), "ed0_m_s": (3,), "edd0_m_s2": (3,), "a0_m_s2": (3,),
+            "f0_n": (3,), "me_kg": (3, 3), "g_s1": (3, 3), "eref_m": (n, 3), "edref_m_s": (n, 3),
+            "eddref_m_s2": (n, 3), "f_n": (n, 3), "pref_m": (n, 2),
+        }
+        for name, shape in shapes.items():
+            s(self, name, as_array(k[name], getattr(self, name), shape))
+        me = self.me_kg
+        if not np.allclose(me, me.T, rtol=1e-9, atol=1e-12):
+            raise InvalidInputError("Me", "must be symmetric (an operational-space mass matrix)")
+        eig = np.linalg.eigvalsh(me)
+        if eig[0] <= 0.0:
+            raise InvalidInputError("Me", f"must be positive definite, smallest eigenvalue {eig[0]:.3g} kg")
+        if not isinstance(self.weights, Weights):
+            raise InvalidInputError("weights", f"expected Weights, got {type(self.weights).__name__}")
+        s(self, "kbar_s2", as_float("Kbar", self.kbar_s2))
+        s(self, "cbar_s1", as_float("Cbar", self.cbar_s1))
+        try:
+            s(self, "fec_mode", FecMode(self.fec_mode))
+        except ValueError:
+            raise InvalidInputError(
+                "fec_mode", f"expected one of {[m.value for m in FecMode]}, got {self.fec_mode!r}"
+            ) from None
+        if self.bounds is not None:
+            if not isinstance(self.bounds, GainBounds):
+                raise InvalidInputError("bounds", f"expected GainBounds or None, got {self.bounds!r}")
+            # The velocity mode of Eq. 10 has eigenvalue 1 - C dt: C dt <= 1 keeps it stable and
+            # non-oscillating (C dt = 2.8 gave a 250 N transmitted-force spike). The default
+            # C_max = 100 1/s at dt = 0.01 s sits exactly on the limit, so the limit is inclusive.
+            if self.bounds.c_max * self.dt_s > 1.0 + 1e-12:
+                raise InvalidInputError(
+                    "bounds.C_max",
+                    f"C_max dt = {self.bounds.c_max * self.dt_s:.3g} must be <= 1 for the explicit hand "
+                    f"integrator of Eq. 10 (C_max <= {1.0 / self.dt_s:.6g} 1/s at dt = {self.dt_s} s)",
+                )
+        margin = self.mass_kg * self.gravity_m_s2 - self.f_n[:, 2]
+        bad = np.flatnonzero(margin <= 0.0)
+        if bad.size:
+            i = int(bad[0])
+            raise InfeasibleModelError(
+                f"F[{i}, 2]", f"M g - F_z = {margin[i]:.6g} N must be > 0 on the whole horizon (Eq. 1)"
+            )
+        if self.mass_kg * self.gravity_m_s2 - self.f0_n[2] <= 0.0:
+            raise InfeasibleModelError("F0[2]", "M g - F0_z must be > 0 (Eq. 1)")
+
+    # ------------------------------------------------------------------ derived data
+    @property
+    def hand_offset_m_s2(self) -> np.ndarray:
+        """b of Eq. 12 written edd_i = b + Me^-1 F_i + a_i - G ed_i (m/s^2)."""
+        from ocp_preview.models.hand import acceleration_offset
+
+        return acceleration_offset(self.edd0_m_s2, self.a0_m_s2, self.f0_n, self.ed0_m_s,
+                                   self.me_kg, self.g_s1)
+
+    def with_changes(self, **changes: Any) -> PreviewInstance:
+        """A validated copy with some fields replaced (``dataclasses.replace``)."""
+        return replace(self, **changes)
+
+    # ------------------------------------------------------------------ JSON
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for attr, key in _JSON_KEYS.items():
+            v = getattr(self, attr)
+            if isinstance(v, np.ndarray):
+                v = v.tolist()
+            elif isinstance(v, (Weights, GainBounds)):
+                v = v.to_dict()
+            elif isinstance(v, FecMode):
+                v = v.value
+            out[key] = v
+        return out
+
+    @classmethod
+    def from_dict(cls, d: Any) -> PreviewInstance:
+        if not isinstance(d, dict):
+            raise InvalidInputError("<instance>", f"expected a JSON object, got {type(d).__name__}")
+        required = tuple(v for v in _JSON_KEYS.values())
+        _check_keys("", d, required, ())
+        kwargs = {attr: d[key] for attr, key in _JSON_KEYS.items()}
+        kwargs["weights"] = Weights.from_dict(d["weights"])
+        kwargs["bounds"] = GainBounds.from_dict(d["bounds"])
+        return cls(**kwargs)
+
+
+def read_json(path: str | os.PathLike, what: str) -> Any:
+    """Read a JSON file with errors that name the file."""
+    p = Path(path)
+    if not p.is_file():
+        raise InvalidInputError(str(p), f"{what} file not found")
+    try:
+        return json.loads(p.read_text())
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InvalidInputError(str(p), f"cannot read {what} file: {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise InvalidInputError(str(p), f"not valid JSON ({exc})") from None
+
+
+def write_json_atomic(path: str | os.PathLike, data: Any) -> None:
+    """Write JSON to a temporary file in the same folder, then rename (no partial file)."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(data, fh, indent=1, allow_nan=False)
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_instance(path: str | os.PathLike) -> PreviewInstance:
+    """Read and validate an instance file (FORMULATION section 8)."""
+    return PreviewInstance.from_dict(read_json(path, "instance"))
+
+
+def save_instance(instance: PreviewInstance, path: str | os.PathLike) -> None:
+    """Write an instance file atomically."""
+    write_json_atomic(path, instance.to_dict())

@@ -1,0 +1,120 @@
+"""Reference solver: IPOPT on the lifted (multiple-shooting) NLP with the exact Hessian.
+
+Same optimum as the condensed 4N problem of the paper (FORMULATION section 5) but sparse and
+banded. One ``nlpsol`` is built per (N, fec_mode) and cached; instance data are parameters.
+Warm start: a previous result (usually shifted by one step) gives the gains and jerks; the states
+are re-simulated from them (dynamically consistent) and the multipliers, when the previous
+result carries them, are shifted alongside.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ocp_preview.errors import InvalidInputError
+from ocp_preview.models.hand import FecMode
+from ocp_preview.problem.cost import constant_gains, evaluate_cost
+from ocp_preview.problem.instance import PreviewInstance
+from ocp_preview.problem.symbolic import NW, NX, lifted_nlp, parameter_vector, state_rollout
+from ocp_preview.solvers.base import SolveResult, Timer, check_warm_start
+
+
+@dataclass(frozen=True)
+class IpoptOptions:
+    """tol: IPOPT's (scaled) convergence tolerance; max_iter: iteration limit; mu_init_warm:
+    initial barrier parameter when warm-started (cold starts use IPOPT's default 0.1);
+    print_level: IPOPT verbosity (0 silent); linear_solver: IPOPT's sparse linear solver."""
+
+    tol: float = 1e-9
+    max_iter: int = 300
+    mu_init_warm: float = 1e-6
+    print_level: int = 0
+    linear_solver: str = "mumps"
+
+    def __post_init__(self) -> None:
+        if not self.tol > 0:
+            raise InvalidInputError("tol", f"must be > 0, got {self.tol}")
+        if self.max_iter < 1:
+            raise InvalidInputError("max_iter", f"must be >= 1, got {self.max_iter}")
+
+
+class IpoptSolver:
+    """IPOPT (CasADi nlpsol) on the lifted NLP of Eq. 13; honours the gain bounds."""
+
+    name = "ipopt"
+
+    def __init__(self, options: IpoptOptions | None = None) -> None:
+        self.options = options or IpoptOptions()
+        self._solvers: dict[tuple[int, FecMode, bool], ca.Function] = {}
+
+    def _solver(self, n_steps: int, fec_mode: FecMode, warm: bool) -> ca.Function:
+        key = (n_steps, fec_mode, warm)
+        if key not in self._solvers:
+            nlp = lifted_nlp(n_steps, fec_mode)
+            o = self.options
+            ipopt_opts = {
+                "tol": o.tol, "max_iter": o.max_iter, "print_level": o.print_level,
+                "linear_solver": o.linear_solver, "sb": "yes",
+            }
+            if warm:
+                ipopt_opts.update({
+                    "mu_init": o.mu_init_warm, "warm_start_init_point": "yes",
+                    "warm_start_bound_push": 1e-9, "warm_start_bound_frac": 1e-9,
+                    "warm_start_slack_bound_push": 1e-9, "warm_start_slack_bound_frac": 1e-9,
+                    "warm_start_mult_bound_push": 1e-9,
+                })
+            self._solvers[key] = ca.nlpsol(
+                f"ipopt_{n_steps}_{fec_mode.value}", "ipopt",
+                {"x": nlp.x, "p": nlp.p, "f": nlp.f, "g": nlp.g},
+                {"ipopt": ipopt_opts, "print_time": False, "error_on_fail": False},
+            )
+        return self._solvers[key]
+
+    def solve(self, instance: PreviewInstance, warm_start: SolveResult | None = None) -> SolveResult:
+        check_warm_start(instance, warm_start)
+        n = instance.n_steps
+        nlp = lifted_nlp(n, instance.fec_mode)
+        with Timer() as timer:
+            if warm_start is not None:
+                k0, c0, u0 = warm_start.k_s2, warm_start.c_s1, warm_start.u_m_s3
+            else:
+                k0, c0 = constant_gains(instance)
+                u0 = np.zeros((n, 2))
+            lbx = np.full(nlp.n_var, -np.inf)
+            ubx = np.full(nlp.n_var, np.inf)
+            ki, ci = nlp.gain_indices()
+            b = instance.bounds
+            if b is not None:
+                lbx[ki], ubx[ki], lbx[ci], ubx[ci] = b.k_min, b.k_max, b.c_min, b.c_max
+                k0, c0 = np.clip(k0, b.k_min, b.k_max), np.clip(c0, b.c_min, b.c_max)
+            w0 = np.column_stack([k0, c0, u0])
+            x0 = np.hstack([w0, state_rollout(instance, k0, c0, u0)]).ravel()
+            p = parameter_vector(instance)
+            args = {"x0": x0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": 0.0, "ubg": 0.0}
+            warm = warm_start is not None and "stagewise_lam_x" in warm_start.extra
+            if warm:
+                args["lam_x0"] = warm_start.extra["stagewise_lam_x"].ravel()
+                args["lam_g0"] = warm_start.extra["stagewise_lam_g"].ravel()
+            solver = self._solver(n, instance.fec_mode, warm)
+            sol = solver(**args)
+            stats = solver.stats()
+        x = np.asarray(sol["x"]).ravel()
+        blocks = x.reshape(n, NW + NX)
+        k, c, u = blocks[:, 0].copy(), blocks[:, 1].copy(), blocks[:, 2:4].copy()
+        iters = stats.get("iterations", {})
+        inf_pr = iters.get("inf_pr", [np.inf])[-1] if iters else np.inf
+        inf_du = iters.get("inf_du", [np.inf])[-1] if iters else np.inf
+        extra = {
+            "stagewise_lam_x": np.asarray(sol["lam_x"]).reshape(n, NW + NX),
+            "stagewise_lam_g": np.asarray(sol["lam_g"]).reshape(n, NX),
+            "lifted_x": blocks,
+            "inf_pr": float(inf_pr), "inf_du": float(inf_du),
+        }
+        cost = evaluate_cost(instance, k, c, u).total
+        return SolveResult(self.name, k, c, u, cost, str(stats["return_status"]),
+                           bool(stats["success"]), int(stats.get("iter_count", -1)), timer.elapsed_s,
+                           evaluations=int(stats.get("n_call_nlp_f", 0)),
+                           kkt_residual=float(max(inf_pr, inf_du)), extra=extra)
