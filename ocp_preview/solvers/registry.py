@@ -24,7 +24,9 @@ def make_solver(name: str, options: SolverOptions | None = None) -> Solver:
     try:
         cls, opt_cls = table[name]
     except KeyError:
-        raise InvalidInputError("solver", f"unknown solver {name!r}, expected one of {sorted(table)}") from None
+        raise InvalidInputError(
+            "solver", f"unknown solver {name!r}, expected one of {sorted(table)}"
+        ) from None
     if options is not None and not isinstance(options, opt_cls):
         raise InvalidInputError("options", f"{name} takes {opt_cls.__name__}, got {type(options).__name__}")
     return cls(options)
