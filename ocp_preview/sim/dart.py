@@ -121,6 +121,11 @@ class DartSimulator:
         return self._map
 
     @property
+    def skeleton(self) -> dart.dynamics.Skeleton:
+        """The robot's DART skeleton (for tests and diagnostics)."""
+        return self._skel
+
+    @property
     def mass_kg(self) -> float:
         """Total robot mass in DART (kg)."""
         return float(self._skel.getMass())
