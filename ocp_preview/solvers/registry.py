@@ -6,12 +6,13 @@ from ocp_preview.errors import InvalidInputError
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.solvers.base import Solver, SolveResult
 from ocp_preview.solvers.closed_form import ClosedFormOptions, ClosedFormSolver
+from ocp_preview.solvers.fast import FastOptions, FastSolver
 from ocp_preview.solvers.ipopt import IpoptOptions, IpoptSolver
 from ocp_preview.solvers.nelder_mead import NelderMeadOptions, NelderMeadSolver
 
-SOLVER_NAMES = ("ipopt", "nelder-mead", "closed-form")
+SOLVER_NAMES = ("ipopt", "nelder-mead", "closed-form", "fast")
 
-SolverOptions = IpoptOptions | NelderMeadOptions | ClosedFormOptions
+SolverOptions = IpoptOptions | NelderMeadOptions | ClosedFormOptions | FastOptions
 
 
 def make_solver(name: str, options: SolverOptions | None = None) -> Solver:
@@ -20,6 +21,7 @@ def make_solver(name: str, options: SolverOptions | None = None) -> Solver:
         "ipopt": (IpoptSolver, IpoptOptions),
         "nelder-mead": (NelderMeadSolver, NelderMeadOptions),
         "closed-form": (ClosedFormSolver, ClosedFormOptions),
+        "fast": (FastSolver, FastOptions),
     }
     try:
         cls, opt_cls = table[name]

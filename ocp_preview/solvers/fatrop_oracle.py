@@ -1,0 +1,286 @@
+"""Compiled derivative oracle of the lifted preview NLP for CasADi's fatrop plugin.
+
+The lifted NLP (``ocp_preview.problem.symbolic.lifted_nlp``) has variables w_1, x_1, ..., w_N, x_N
+and constraints g_i = x_i - f(x_{i-1}, w_i), i.e. fatrop's ordering x_0, u_0, x_1, u_1, ..., x_N
+with an empty x_0 (the initial state is a parameter): stage 0 holds u_0 = w_1, stage k = 1..N-1
+holds (x_k, u_k = w_{k+1}), stage N holds x_N.
+
+Instead of letting CasADi differentiate the whole problem, per-step SX functions return their
+own derivative blocks (dynamics Jacobians, cost gradient, Lagrangian Hessian blocks). They are
+mapped over the horizon inside MX functions carrying the names and signatures nlpsol asks its
+oracle for (``nlp``, ``nlp_f``, ``nlp_g``, ``nlp_grad_f``, ``nlp_jac_g``, ``nlp_hess_l``,
+``nlp_grad``), together with a warm-state rollout (``warm_start_x``). All of them are generated
+into one C file, compiled with gcc -O3 and cached in ``~/.cache/ocp-preview/`` (or
+``$OCP_PREVIEW_CACHE``) under the SHA-256 of the code, so a clean machine builds on first use.
+Without a working C compiler :func:`oracle_library` reports why and the caller falls back to
+the interpreted SX problem.
+
+The stage cost must not couple w_i and x_i in its Hessian (fatrop's stage blocks pair x_k with
+w_{k+1}); Eq. 13 is separable in that sense and the build checks it structurally.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from ocp_preview.errors import SolverError
+from ocp_preview.models.hand import FecMode
+from ocp_preview.problem.symbolic import NP_GLOBAL, NP_STAGE, NW, NX, stage_functions
+
+NZ = NW + NX  # variables per step: w_i then x_i
+CFLAGS = ("-O3", "-shared", "-fPIC")
+
+
+def fatrop_structure(n_steps: int) -> dict[str, object]:
+    """fatrop's manual structure of the lifted NLP: N stages, nx, nu, ng per stage."""
+    return {"structure_detection": "manual", "N": n_steps,
+            "nx": [0] + [NX] * n_steps, "nu": [NW] * n_steps + [0], "ng": [0] * (n_steps + 1)}
+
+
+@lru_cache(maxsize=4)
+def step_functions(fec_mode: FecMode) -> dict[str, ca.Function]:
+    """Per-step SX functions of (x_prev, w, x, lam, p_stage, p_global, sigma) and their blocks."""
+    dyn, cost = stage_functions(FecMode(fec_mode))
+    xp = ca.SX.sym("x_prev", NX)
+    w = ca.SX.sym("w", NW)
+    x = ca.SX.sym("x", NX)
+    lam = ca.SX.sym("lam", NX)
+    ps = ca.SX.sym("p_stage", NP_STAGE)
+    pg = ca.SX.sym("p_global", NP_GLOBAL)
+    sigma = ca.SX.sym("sigma")
+    fx = dyn(xp, w, ps, pg)
+    l_i = cost(x, w, ps, pg)[0]
+    g = x - fx
+    a_mat = ca.jacobian(fx, xp)
+    b_mat = ca.jacobian(fx, w)
+    dl_dw = ca.gradient(l_i, w)
+    dl_dx = ca.gradient(l_i, x)
+    if ca.jacobian(dl_dw, x).nnz() != 0:
+        raise SolverError("the stage cost couples w_i and x_i; the fatrop stage structure cannot hold it")
+    lf = ca.dot(lam, fx)
+    dlf_dw = ca.gradient(lf, w)
+    d = ca.densify
+    h_ww = sigma * ca.jacobian(dl_dw, w) - ca.jacobian(dlf_dw, w)
+    h_wxp = -ca.jacobian(dlf_dw, xp)
+    h_xpxp = -ca.jacobian(ca.gradient(lf, xp), xp)
+    h_xx = sigma * ca.jacobian(dl_dx, x)
+    base = [xp, w, x, ps, pg]
+    names = ["x_prev", "w", "x", "p_stage", "p_global"]
+    return {
+        "cost": ca.Function("step_cost", [x, w, ps, pg], [l_i]),
+        "g": ca.Function("step_g", base, [g], names, ["g"]),
+        "grad": ca.Function("step_grad", [x, w, ps, pg], [d(dl_dw), d(dl_dx)]),
+        "jac": ca.Function("step_jac", base, [g, d(-a_mat), d(-b_mat)], names, ["g", "neg_a", "neg_b"]),
+        "lgrad": ca.Function(
+            "step_lgrad", [*base, lam],
+            [d(dl_dw - ca.mtimes(b_mat.T, lam)), d(-ca.mtimes(a_mat.T, lam)), d(dl_dx + lam)],
+            [*names, "lam"], ["gw", "gxp", "gx"]),
+        "hess": ca.Function(
+            "step_hess", [*base, lam, sigma],
+            [d(sigma * dl_dw - ca.mtimes(b_mat.T, lam)), d(-ca.mtimes(a_mat.T, lam)),
+             d(sigma * dl_dx + lam), d(h_ww), d(h_wxp), d(h_xpxp), d(h_xx)],
+            [*names, "lam", "sigma"], ["gw", "gxp", "gx", "h_ww", "h_wxp", "h_xpxp", "h_xx"]),
+    }
+
+
+def _csc(n_rows: int, n_cols: int, rows: np.ndarray, cols: np.ndarray, src: np.ndarray
+         ) -> tuple[ca.Sparsity, np.ndarray]:
+    """Sparsity of the triplets (rows, cols) and the source index of each nonzero in CCS order."""
+    order = np.lexsort((rows, cols))
+    rows, cols, src = rows[order], cols[order], src[order]
+    colind = np.concatenate([[0], np.cumsum(np.bincount(cols, minlength=n_cols))])
+    return ca.Sparsity(n_rows, n_cols, colind.tolist(), rows.tolist()), src
+
+
+def _block(r0: np.ndarray, c0: np.ndarray, n_r: int, n_c: int, src0: np.ndarray, ld: int
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Triplets of dense column-major blocks at (r0[k], c0[k]) read from src0[k] + c ld + r."""
+    rr, cc = np.meshgrid(np.arange(n_r), np.arange(n_c), indexing="ij")
+    rows = (r0[:, None, None] + rr[None]).ravel()
+    cols = (c0[:, None, None] + cc[None]).ravel()
+    src = (src0[:, None, None] + cc[None] * ld + rr[None]).ravel()
+    return rows, cols, src
+
+
+def jacobian_pattern(n: int) -> tuple[ca.Sparsity, np.ndarray]:
+    """Pattern of d g / d vars (15N x 19N) and indices into [vec(-A_all); vec(-B_all); 1]."""
+    k = np.arange(n)
+    parts = [
+        _block(NX * k[1:], NZ * (k[1:] - 1) + NW, NX, NX, NX * NX * k[1:], NX),  # -A_i on x_{i-1}
+        _block(NX * k, NZ * k, NX, NW, NX * NX * n + NX * NW * k, NX),  # -B_i on w_i
+    ]
+    eye_r = (NX * k[:, None] + np.arange(NX)[None]).ravel()
+    eye_c = (NZ * k[:, None] + NW + np.arange(NX)[None]).ravel()
+    parts.append((eye_r, eye_c, np.full(eye_r.size, NX * NX * n + NX * NW * n)))
+    rows, cols, src = (np.concatenate(z) for z in zip(*parts, strict=True))
+    return _csc(NX * n, NZ * n, rows, cols, src)
+
+
+def hessian_pattern(n: int) -> tuple[ca.Sparsity, np.ndarray]:
+    """Full symmetric pattern of the Lagrangian Hessian (19N x 19N), indices into
+    [vec(H_ww_all); vec(H_xx_total_all); vec(H_wxp_all)]."""
+    k = np.arange(n)
+    o_xx = NW * NW * n
+    o_wx = o_xx + NX * NX * n
+    parts = [
+        _block(NZ * k, NZ * k, NW, NW, NW * NW * k, NW),  # (w_i, w_i)
+        _block(NZ * k + NW, NZ * k + NW, NX, NX, o_xx + NX * NX * k, NX),  # (x_i, x_i)
+    ]
+    # (w_{i+1}, x_i) = H_wxp of step i+1 (4 x 15, column-major, leading dimension 4), and its transpose.
+    r, c, s = _block(NZ * k[1:], NZ * (k[1:] - 1) + NW, NW, NX, o_wx + NW * NX * k[1:], NW)
+    parts += [(r, c, s), (c, r, s)]
+    rows, cols, src = (np.concatenate(z) for z in zip(*parts, strict=True))
+    return _csc(NZ * n, NZ * n, rows, cols, src)
+
+
+def nlp_functions(n_steps: int, fec_mode: FecMode) -> list[ca.Function]:
+    """The MX oracle functions nlpsol (fatrop) looks up, plus ``warm_start_x``."""
+    n = n_steps
+    sf = step_functions(FecMode(fec_mode))
+    v = ca.MX.sym("x", NZ * n)
+    p = ca.MX.sym("p", NP_GLOBAL + NP_STAGE * n)
+    lam_f = ca.MX.sym("lam_f")
+    lam_g = ca.MX.sym("lam_g", NX * n)
+    z = ca.reshape(v, NZ, n)
+    ws, xs = z[:NW, :], z[NW:, :]
+    pg = p[:NP_GLOBAL]
+    ps = ca.reshape(p[NP_GLOBAL:], NP_STAGE, n)
+    x0 = pg[NP_GLOBAL - NX:]
+    xp = ca.horzcat(x0, xs[:, : n - 1]) if n > 1 else x0
+    lam = ca.reshape(lam_g, NX, n)
+
+    f = ca.sum2(sf["cost"].map(n)(xs, ws, ps, pg))
+    g = ca.vec(sf["g"].map(n)(xp, ws, xs, ps, pg))
+    gw, gx = sf["grad"].map(n)(xs, ws, ps, pg)
+    grad_f = ca.vec(ca.vertcat(gw, gx))
+
+    g_j, neg_a, neg_b = sf["jac"].map(n)(xp, ws, xs, ps, pg)
+    jsp, jsrc = jacobian_pattern(n)
+    jac = ca.MX(jsp, ca.vertcat(ca.vec(neg_a), ca.vec(neg_b), ca.MX(1.0))[jsrc.tolist()])
+
+    lw, lxp, lx, h_ww, h_wxp, h_xpxp, h_xx = sf["hess"].map(n)(xp, ws, xs, ps, pg, lam, lam_f)
+    zeros = ca.MX.zeros(NX, NX)
+    zeros1 = ca.MX.zeros(NX, 1)
+    h_xx_tot = h_xx + (ca.horzcat(h_xpxp[:, NX:], zeros) if n > 1 else zeros)
+    grad_l = ca.vec(ca.vertcat(lw, lx + (ca.horzcat(lxp[:, 1:], zeros1) if n > 1 else zeros1)))
+    hsp, hsrc = hessian_pattern(n)
+    hess = ca.MX(hsp, ca.vertcat(ca.vec(h_ww), ca.vec(h_xx_tot), ca.vec(h_wxp))[hsrc.tolist()])
+
+    gamma = lam_f * f + ca.dot(lam_g, g)
+    grad_p = ca.gradient(gamma, p)  # only for nlpsol's lam_p (rarely needed; exact)
+
+    # Stationarity of the Lagrangian with bound multipliers: grad f + J' lam_g + lam_x.
+    lam_x = ca.MX.sym("lam_x", NZ * n)
+    sw, sxp, sx = sf["lgrad"].map(n)(xp, ws, xs, ps, pg, lam)
+    stat = ca.vec(ca.vertcat(sw, sx + (ca.horzcat(sxp[:, 1:], zeros1) if n > 1 else zeros1))) + lam_x
+
+    w_in = ca.MX.sym("w", NW, n)
+    dyn, _ = stage_functions(FecMode(fec_mode))
+    x_roll = dyn.mapaccum("rollout", n)(x0, w_in, ps, pg)
+    xp_, ip = ["x", "p"], ["x", "p", "lam_f", "lam_g"]
+    return [
+        ca.Function("nlp", [v, p], [f, g], xp_, ["f", "g"]),
+        ca.Function("nlp_f", [v, p], [f], xp_, ["f"]),
+        ca.Function("nlp_g", [v, p], [g], xp_, ["g"]),
+        ca.Function("nlp_grad_f", [v, p], [grad_f], xp_, ["grad_f_x"]),
+        ca.Function("nlp_jac_g", [v, p], [g_j_vec := ca.vec(g_j), jac], xp_, ["g", "jac_g_x"]),
+        ca.Function("nlp_hess_l", [v, p, lam_f, lam_g], [grad_l, hess], ip,
+                    ["grad_gamma_x", "hess_gamma_x_x"]),
+        ca.Function("nlp_grad", [v, p, lam_f, lam_g], [f, g_j_vec, grad_l, grad_p], ip,
+                    ["f", "g", "grad_gamma_x", "grad_gamma_p"]),
+        ca.Function("kkt_stationarity", [v, p, lam_g, lam_x], [stat, ca.norm_inf(grad_f)],
+                    ["x", "p", "lam_g", "lam_x"], ["stationarity", "grad_f_norm_inf"]),
+        ca.Function("warm_start_x", [w_in, p], [ca.vec(ca.vertcat(w_in, x_roll))], ["w", "p"], ["x"]),
+    ]
+
+
+def cache_dir() -> Path:
+    """Per-user cache of compiled oracles: $OCP_PREVIEW_CACHE or ~/.cache/ocp-preview."""
+    env = os.environ.get("OCP_PREVIEW_CACHE")
+    if env:
+        return Path(env)
+    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "ocp-preview"
+
+
+@dataclass(frozen=True)
+class OracleLibrary:
+    """Where the oracle of one (N, fec_mode) lives.
+
+    path: compiled shared library (None if it could not be built); functions: the MX oracle
+    functions (interpreted twins, always available); note: how it was obtained, or why compiling
+    failed; build_time_s: time spent generating and compiling (0 for a cache hit).
+    """
+
+    n_steps: int
+    fec_mode: FecMode
+    path: Path | None
+    functions: dict[str, ca.Function]
+    note: str
+    build_time_s: float
+
+    @property
+    def compiled(self) -> bool:
+        return self.path is not None
+
+    def function(self, name: str) -> ca.Function:
+        """A compiled oracle function by name (its interpreted twin when not compiled)."""
+        if self.path is None:
+            return self.functions[name]
+        return ca.external(name, str(self.path))
+
+
+def _compiler() -> str | None:
+    return os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
+
+
+@lru_cache(maxsize=16)
+def oracle_library(n_steps: int, fec_mode: FecMode, compile_code: bool = True) -> OracleLibrary:
+    """Generate, compile (once per code hash) and locate the oracle of (n_steps, fec_mode)."""
+    import time
+
+    fec_mode = FecMode(fec_mode)
+    t0 = time.perf_counter()
+    fns = nlp_functions(n_steps, fec_mode)
+    by_name = {f.name(): f for f in fns}
+    if not compile_code:
+        return OracleLibrary(n_steps, fec_mode, None, by_name, "interpreted (compile_code=False)", 0.0)
+    cc = _compiler()
+    if cc is None:
+        return OracleLibrary(n_steps, fec_mode, None, by_name, "interpreted: no C compiler (gcc) found", 0.0)
+    stem = f"preview_oracle_{fec_mode.value}_{n_steps}"
+    with tempfile.TemporaryDirectory(prefix="ocp-preview-") as tmp:
+        c_name = f"{stem}.c"
+        gen = ca.CodeGenerator(c_name, {"with_header": False})
+        for f in fns:
+            gen.add(f)
+        gen.generate(tmp + os.sep)
+        code = Path(tmp, c_name).read_bytes()
+        digest = hashlib.sha256(code + " ".join(CFLAGS).encode() + ca.__version__.encode()).hexdigest()[:16]
+        target = cache_dir() / f"{stem}_{digest}.so"
+        if target.is_file():
+            return OracleLibrary(n_steps, fec_mode, target, by_name, f"compiled (cached {target})", 0.0)
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            out = Path(tmp, f"{stem}.so")
+            proc = subprocess.run([cc, *CFLAGS, str(Path(tmp, c_name)), "-o", str(out), "-lm"],
+                                  capture_output=True, text=True, timeout=600)
+            if proc.returncode != 0:
+                return OracleLibrary(n_steps, fec_mode, None, by_name,
+                                     f"interpreted: {cc} failed: {proc.stderr.strip()[-300:]}", 0.0)
+            part = target.with_suffix(f".{os.getpid()}.part")
+            shutil.copyfile(out, part)
+            os.replace(part, target)  # atomic: concurrent builders never load a partial file
+        except (OSError, subprocess.SubprocessError) as exc:
+            return OracleLibrary(n_steps, fec_mode, None, by_name, f"interpreted: build failed: {exc}", 0.0)
+    return OracleLibrary(n_steps, fec_mode, target, by_name, f"compiled (built {target})",
+                         time.perf_counter() - t0)

@@ -1,0 +1,130 @@
+"""The fast solver (fatrop + compiled oracle) against IPOPT, the numpy cost, bounds and fallbacks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ocp_preview.errors import InvalidInputError, SolverError
+from ocp_preview.problem.cost import evaluate_cost
+from ocp_preview.problem.examples import random_instance
+from ocp_preview.problem.instance import GainBounds
+from ocp_preview.solvers import fatrop_oracle
+from ocp_preview.solvers.base import shift_solution
+from ocp_preview.solvers.fast import FastOptions, FastSolver
+from ocp_preview.solvers.ipopt import IpoptSolver
+from ocp_preview.solvers.registry import SOLVER_NAMES, make_solver
+
+N = 20
+
+
+@pytest.fixture(scope="module")
+def fast() -> FastSolver:
+    return FastSolver()
+
+
+@pytest.fixture(scope="module")
+def ipopt() -> IpoptSolver:
+    return IpoptSolver()
+
+
+def _rel(a: float, b: float) -> float:
+    return abs(a - b) / max(1.0, abs(b))
+
+
+@pytest.mark.parametrize(("seed", "fec_mode"), [(0, "coupled"), (1, "coupled"), (2, "coupled"),
+                                                 (3, "direct"), (4, "none")])
+def test_matches_ipopt_and_numpy_cost(fast: FastSolver, ipopt: IpoptSolver, seed: int, fec_mode: str) -> None:
+    inst = random_instance(np.random.default_rng(seed), N, fec_mode)
+    r = fast.solve(inst)
+    ref = ipopt.solve(inst)
+    assert r.success, r.status
+    assert ref.success
+    assert _rel(r.cost, ref.cost) < 1e-8
+    assert _rel(evaluate_cost(inst, r.k_s2, r.c_s1, r.u_m_s3).total, r.cost) < 1e-10
+    assert r.kkt_residual < 1e-8
+    assert r.respects_bounds(inst)
+    assert r.extra["oracle"].startswith("compiled")
+    np.testing.assert_allclose(r.k_s2, ref.k_s2, atol=1e-3 * (1 + np.max(np.abs(ref.k_s2))))
+
+
+def test_warm_started_chain(fast: FastSolver, ipopt: IpoptSolver) -> None:
+    base = random_instance(np.random.default_rng(7), N + 3)
+    prev = None
+    for k in range(3):
+        sl = slice(k, k + N)
+        inst = base.with_changes(n_steps=N, eref_m=base.eref_m[sl], edref_m_s=base.edref_m_s[sl],
+                                 eddref_m_s2=base.eddref_m_s2[sl], f_n=base.f_n[sl], pref_m=base.pref_m[sl])
+        r = fast.solve(inst, None if prev is None else shift_solution(prev))
+        assert r.success and r.extra["warm"] == (k > 0)
+        assert _rel(r.cost, ipopt.solve(inst).cost) < 1e-8
+        prev = r
+
+
+def test_bounds_respected_when_active(fast: FastSolver, ipopt: IpoptSolver) -> None:
+    tight = GainBounds(k_min=48.0, k_max=52.0, c_min=13.0, c_max=15.0)
+    inst = random_instance(np.random.default_rng(11), N, bounds=tight, force_scale_n=20.0)
+    free = fast.solve(inst.with_changes(bounds=None))
+    assert free.success
+    # The unconstrained optimum leaves the tight box, so the bounds bind.
+    assert not free.respects_bounds(inst)
+    r = fast.solve(inst)
+    ref = ipopt.solve(inst)
+    assert r.success, r.status
+    assert r.respects_bounds(inst, tol=0.0)
+    at_bound = np.isclose(r.k_s2, 48.0) | np.isclose(r.k_s2, 52.0) | np.isclose(r.c_s1, 13.0) \
+        | np.isclose(r.c_s1, 15.0)
+    assert at_bound.any()
+    assert _rel(r.cost, ref.cost) < 1e-8
+    assert r.kkt_residual < 1e-8
+
+
+def test_fallback_reported(ipopt: IpoptSolver) -> None:
+    inst = random_instance(np.random.default_rng(5), N)
+    starved = FastSolver(FastOptions(max_iter=1, tol=1e-14))
+    r = starved.solve(inst)
+    assert not r.success
+    assert r.status.startswith("fallback:closed-form (fatrop: ")
+    assert r.extra["fallback"] == "closed-form"
+    assert r.respects_bounds(inst)
+    np.testing.assert_allclose(r.k_s2, inst.kbar_s2)
+    assert _rel(evaluate_cost(inst, r.k_s2, r.c_s1, r.u_m_s3).total, r.cost) < 1e-10
+
+    ws = shift_solution(ipopt.solve(inst))
+    r = starved.solve(inst, ws)
+    assert not r.success and r.status.startswith("fallback:shifted (fatrop: ")
+    np.testing.assert_array_equal(r.k_s2, ws.k_s2)
+
+    with pytest.raises(SolverError):
+        FastSolver(FastOptions(max_iter=1, tol=1e-14, fallback=False)).solve(inst)
+
+
+def test_real_time_iteration(fast: FastSolver) -> None:
+    inst = random_instance(np.random.default_rng(6), N)
+    conv = fast.solve(inst)
+    rti = FastSolver(FastOptions(real_time_iteration=True))
+    r = rti.solve(inst, shift_solution(conv))
+    assert r.status.startswith("rti:")
+    assert r.respects_bounds(inst, tol=0.0)
+    assert np.isfinite(r.kkt_residual)
+    assert _rel(evaluate_cost(inst, r.k_s2, r.c_s1, r.u_m_s3).total, r.cost) < 1e-10
+    assert r.cost >= conv.cost * (1 - 1e-9)
+
+
+def test_interpreted_oracle_when_no_compiler(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(fatrop_oracle, "_compiler", lambda: None)
+    inst = random_instance(np.random.default_rng(8), 9)
+    r = FastSolver().solve(inst)
+    assert "no C compiler" in r.extra["oracle"] and "no C compiler" in r.status
+    assert r.success
+    ref = FastSolver(FastOptions(compile_oracle=False)).solve(inst)
+    assert _rel(r.cost, ref.cost) < 1e-10
+
+
+def test_registry_and_options() -> None:
+    assert "fast" in SOLVER_NAMES
+    assert isinstance(make_solver("fast", FastOptions(tol=1e-8)), FastSolver)
+    with pytest.raises(InvalidInputError, match="tol"):
+        FastOptions(tol=0.0)
+    with pytest.raises(InvalidInputError, match="rti_iterations"):
+        FastOptions(rti_iterations=0)
