@@ -146,8 +146,9 @@ class WbcResult:
         status: proxsuite status name.
         solved: True iff proxsuite reports PROXQP_SOLVED.
         iterations: proxsuite iterations.
-        solve_time_s: proxsuite solve time (s).
-        build_time_s: model evaluation + QP assembly time (s).
+        solve_time_s: wall time of the proxsuite update + solve call (s).
+        proxsuite_time_s: proxsuite's own reported solve time (s).
+        build_time_s: model evaluation + QP assembly wall time (s).
         dynamics_residual: max |H vdot + h - S^T tau - J_c^T f| (N, N m).
     """
 
@@ -160,6 +161,7 @@ class WbcResult:
     solved: bool
     iterations: int
     solve_time_s: float
+    proxsuite_time_s: float
     build_time_s: float
     dynamics_residual: float
 
@@ -278,6 +280,8 @@ class WholeBodyQP:
         self.posture_task = PostureTask(model, q_post, p.posture)
         self._modes: dict[tuple[str, ...], _ModeQP] = {}
         self._zero_nv = np.zeros(nv)
+        self._lower = np.tril_indices(nv, -1)
+        self._posture_diag = (np.arange(6, nv), np.arange(6, nv))
 
     def _mode(self, contacts: tuple[str, ...]) -> _ModeQP:
         mode = self._modes.get(contacts)
@@ -312,8 +316,8 @@ class WholeBodyQP:
         pin.computeAllTerms(model, data, q, v)
         pin.centerOfMass(model, data, q, v, self._zero_nv)  # data.acom[0] = Jcom_dot v
         pin.updateFramePlacements(model, data)
-        H = np.triu(data.M)
-        H = H + np.triu(H, 1).T
+        H = data.M.copy()  # crba fills the upper triangle only
+        H[self._lower] = H.T[self._lower]
         h = data.nle
 
         # contact kinematics: 6D sole Jacobians and point Jacobians (vectorised per foot)
@@ -365,12 +369,13 @@ class WholeBodyQP:
         g[:] = 0.0
         g[:nv] = -Aw @ b_t
         posture = self.posture_task.rows(q, v)
-        P[6:nv, 6:nv] += posture.weight * np.eye(n_act)
+        P[self._posture_diag] += posture.weight
         g[6:nv] -= posture.weight * posture.b
         P[np.diag_indices(mode.n)] += mode.reg
         t1 = time.perf_counter()
 
         mode.solve()
+        t2 = time.perf_counter()
         res = mode.qp.results
         x = np.array(res.x)
         vdot, f = x[:nv], x[nv:]
@@ -387,7 +392,8 @@ class WholeBodyQP:
             status=status.name,
             solved=status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED,
             iterations=int(res.info.iter),
-            solve_time_s=float(res.info.solve_time) * 1e-6,
+            solve_time_s=t2 - t1,
+            proxsuite_time_s=float(res.info.solve_time) * 1e-6,
             build_time_s=t1 - t0,
             dynamics_residual=float(np.abs(residual).max()),
         )

@@ -1,0 +1,87 @@
+"""Headless DART closed loop: iCub standing under the whole-body QP, hand force, measured ZMP."""
+
+import numpy as np
+import pytest
+
+from ocp_preview.sim.dart import DartSimulator
+from ocp_preview.sim.standing import ForceBump, StandingRunConfig, run_standing
+from ocp_preview.sim.zmp import lip_zmp, static_zmp_with_hand_force
+from robots.icub import load_icub
+from robots.icub.control import icub_wbc_config
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_icub()
+
+
+@pytest.fixture(scope="module")
+def sim(robot):
+    return DartSimulator(robot.urdf_xml, robot.model, robot.right_hand_frame)
+
+
+def _run(robot, sim, config):
+    return run_standing(robot.model, sim, icub_wbc_config(robot), robot.q_nominal,
+                        robot.sole_frames, robot.root_frame, config)
+
+
+def test_stands_without_force(robot, sim):
+    log = _run(robot, sim, StandingRunConfig(duration_s=1.5, force_events=()))
+    assert not log.fell, log.fall_reason
+    assert log.simulated_s == pytest.approx(1.5, abs=1e-9)
+    assert log.sole_slip.max() < 1e-4  # feet slide less than 0.1 mm
+    settled = log.t_s > 0.02  # first steps: spheres exactly tangent, DART sees 4 contacts
+    assert np.all(log.zmp_margin[settled] > 0.005)  # filtered ZMP >= 5 mm inside the polygon
+    np.testing.assert_allclose(log.com, np.broadcast_to(log.com_ref, log.com.shape), atol=1e-3)
+    weight = robot.mass_kg * 9.81
+    np.testing.assert_allclose(np.median(log.normal_force), weight, rtol=1e-3)
+    assert log.hand_error.max() < 1e-3
+    assert log.tau_ratio.max() < 1.0 + 1e-6
+
+
+def test_stiffer_hand_deviates_less_and_shifts_zmp_more(robot, sim):
+    """Coupling the paper relies on (Eq. 9), with a short 0.2 s, 5 N lateral bump.
+
+    With the default 0.5 s bump the peak ZMP shift is NOT monotone in K in this whole-body
+    controller (measured: 20.3, 16.7, 13.8, 13.5, 15.2 mm for K = 20, 50, 100, 300, 500): the
+    soft hand's large excursion moves the CoM, whose regulation moves the ZMP too.
+    """
+    out = {}
+    for K in (30.0, 400.0):
+        config = StandingRunConfig(duration_s=1.2, stiffness=K,
+                                   force_events=(ForceBump(0.6, (0.0, 5.0, 0.0), 0.2),))
+        log = _run(robot, sim, config)
+        assert not log.fell, log.fall_reason
+        zmp_y0 = log.zmp_filtered[400, 1]
+        out[K] = (np.abs(log.hand[:, 1] - log.hand_ref[1]).max(),
+                  np.abs(log.zmp_filtered[:, 1] - zmp_y0).max())
+    (dev_soft, zmp_soft), (dev_stiff, zmp_stiff) = out[30.0], out[400.0]
+    assert dev_stiff < 0.6 * dev_soft
+    assert zmp_stiff > 1.5 * zmp_soft
+
+
+@pytest.mark.parametrize("force", [(10.0, 0.0, 0.0), (6.0, 6.0, -5.0)])
+def test_measured_zmp_matches_eq1_quasi_static(robot, sim, force):
+    """Slow 3 s bump, compared at its peak (dF/dt = 0): measured ZMP vs the exact static
+    moment balance (force at the hand) and vs Eq. 1 (force at the CoM, z = c_z, Fec = F since
+    the hand is at rest); Eq. 1 differs by ((e_z - c_z) F_xy - (e_xy - c_xy) F_z) / (M g - F_z),
+    the moment of moving the force from the hand to the CoM."""
+    config = StandingRunConfig(duration_s=1.6, stiffness=300.0,
+                               force_events=(ForceBump(1.5, force, 3.0),))
+    log = _run(robot, sim, config)
+    assert not log.fell
+    k = int(np.argmin(np.abs(log.t_s - 1.5)))
+    window = slice(k - 20, k + 20)
+    zmp = np.nanmean(log.zmp_raw[window], axis=0)
+    com, hand = log.com[window].mean(axis=0), log.hand[window].mean(axis=0)
+    f = log.hand_force[window].mean(axis=0)
+    mass = robot.mass_kg
+    cdd = (log.com[k + 10] - 2 * log.com[k] + log.com[k - 10]) / 0.01**2
+    assert np.abs(cdd[:2]).max() < 0.05  # quasi-static
+    np.testing.assert_allclose(zmp, static_zmp_with_hand_force(com, hand, f, mass), atol=1.5e-3)
+    p_eq1 = lip_zmp(com[:2], cdd[:2], f, mass, com[2])
+    # moving the force from the hand e to the CoM c shifts the static ZMP by this much
+    lever_term = ((hand[2] - com[2]) * f[:2] - (hand[:2] - com[:2]) * f[2]) / (mass * 9.81 - f[2])
+    assert np.all(np.abs(zmp - p_eq1) <= np.abs(lever_term) + 1.5e-3)
+    np.testing.assert_allclose(zmp, p_eq1 + lever_term, atol=1.5e-3)
+    assert np.abs(zmp - p_eq1).max() > 1e-3  # the lever term is visible at 10 N
