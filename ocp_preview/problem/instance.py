@@ -207,6 +207,14 @@ class PreviewInstance:
         return acceleration_offset(self.edd0_m_s2, self.a0_m_s2, self.f0_n, self.ed0_m_s,
                                    self.me_kg, self.g_s1)
 
+    def truncated(self, n_steps: int) -> PreviewInstance:
+        """The same problem over the first ``n_steps`` <= N steps of the horizon."""
+        if not 1 <= n_steps <= self.n_steps:
+            raise InvalidInputError("n_steps", f"must be in [1, {self.n_steps}], got {n_steps}")
+        rows = slice(0, n_steps)
+        return replace(self, n_steps=n_steps, eref_m=self.eref_m[rows], edref_m_s=self.edref_m_s[rows],
+                       eddref_m_s2=self.eddref_m_s2[rows], f_n=self.f_n[rows], pref_m=self.pref_m[rows])
+
     def with_changes(self, **changes: Any) -> PreviewInstance:
         """A validated copy with some fields replaced (``dataclasses.replace``)."""
         return replace(self, **changes)

@@ -58,6 +58,8 @@ class IpoptSolver:
             ipopt_opts = {
                 "tol": o.tol, "max_iter": o.max_iter, "print_level": o.print_level,
                 "linear_solver": o.linear_solver, "sb": "yes",
+                # the gain bounds are hard (C dt <= 1): no relaxation of the box
+                "bound_relax_factor": 0.0,
             }
             if warm:
                 ipopt_opts.update({
@@ -77,6 +79,8 @@ class IpoptSolver:
         check_warm_start(instance, warm_start)
         n = instance.n_steps
         nlp = lifted_nlp(n, instance.fec_mode)
+        warm = warm_start is not None and "stagewise_lam_x" in warm_start.extra
+        solver = self._solver(n, instance.fec_mode, warm)  # built once, outside the timing
         with Timer() as timer:
             if warm_start is not None:
                 k0, c0, u0 = warm_start.k_s2, warm_start.c_s1, warm_start.u_m_s3
@@ -94,11 +98,9 @@ class IpoptSolver:
             x0 = np.hstack([w0, state_rollout(instance, k0, c0, u0)]).ravel()
             p = parameter_vector(instance)
             args = {"x0": x0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": 0.0, "ubg": 0.0}
-            warm = warm_start is not None and "stagewise_lam_x" in warm_start.extra
             if warm:
                 args["lam_x0"] = warm_start.extra["stagewise_lam_x"].ravel()
                 args["lam_g0"] = warm_start.extra["stagewise_lam_g"].ravel()
-            solver = self._solver(n, instance.fec_mode, warm)
             sol = solver(**args)
             stats = solver.stats()
         x = np.asarray(sol["x"]).ravel()

@@ -1,0 +1,1 @@
+"""Benchmarks behind `ocp-preview bench` (tables printed, JSON written)."""

@@ -1,0 +1,157 @@
+"""Command line: ``ocp-preview solve | compare | export-instance | study | bench``.
+
+Errors in user input print one line naming the field and exit with status 2; no output file is
+written on error (files are written to a temporary name, then renamed). Robot-specific commands
+(export-instance, study, bench) load the iCub model through the ``studies`` layer, so the
+library itself stays robot-agnostic.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from threadpoolctl import threadpool_limits
+
+from ocp_preview.errors import OcpPreviewError
+from ocp_preview.problem.instance import load_instance, save_instance, write_json_atomic
+from ocp_preview.solvers.base import SolveResult
+from ocp_preview.solvers.nelder_mead import NelderMeadOptions
+from ocp_preview.solvers.registry import SOLVER_NAMES, make_solver
+
+EXIT_INPUT_ERROR = 2
+EXIT_SOLVER_FAILED = 3
+
+
+def _solver(name: str, nm_budget: int):
+    if name == "nelder-mead":
+        return make_solver(name, NelderMeadOptions(max_evaluations=nm_budget))
+    return make_solver(name)
+
+
+def cmd_solve(args: argparse.Namespace) -> int:
+    inst = load_instance(args.instance)
+    res = _solver(args.solver, args.nm_budget).solve(inst)
+    write_json_atomic(args.output, res.to_dict())
+    print(f"{res.solver}: cost {res.cost:.10g}, status {res.status}, {res.iterations} iterations, "
+          f"{res.solve_time_s * 1e3:.1f} ms -> {args.output}")
+    if not res.success:
+        print(f"warning: {res.solver} did not converge (status {res.status}); solution written as is",
+              file=sys.stderr)
+        return EXIT_SOLVER_FAILED
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    inst = load_instance(args.instance)
+    results: list[SolveResult] = []
+    for name in args.solvers:
+        results.append(_solver(name, args.nm_budget).solve(inst))
+    best = min(r.cost for r in results)
+    print(f"N = {inst.n_steps}, fec_mode = {inst.fec_mode.value}, bounds = "
+          f"{'none' if inst.bounds is None else inst.bounds.to_dict()}")
+    print(f"{'solver':<14} {'cost':>16} {'cost/best-1':>12} {'status':<22} {'iter':>6} {'evals':>7} {'time':>10}")
+    for r in results:
+        print(f"{r.solver:<14} {r.cost:16.10g} {r.cost / best - 1:12.3e} {r.status:<22} {r.iterations:6d} "
+              f"{r.evaluations:7d} {r.solve_time_s * 1e3:8.1f}ms")
+    if args.output:
+        write_json_atomic(args.output, {"results": [r.to_dict() for r in results]})
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from studies.export_instance import export_instance
+
+    inst = export_instance(args.controller, args.time, args.horizon, args.solver, quick=args.quick)
+    save_instance(inst, args.output)
+    print(f"instance of {args.controller} at t = {args.time} s (N = {inst.n_steps}) -> {args.output}")
+    return 0
+
+
+def cmd_study(args: argparse.Namespace, rest: list[str]) -> int:
+    if args.name == "reduced":
+        from studies.reduced_four_controllers import main as study_main
+    elif args.name == "icub-standing":
+        from studies.icub_standing_push import main as study_main
+    else:  # argparse choices guard this
+        raise AssertionError(args.name)
+    return study_main(rest)
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from ocp_preview.bench import solvers as bench
+    from studies.common import icub_reduced_terms
+
+    terms = icub_reduced_terms()
+    horizons = (25, 50) if args.quick else tuple(args.horizons)
+    print(bench.format_header())
+    rows = bench.run(terms.me_kg, terms.g_s1, terms.mass_kg, horizons=horizons,
+                     chain_length=3 if args.quick else args.chain, nm_budget=200 if args.quick else args.nm_budget,
+                     nm_samples=1 if args.quick else 2)
+    bench.write(rows, args.output, {"quick": args.quick})
+    print(f"-> {args.output}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ocp-preview", description="Coupled ZMP preview and hand impedance "
+                                "adaptation (Ibanez, Bidaud, Padois 2013).")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("solve", help="solve one instance file")
+    s.add_argument("instance", type=Path)
+    s.add_argument("--solver", choices=SOLVER_NAMES, default="ipopt")
+    s.add_argument("-o", "--output", type=Path, required=True, help="solution JSON")
+    s.add_argument("--nm-budget", type=int, default=2000, help="Nelder-Mead evaluation budget")
+
+    c = sub.add_parser("compare", help="solve one instance with several solvers, print a table")
+    c.add_argument("instance", type=Path)
+    c.add_argument("--solvers", nargs="+", choices=SOLVER_NAMES, default=list(SOLVER_NAMES))
+    c.add_argument("--nm-budget", type=int, default=2000)
+    c.add_argument("-o", "--output", type=Path)
+
+    e = sub.add_parser("export-instance", help="the instance a controller faces at a time of the default loop")
+    e.add_argument("--controller", default="C3")
+    e.add_argument("--time", type=float, required=True, help="t_k (s)")
+    e.add_argument("--horizon", type=int, default=150)
+    e.add_argument("--solver", default="ipopt", help="solver used in the loop up to that time")
+    e.add_argument("--quick", action="store_true", help="use the quick scenario")
+    e.add_argument("-o", "--output", type=Path, required=True)
+
+    st = sub.add_parser("study", help="run a study (further arguments go to the study; see --help there)")
+    st.add_argument("name", choices=("reduced", "icub-standing"))
+
+    b = sub.add_parser("bench", help="solver benchmark table + JSON")
+    b.add_argument("--quick", action="store_true", help="N in {25, 50}, short chain (smoke test)")
+    b.add_argument("--horizons", type=int, nargs="+", default=[25, 50, 100, 150])
+    b.add_argument("--chain", type=int, default=8, help="receding instances per N")
+    b.add_argument("--nm-budget", type=int, default=2000)
+    b.add_argument("-o", "--output", default="out/bench_solvers.json")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser()
+    args, rest = parser.parse_known_args(argv)
+    if rest and args.command != "study":
+        parser.error(f"unrecognized arguments: {' '.join(rest)}")
+    try:
+        with threadpool_limits(1):
+            if args.command == "solve":
+                return cmd_solve(args)
+            if args.command == "compare":
+                return cmd_compare(args)
+            if args.command == "export-instance":
+                return cmd_export(args)
+            if args.command == "study":
+                return cmd_study(args, rest)
+            return cmd_bench(args)
+    except OcpPreviewError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_INPUT_ERROR
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,131 @@
+"""Receding-horizon preview controller (paper Fig. 1): measured state -> instance -> solve -> u_1, K_1, C_1.
+
+Every dt the controller builds the preview instance from the measured state and the scenario's
+references over t_k + i dt, i = 1..N, solves it (warm-started with the previous solution shifted
+by one step), and returns the first step. Failure policy (documented, reported in the decision):
+if the solver does not report success, the previous solution shifted by one step is applied
+(``fallback='shifted'``); without a previous solution, Eq. 14 with K = Kbar, C = Cbar
+(``fallback='closed-form'``). A solver exception is never swallowed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ocp_preview.control.controllers import ControllerConfig
+from ocp_preview.errors import InvalidInputError
+from ocp_preview.models.hand import desired_acceleration
+from ocp_preview.problem.instance import GainBounds, PreviewInstance
+from ocp_preview.scenario.scenario import Scenario, hand_force, hand_reference, zmp_reference
+from ocp_preview.solvers.base import Solver, SolveResult, shift_solution
+from ocp_preview.solvers.closed_form import ClosedFormSolver
+
+
+@dataclass(frozen=True)
+class PreviewState:
+    """What the preview reads at t_k (world frame, SI).
+
+    chat: CoM state (3 x 2: c, cd, cdd; x, y); e_m, ed_m_s, edd_m_s2: hand state;
+    f_n: hand force now (N); k_s2, c_s1: gains in force now; me_kg, g_s1: hand
+    operational-space mass and Jd J+ at the current state (frozen over the horizon).
+    """
+
+    t_s: float
+    chat: np.ndarray
+    e_m: np.ndarray
+    ed_m_s: np.ndarray
+    edd_m_s2: np.ndarray
+    f_n: np.ndarray
+    k_s2: float
+    c_s1: float
+    me_kg: np.ndarray
+    g_s1: np.ndarray
+
+
+@dataclass(frozen=True)
+class PreviewSettings:
+    """n_steps: horizon N (keep N >= 150 for C4: with w_p/w_ph = 1e7 the loop is unstable at
+    N = 100, FORMULATION section 6); mass_kg: robot mass; com_height_m: LIP height z (m);
+    kbar_s2, cbar_s1: gain references; bounds: gain bounds (None: unconstrained);
+    force_scale, force_shift_s: the preview's estimate of the hand force is the scenario's
+    force scaled and delayed by these (1, 0: perfectly known force)."""
+
+    n_steps: int = 150
+    mass_kg: float = 28.364
+    com_height_m: float = 0.470
+    kbar_s2: float = 50.0
+    cbar_s1: float = 2.0 * math.sqrt(50.0)
+    bounds: GainBounds | None = GainBounds()
+    force_scale: float = 1.0
+    force_shift_s: float = 0.0
+    gravity_m_s2: float = 9.81
+
+    def __post_init__(self) -> None:
+        if isinstance(self.n_steps, bool) or not isinstance(self.n_steps, int) or self.n_steps < 1:
+            raise InvalidInputError("n_steps", f"horizon must be an integer >= 1, got {self.n_steps!r}")
+
+
+@dataclass(frozen=True)
+class PreviewDecision:
+    """First step of the solved preview: CoM jerk u_1 (2,), gains K_1, C_1, and the full result."""
+
+    u_m_s3: np.ndarray
+    k_s2: float
+    c_s1: float
+    result: SolveResult
+    instance: PreviewInstance
+    fallback: str | None
+
+
+def build_instance(scenario: Scenario, config: ControllerConfig, settings: PreviewSettings,
+                   state: PreviewState, dt_s: float | None = None) -> PreviewInstance:
+    """The preview instance the controller faces at ``state.t_s`` (FORMULATION section 8)."""
+    dt = scenario.dt_s if dt_s is None else dt_s
+    n = settings.n_steps
+    t = state.t_s + dt * np.arange(1, n + 1)
+    eref, edref, eddref = hand_reference(scenario, t)
+    e0ref, ed0ref, edd0ref = (x[0] for x in hand_reference(scenario, np.array([state.t_s])))
+    a0 = desired_acceleration(state.k_s2, state.c_s1, state.e_m, state.ed_m_s, e0ref, ed0ref, edd0ref)
+    f = hand_force(scenario, t, settings.force_scale, settings.force_shift_s)
+    return PreviewInstance(
+        dt_s=dt, n_steps=n, mass_kg=settings.mass_kg, com_height_m=settings.com_height_m,
+        chat0=state.chat, e0_m=state.e_m, ed0_m_s=state.ed_m_s, edd0_m_s2=state.edd_m_s2, a0_m_s2=a0,
+        f0_n=state.f_n, me_kg=state.me_kg, g_s1=state.g_s1, eref_m=eref, edref_m_s=edref,
+        eddref_m_s2=eddref, f_n=f, pref_m=zmp_reference(scenario, t), weights=config.weights,
+        kbar_s2=settings.kbar_s2, cbar_s1=settings.cbar_s1, fec_mode=config.fec_mode,
+        bounds=settings.bounds, gravity_m_s2=settings.gravity_m_s2,
+    )
+
+
+class PreviewController:
+    """One controller (C1-C4) in the receding-horizon loop; holds only the warm start."""
+
+    def __init__(self, config: ControllerConfig, scenario: Scenario, settings: PreviewSettings,
+                 solver: Solver) -> None:
+        self.config = config
+        self.scenario = scenario
+        self.settings = settings
+        self.solver: Solver = solver if config.optimise_gains else ClosedFormSolver()
+        self._previous: SolveResult | None = None
+
+    def instance(self, state: PreviewState) -> PreviewInstance:
+        return build_instance(self.scenario, self.config, self.settings, state)
+
+    def update(self, state: PreviewState) -> PreviewDecision:
+        inst = self.instance(state)
+        warm = shift_solution(self._previous) if self._previous is not None else None
+        result = self.solver.solve(inst, warm_start=warm)
+        fallback = None
+        applied = result
+        if not result.success:
+            if warm is not None:
+                fallback, applied = "shifted", warm
+            else:
+                fallback, applied = "closed-form", ClosedFormSolver().solve(inst)
+        else:
+            self._previous = result
+        return PreviewDecision(applied.u_m_s3[0].copy(), float(applied.k_s2[0]), float(applied.c_s1[0]),
+                               result, inst, fallback)

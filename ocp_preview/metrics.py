@@ -1,0 +1,71 @@
+"""Metrics of the paper's Fig. 2 (FORMULATION section 7) and checks of its claims (section 6)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def cumulated_error(error: np.ndarray, dt_s: float) -> np.ndarray:
+    """E(t_k) = sum_{j <= k} |error_j| dt over control steps (same unit as error times s)."""
+    return np.cumsum(np.abs(np.asarray(error, dtype=float))) * dt_s
+
+
+def normalised(cumulated: Mapping[str, np.ndarray], reference: str = "C1") -> dict[str, np.ndarray]:
+    """E / E_ref(T_end) for every run, so the reference ends at 1."""
+    if reference not in cumulated:
+        raise KeyError(f"normalisation needs the reference run {reference!r}")
+    scale = float(cumulated[reference][-1])
+    if not scale > 0:
+        raise ValueError(f"reference run {reference!r} has zero cumulated error: cannot normalise")
+    return {k: np.asarray(v) / scale for k, v in cumulated.items()}
+
+
+@dataclass(frozen=True)
+class ClaimCheck:
+    """One of the paper's findings, checked on a set of runs."""
+
+    claim: str
+    holds: bool
+    evidence: str
+
+
+def check_claims(hand: Mapping[str, float], balance: Mapping[str, float],
+                 mean_k_during_force: Mapping[str, float], kbar_s2: float,
+                 c1_zmp_error_near_events_ratio: float | None) -> list[ClaimCheck]:
+    """The paper's qualitative findings (FORMULATION section 6) on normalised final errors.
+
+    hand, balance: normalised cumulated errors at T_end per controller (C1 = 1);
+    mean_k_during_force: mean applied K while the hand force is non-zero;
+    c1_zmp_error_near_events_ratio: C1's mean lateral ZMP error near the force events divided
+    by its mean elsewhere (None to skip that claim).
+    """
+    out = [
+        ClaimCheck("C2 balances better than C1", balance["C2"] < balance["C1"],
+                   f"balance C2 {balance['C2']:.3f} vs C1 {balance['C1']:.3f}"),
+        ClaimCheck("C3 tracks the hand much better than C1 and C2 (< 0.8 of both)",
+                   hand["C3"] < 0.8 * min(hand["C1"], hand["C2"]),
+                   f"hand C3 {hand['C3']:.3f} vs C1 {hand['C1']:.3f}, C2 {hand['C2']:.3f}"),
+        ClaimCheck("C3 pays a small price in balance vs C2 (worse, within +50 %)",
+                   balance["C2"] < balance["C3"] <= 1.5 * balance["C2"],
+                   f"balance C3 {balance['C3']:.3f} vs C2 {balance['C2']:.3f}"),
+        ClaimCheck("C4 gains on both tasks vs C1 (hand and balance both < C1)",
+                   hand["C4"] < hand["C1"] and balance["C4"] < balance["C1"],
+                   f"C4 hand {hand['C4']:.3f}, balance {balance['C4']:.3f}"),
+        ClaimCheck("C4 gains more modestly on the hand than C3",
+                   hand["C3"] < hand["C4"], f"hand C3 {hand['C3']:.3f} vs C4 {hand['C4']:.3f}"),
+        ClaimCheck("C3 raises K above Kbar while the force acts",
+                   mean_k_during_force["C3"] > kbar_s2,
+                   f"mean K under force C3 {mean_k_during_force['C3']:.1f} vs Kbar {kbar_s2:g}"),
+        ClaimCheck("C4 lowers K below Kbar while the force acts",
+                   mean_k_during_force["C4"] < kbar_s2,
+                   f"mean K under force C4 {mean_k_during_force['C4']:.1f} vs Kbar {kbar_s2:g}"),
+    ]
+    if c1_zmp_error_near_events_ratio is not None:
+        out.append(ClaimCheck("C1's lateral ZMP error is worst around the force events",
+                              c1_zmp_error_near_events_ratio > 1.0,
+                              f"C1 lateral ZMP error near events / elsewhere = "
+                              f"{c1_zmp_error_near_events_ratio:.2f}"))
+    return out

@@ -1,0 +1,1 @@
+"""Closed-loop runs: a preview controller driving a plant over a scenario."""

@@ -1,0 +1,144 @@
+"""Receding-horizon preview on the reduced plant (issue 2 item 7).
+
+Me and G are those of the robot at its nominal standing posture (frozen for the whole run, as the
+reduced plant has no joints); the CoM height is the scenario's.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+from ocp_preview.control.controllers import ControllerConfig
+from ocp_preview.control.preview import PreviewController, PreviewSettings, PreviewState
+from ocp_preview.problem.instance import PreviewInstance
+from ocp_preview.scenario.scenario import Scenario, hand_reference, zmp_reference
+from ocp_preview.sim.reduced import ReducedPlant, ReducedState
+from ocp_preview.solvers.base import Solver
+
+
+@dataclass(frozen=True)
+class RunLog:
+    """One closed-loop run. States are at t_k, k = 0..K (index 0: initial); decisions at
+    k = 0..K-1 (applied over [t_k, t_k+1]). World frame, SI units."""
+
+    controller: str
+    t_s: np.ndarray  # (K+1,)
+    com: np.ndarray  # (K+1, 3, 2)
+    hand_m: np.ndarray  # (K+1, 3)
+    hand_ref_m: np.ndarray  # (K+1, 3)
+    zmp_m: np.ndarray  # (K+1, 2) "measured" ZMP (Eq. 1, true transmitted force)
+    zmp_ref_m: np.ndarray  # (K+1, 2)
+    force_n: np.ndarray  # (K+1, 3) true hand force
+    fec_n: np.ndarray  # (K+1, 3) true transmitted force
+    k_s2: np.ndarray  # (K,) applied K_1
+    c_s1: np.ndarray  # (K,) applied C_1
+    u_m_s3: np.ndarray  # (K, 2) applied u_1
+    predicted_zmp_m: np.ndarray  # (K, 2) the preview's p_1 for the applied decision
+    cost: np.ndarray  # (K,)
+    solve_time_s: np.ndarray  # (K,)
+    iterations: np.ndarray  # (K,)
+    success: np.ndarray  # (K,) bool
+    fallback: np.ndarray  # (K,) str ('' when none)
+    status: np.ndarray  # (K,) str
+
+    @property
+    def hand_error_m(self) -> np.ndarray:
+        return np.linalg.norm(self.hand_m - self.hand_ref_m, axis=1)
+
+    @property
+    def zmp_error_m(self) -> np.ndarray:
+        return np.linalg.norm(self.zmp_m - self.zmp_ref_m, axis=1)
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write as .npz atomically (temporary file, then rename)."""
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_name(f".{p.name}.tmp.npz")
+        np.savez_compressed(tmp, **{f.name: np.asarray(getattr(self, f.name)) for f in fields(self)})
+        os.replace(tmp, p)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> RunLog:
+        with np.load(path, allow_pickle=False) as d:
+            kw = {f.name: d[f.name] for f in fields(cls)}
+        kw["controller"] = str(kw["controller"])
+        return cls(**kw)
+
+
+def preview_state(s: ReducedState, me_kg: np.ndarray, g_s1: np.ndarray) -> PreviewState:
+    """What the preview reads from the reduced plant (the exact state)."""
+    return PreviewState(s.t_s, s.chat, s.e_m, s.ed_m_s, s.edd_m_s2, s.f_n, s.k_s2, s.c_s1, me_kg, g_s1)
+
+
+def run_reduced(
+    config: ControllerConfig,
+    scenario: Scenario,
+    settings: PreviewSettings,
+    solver: Solver,
+    me_kg: np.ndarray,
+    g_s1: np.ndarray,
+    *,
+    n_control_steps: int | None = None,
+    on_step: Callable[[int], None] | None = None,
+    capture_times_s: Sequence[float] = (),
+) -> tuple[RunLog, list[PreviewInstance]]:
+    """Run one controller on the reduced plant over the scenario.
+
+    Returns the log and the instances the controller faced at the first control step with
+    t_k >= each of ``capture_times_s`` (the run stops after the last capture).
+    """
+    plant = ReducedPlant(scenario, settings.mass_kg, settings.com_height_m, me_kg, g_s1,
+                         settings.gravity_m_s2)
+    ctrl = PreviewController(config, scenario, settings, solver)
+    n = scenario.n_control_steps if n_control_steps is None else n_control_steps
+    state = plant.reset(settings.kbar_s2, settings.cbar_s1)
+    states = [state]
+    rows: list[tuple] = []
+    pending = sorted(capture_times_s)
+    captured: list[PreviewInstance] = []
+    for k in range(n):
+        while pending and state.t_s >= pending[0] - 1e-9:
+            captured.append(ctrl.instance(preview_state(state, me_kg, g_s1)))
+            pending.pop(0)
+        if capture_times_s and not pending:
+            break
+        d = ctrl.update(preview_state(state, me_kg, g_s1))
+        state = plant.step(state, d.u_m_s3, d.k_s2, d.c_s1)
+        states.append(state)
+        p1 = _predicted_first_zmp(d.instance, d.k_s2, d.c_s1, d.u_m_s3)
+        r = d.result
+        rows.append((d.k_s2, d.c_s1, d.u_m_s3, p1, r.cost, r.solve_time_s, r.iterations, r.success,
+                     d.fallback or "", r.status))
+        if on_step is not None:
+            on_step(k)
+    t = np.array([s.t_s for s in states])
+    eref = hand_reference(scenario, t)[0]
+    cols = list(zip(*rows, strict=True)) if rows else [()] * 10
+    log = RunLog(
+        controller=config.name, t_s=t, com=np.array([s.chat for s in states]),
+        hand_m=np.array([s.e_m for s in states]), hand_ref_m=eref,
+        zmp_m=np.array([s.zmp_m for s in states]), zmp_ref_m=zmp_reference(scenario, t),
+        force_n=np.array([s.f_n for s in states]), fec_n=np.array([s.fec_n for s in states]),
+        k_s2=np.array(cols[0], dtype=float), c_s1=np.array(cols[1], dtype=float),
+        u_m_s3=np.array(cols[2], dtype=float).reshape(-1, 2),
+        predicted_zmp_m=np.array(cols[3], dtype=float).reshape(-1, 2),
+        cost=np.array(cols[4], dtype=float), solve_time_s=np.array(cols[5], dtype=float),
+        iterations=np.array(cols[6], dtype=int), success=np.array(cols[7], dtype=bool),
+        fallback=np.array(cols[8], dtype=str), status=np.array(cols[9], dtype=str),
+    )
+    return log, captured
+
+
+def _predicted_first_zmp(inst: PreviewInstance, k_s2: float, c_s1: float, u_m_s3: np.ndarray) -> np.ndarray:
+    """p_1 of Eq. 1 as the preview model predicts it for the applied first step."""
+    from ocp_preview.models.balance import com_step, zmp
+    from ocp_preview.problem.cost import preview_hand_for
+
+    hp = preview_hand_for(inst.truncated(1), np.array([k_s2]), np.array([c_s1]))
+    chat = com_step(inst.chat0, u_m_s3, inst.dt_s)
+    return zmp(chat[0], chat[2], hp.fec_n[0], inst.mass_kg, inst.com_height_m, inst.gravity_m_s2)

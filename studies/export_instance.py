@@ -1,0 +1,25 @@
+"""The preview instance a controller faces at time t of the default reduced closed loop."""
+
+from __future__ import annotations
+
+from ocp_preview.control.controllers import controller
+from ocp_preview.control.preview import PreviewSettings
+from ocp_preview.errors import InvalidInputError
+from ocp_preview.problem.instance import PreviewInstance
+from ocp_preview.runs.reduced import run_reduced
+from ocp_preview.scenario.scenario import Scenario
+from ocp_preview.solvers.registry import make_solver
+from studies.common import icub_reduced_terms
+
+
+def export_instance(name: str, t_s: float, n_steps: int = 150, solver: str = "ipopt",
+                    quick: bool = False) -> PreviewInstance:
+    """Run ``name`` on the default (or quick) scenario up to ``t_s`` and return its instance there."""
+    sc = Scenario.quick() if quick else Scenario()
+    if not 0.0 <= t_s < sc.t_end_s:
+        raise InvalidInputError("time", f"must be in [0, {sc.t_end_s:g}) s, got {t_s}")
+    terms = icub_reduced_terms()
+    settings = PreviewSettings(n_steps=n_steps, mass_kg=terms.mass_kg, com_height_m=sc.com_height_m)
+    _, captured = run_reduced(controller(name), sc, settings, make_solver(solver), terms.me_kg, terms.g_s1,
+                              capture_times_s=[t_s])
+    return captured[0]

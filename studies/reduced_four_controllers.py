@@ -1,0 +1,176 @@
+"""Study: the paper's four controllers (C1-C4) on the reduced plant over the default walk.
+
+Runs each controller in the receding-horizon loop (N = 150, dt = 0.01 s by default), writes each
+run as it finishes (``runs/<name>.npz``; ``--resume`` skips finished runs with the same config),
+prints the table of normalised cumulated errors (FORMULATION section 7) and the check of each of
+the paper's claims (section 6), and writes results.json and Figs. 2-5 as PNG files.
+
+    python -m studies.reduced_four_controllers --quick --out out/reduced
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+from tqdm import tqdm
+
+from ocp_preview import plots
+from ocp_preview.control.controllers import PAPER_CONTROLLERS, controller
+from ocp_preview.control.preview import PreviewSettings
+from ocp_preview.metrics import check_claims, cumulated_error, normalised
+from ocp_preview.problem.instance import write_json_atomic
+from ocp_preview.runs.reduced import RunLog, run_reduced
+from ocp_preview.scenario.scenario import Scenario, hand_force, support_y_limits
+from ocp_preview.solvers.ipopt import IpoptOptions
+from ocp_preview.solvers.nelder_mead import NelderMeadOptions
+from ocp_preview.solvers.registry import make_solver
+from studies.common import icub_reduced_terms, prepare_out_dir, same_config
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ocp-preview study reduced", description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="short walk (2 steps, 2.4 s) for smoke tests")
+    p.add_argument("--out", default="out/reduced_four_controllers", help="output folder")
+    p.add_argument("--horizon", type=int, default=150,
+                   help="preview steps N (default 150; C4 needs N >= 150 to be stable)")
+    p.add_argument("--solver", default="ipopt", help="solver for C3, C4: ipopt, nelder-mead, fast")
+    p.add_argument("--nm-budget", type=int, default=2000, help="Nelder-Mead evaluations per solve")
+    p.add_argument("--baselines", action="store_true",
+                   help="also run C1 and C2 with w_p = 1e7 (fairer baselines, beyond the paper)")
+    p.add_argument("--scenario", type=Path, help="scenario JSON (default: the paper's experiment)")
+    p.add_argument("--resume", action="store_true", help="keep finished runs with the same config")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def solver_for(name: str, nm_budget: int):
+    if name == "nelder-mead":
+        return make_solver(name, NelderMeadOptions(max_evaluations=nm_budget))
+    if name == "ipopt":
+        return make_solver(name, IpoptOptions())
+    return make_solver(name)
+
+
+def load_scenario(args: argparse.Namespace) -> Scenario:
+    from ocp_preview.problem.instance import read_json
+
+    if args.scenario is not None:
+        return Scenario.from_dict(read_json(args.scenario, "scenario"))
+    return Scenario.quick() if args.quick else Scenario()
+
+
+def summarise(logs: dict[str, RunLog], scenario: Scenario, kbar_s2: float) -> dict:
+    """Normalised errors, claims, timing: what the study prints and writes."""
+    dt = scenario.dt_s
+    hand_cum = {k: cumulated_error(v.hand_error_m[1:], dt) for k, v in logs.items()}
+    bal_cum = {k: cumulated_error(v.zmp_error_m[1:], dt) for k, v in logs.items()}
+    hand_n = normalised(hand_cum)
+    bal_n = normalised(bal_cum)
+    t = logs["C1"].t_s
+    force_on = np.linalg.norm(hand_force(scenario, t[:-1]), axis=1) > 1e-3
+    mean_k = {k: float(np.mean(v.k_s2[force_on])) if force_on.any() else float("nan")
+              for k, v in logs.items()}
+    near = np.zeros(t.size - 1, dtype=bool)
+    for ev in scenario.force_events:
+        near |= np.abs(t[1:] - ev.t_center_s) <= ev.duration_s
+    walking = t[1:] >= scenario.t_first_s
+    c1 = logs["C1"]
+    lat_err = np.abs(c1.zmp_m[1:, 1] - c1.zmp_ref_m[1:, 1])
+    ratio = (float(lat_err[near & walking].mean() / lat_err[~near & walking].mean())
+             if (near & walking).any() and (~near & walking).any() else None)
+    rows = {}
+    for k, v in logs.items():
+        rows[k] = {
+            "hand_normalised": float(hand_n[k][-1]), "balance_normalised": float(bal_n[k][-1]),
+            "hand_cumulated_m_s": float(hand_cum[k][-1]), "balance_cumulated_m_s": float(bal_cum[k][-1]),
+            "max_hand_error_m": float(v.hand_error_m.max()), "max_zmp_error_m": float(v.zmp_error_m.max()),
+            "mean_K_under_force": mean_k[k], "K_range": [float(v.k_s2.min()), float(v.k_s2.max())],
+            "solve_time_median_s": float(np.median(v.solve_time_s)),
+            "solve_time_p95_s": float(np.percentile(v.solve_time_s, 95)),
+            "solver_failures": int((~v.success).sum()), "fallbacks": int((v.fallback != "").sum()),
+        }
+    claims = []
+    if all(c in logs for c in PAPER_CONTROLLERS):
+        claims = check_claims({k: r["hand_normalised"] for k, r in rows.items()},
+                              {k: r["balance_normalised"] for k, r in rows.items()}, mean_k, kbar_s2, ratio)
+    return {"rows": rows, "claims": [asdict(c) for c in claims], "hand_norm": hand_n, "balance_norm": bal_n}
+
+
+def print_table(summary: dict) -> None:
+    print(f"{'controller':<10} {'hand':>8} {'balance':>8} {'max|e-e*|':>10} {'max|p-pbar|':>12} "
+          f"{'mean K(F)':>10} {'solve med':>10} {'fails':>6}")
+    for k, r in summary["rows"].items():
+        print(f"{k:<10} {r['hand_normalised']:8.3f} {r['balance_normalised']:8.3f} "
+              f"{r['max_hand_error_m'] * 1e3:8.1f}mm {r['max_zmp_error_m'] * 1e3:10.1f}mm "
+              f"{r['mean_K_under_force']:10.1f} {r['solve_time_median_s'] * 1e3:8.2f}ms "
+              f"{r['solver_failures']:6d}")
+    if summary["claims"]:
+        print("\npaper's claims (FORMULATION section 6):")
+        for c in summary["claims"]:
+            print(f"  [{'holds' if c['holds'] else 'FAILS'}] {c['claim']}: {c['evidence']}")
+
+
+def write_figures(logs: dict[str, RunLog], summary: dict, scenario: Scenario, kbar_s2: float,
+                  out: Path) -> list[Path]:
+    t = logs["C1"].t_s
+    return [
+        plots.fig2_cumulated_errors(t[1:], {k: v.hand_m for k, v in logs.items()}, logs["C1"].hand_ref_m,
+                                    summary["hand_norm"], summary["balance_norm"], out / "fig2_cumulated_errors.png"),
+        plots.fig3_hand_force(t, logs["C1"].force_n, out / "fig3_hand_force.png"),
+        plots.fig4_gains(t[:-1], {k: v.k_s2 for k, v in logs.items()}, {k: v.c_s1 for k, v in logs.items()},
+                         kbar_s2, out / "fig4_gains.png"),
+        plots.fig5_lateral_zmp(t, {k: v.zmp_m[:, 1] for k, v in logs.items()}, logs["C1"].zmp_ref_m[:, 1],
+                               support_y_limits(scenario, t), out / "fig5_lateral_zmp.png",
+                               [e.t_center_s for e in scenario.force_events]),
+    ]
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    scenario = load_scenario(args)
+    out = prepare_out_dir(args.out)
+    terms = icub_reduced_terms()
+    settings = PreviewSettings(n_steps=args.horizon, mass_kg=terms.mass_kg, com_height_m=scenario.com_height_m)
+    names = list(PAPER_CONTROLLERS) + (["C1-wp1e7", "C2-wp1e7"] if args.baselines else [])
+    solver = solver_for(args.solver, args.nm_budget)
+    config = {"scenario": scenario.to_dict(), "settings": {k: v for k, v in asdict(settings).items()},
+              "solver": args.solver, "nm_budget": args.nm_budget, "me_kg": terms.me_kg.tolist(),
+              "g_s1": terms.g_s1.tolist()}
+    runs_dir = out / "runs"
+    logs: dict[str, RunLog] = {}
+    t_start = time.perf_counter()
+    with threadpool_limits(1):
+        for name in names:
+            npz, cfg = runs_dir / f"{name}.npz", runs_dir / f"{name}.config.json"
+            if args.resume and npz.is_file() and same_config(cfg, config):
+                logs[name] = RunLog.load(npz)
+                print(f"{name}: resumed from {npz}")
+                continue
+            bar = tqdm(total=scenario.n_control_steps, desc=name, disable=args.no_progress, file=sys.stderr)
+            log, _ = run_reduced(controller(name), scenario, settings, solver, terms.me_kg, terms.g_s1,
+                                 on_step=lambda _k, b=bar: b.update())
+            bar.close()
+            log.save(npz)
+            write_json_atomic(cfg, config)
+            logs[name] = log
+    wall = time.perf_counter() - t_start
+    summary = summarise(logs, scenario, settings.kbar_s2)
+    print(f"\nreduced closed loop, N = {settings.n_steps}, dt = {scenario.dt_s} s, T_end = {scenario.t_end_s:g} s, "
+          f"solver for C3/C4: {args.solver}, wall time {wall:.1f} s")
+    print_table(summary)
+    figs = write_figures(logs, summary, scenario, settings.kbar_s2, out)
+    write_json_atomic(out / "results.json", {"rows": summary["rows"], "claims": summary["claims"],
+                                             "config": config, "wall_time_s": wall,
+                                             "figures": [str(f) for f in figs]})
+    print(f"\nwrote {out / 'results.json'}, runs/*.npz and " + ", ".join(f.name for f in figs))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,55 @@
+"""End-to-end: the reduced study and the CLI in their --quick forms."""
+
+import json
+
+import numpy as np
+
+from ocp_preview.cli import main as cli_main
+from ocp_preview.problem.examples import random_instance
+from ocp_preview.problem.instance import save_instance
+from studies.reduced_four_controllers import main as study_main
+
+
+def test_reduced_study_quick_and_resume(tmp_path, capsys):
+    out = tmp_path / "study"
+    assert study_main(["--quick", "--out", str(out), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "paper's claims" in text and "C4" in text
+    res = json.loads((out / "results.json").read_text())
+    assert set(res["rows"]) == {"C1", "C2", "C3", "C4"}
+    assert res["rows"]["C1"]["hand_normalised"] == 1.0 and res["rows"]["C1"]["balance_normalised"] == 1.0
+    assert len(res["claims"]) == 8
+    for fig in ("fig2_cumulated_errors", "fig3_hand_force", "fig4_gains", "fig5_lateral_zmp"):
+        assert (out / f"{fig}.png").stat().st_size > 10_000
+    # --resume reuses every finished run
+    assert study_main(["--quick", "--out", str(out), "--no-progress", "--resume"]) == 0
+    assert capsys.readouterr().out.count("resumed from") == 4
+
+
+def test_cli_solve_compare_export(tmp_path, capsys):
+    inst = tmp_path / "inst.json"
+    save_instance(random_instance(np.random.default_rng(2), 6), inst)
+    sol = tmp_path / "sol.json"
+    assert cli_main(["solve", str(inst), "--solver", "ipopt", "-o", str(sol)]) == 0
+    d = json.loads(sol.read_text())
+    assert d["solver"] == "ipopt" and len(d["K"]) == 6 and d["status"] == "Solve_Succeeded"
+    assert cli_main(["compare", str(inst), "--nm-budget", "300"]) == 0
+    table = capsys.readouterr().out
+    assert "nelder-mead" in table and "closed-form" in table
+    exported = tmp_path / "exp.json"
+    assert cli_main(["export-instance", "--controller", "C2", "--time", "0.3", "--quick", "--horizon", "40",
+                     "-o", str(exported)]) == 0
+    e = json.loads(exported.read_text())
+    assert e["N"] == 40 and e["fec_mode"] == "direct"
+    assert cli_main(["export-instance", "--controller", "C9", "--time", "0.3", "-o", str(tmp_path / "x.json")]) == 2
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_cli_bench_quick(tmp_path):
+    out = tmp_path / "bench.json"
+    assert cli_main(["bench", "--quick", "-o", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert {r["n_steps"] for r in rows} == {25, 50}
+    ipopt = [r for r in rows if r["solver"].startswith("ipopt")]
+    assert all(r["successes"] == r["samples"] for r in ipopt)
+    assert all(abs(r["max_cost_gap"]) < 1e-8 for r in ipopt)

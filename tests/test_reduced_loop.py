@@ -1,0 +1,121 @@
+"""Reduced closed loop: physics of C1/C2 under a steady push, plant vs preview, fallback policy,
+export-instance round trip."""
+
+import math
+
+import numpy as np
+import pytest
+
+from ocp_preview.control.controllers import CONTROLLERS, controller
+from ocp_preview.control.preview import PreviewController, PreviewSettings
+from ocp_preview.errors import InvalidInputError
+from ocp_preview.problem.examples import random_spd
+from ocp_preview.problem.instance import PreviewInstance, load_instance, save_instance
+from ocp_preview.runs.reduced import preview_state, run_reduced
+from ocp_preview.scenario import ForceEvent, Scenario
+from ocp_preview.sim.reduced import ReducedPlant
+from ocp_preview.solvers.base import SolveResult
+from ocp_preview.solvers.ipopt import IpoptSolver
+
+ME = np.diag([0.31, 0.32, 1.44])
+G0 = np.zeros((3, 3))
+MASS = 28.364
+
+
+def _standing_push(force_y_n):
+    """No walking, no hand motion, an almost constant lateral push (long bump centred at t = 0)."""
+    return Scenario(t_first_s=3.0, n_walk_steps=0, hand_lateral_amplitude_m=0.0, hand_walk_start_s=0.5,
+                    force_events=(ForceEvent(0.0, 40.0, (0.0, force_y_n, 0.0)),))
+
+
+@pytest.mark.parametrize("force_y", [5.0, -10.0])
+def test_c2_shifts_the_com_away_from_a_steady_push(force_y):
+    sc = _standing_push(force_y)
+    settings = PreviewSettings(n_steps=150, mass_kg=MASS, com_height_m=sc.com_height_m)
+    logs = {name: run_reduced(controller(name), sc, settings, IpoptSolver(), ME, G0)[0] for name in ("C1", "C2")}
+    late = logs["C2"].t_s > 2.0
+    alpha = 1 / (MASS * 9.81)
+    shift = sc.com_height_m * alpha * force_y  # ZMP offset that the push produces at rest
+    c2 = logs["C2"]
+    assert np.abs(c2.zmp_m[late, 1] - c2.zmp_ref_m[late, 1]).max() < 0.05 * abs(shift)
+    com_y = c2.com[late, 0, 1]
+    np.testing.assert_allclose(com_y, c2.zmp_ref_m[late, 1] - shift, atol=0.1 * abs(shift))
+    assert np.sign(com_y.mean() - c2.zmp_ref_m[late, 1].mean()) == -np.sign(force_y)
+    # C1 ignores the force: its CoM stays put and the ZMP is pushed by about the static shift
+    c1 = logs["C1"]
+    np.testing.assert_allclose(c1.zmp_m[late, 1] - c1.zmp_ref_m[late, 1], shift, atol=0.1 * abs(shift))
+
+
+def test_coupled_preview_predicts_the_plant_exactly():
+    sc = Scenario.quick()
+    settings = PreviewSettings(n_steps=150, mass_kg=MASS, com_height_m=sc.com_height_m)
+    log, _ = run_reduced(controller("C3"), sc, settings, IpoptSolver(), ME, G0, n_control_steps=140)
+    np.testing.assert_allclose(log.predicted_zmp_m, log.zmp_m[1:], atol=1e-12)
+    c1_log, _ = run_reduced(controller("C1"), sc, settings, IpoptSolver(), ME, G0, n_control_steps=140)
+    # C1 assumes no force: its prediction misses the push the hand transmits (events at 1.1 s)
+    assert np.abs(c1_log.predicted_zmp_m - c1_log.zmp_m[1:]).max() > 1e-3
+
+
+def test_plant_hand_obeys_eq7_at_rest():
+    """Standing still with a constant force and a fixed reference, the hand settles at
+    e* + Me^-1 F / K (Eq. 7 with edd = ed = 0)."""
+    sc = _standing_push(4.0).with_changes(force_events=(ForceEvent(0.0, 1e4, (1.0, 4.0, -2.0)),))
+    me = random_spd(np.random.default_rng(1), 0.3, 1.5)
+    plant = ReducedPlant(sc, MASS, sc.com_height_m, me, G0)
+    s = plant.reset(50.0, 2 * math.sqrt(50.0))
+    for _ in range(400):
+        s = plant.step(s, np.zeros(2), 50.0, 2 * math.sqrt(50.0))
+    eref = np.asarray(sc.hand_home_m)
+    np.testing.assert_allclose(s.e_m - eref, np.linalg.solve(me, s.f_n) / 50.0, rtol=1e-4)
+
+
+class _FailingSolver:
+    name = "always-fails"
+
+    def solve(self, instance, warm_start=None):
+        n = instance.n_steps
+        return SolveResult(self.name, np.full(n, 400.0), np.full(n, 5.0), np.ones((n, 2)), float("nan"),
+                           "Maximum_Iterations_Exceeded", False, 1, 0.0)
+
+
+def test_fallback_policy_is_reported():
+    sc = Scenario.quick()
+    settings = PreviewSettings(n_steps=20, mass_kg=MASS, com_height_m=sc.com_height_m)
+    ctrl = PreviewController(controller("C3"), sc, settings, _FailingSolver())
+    plant = ReducedPlant(sc, MASS, sc.com_height_m, ME, G0)
+    s = plant.reset()
+    d = ctrl.update(preview_state(s, ME, G0))
+    assert d.fallback == "closed-form" and d.k_s2 == pytest.approx(settings.kbar_s2)
+    assert d.result.status == "Maximum_Iterations_Exceeded"
+    # with a previous success, the fallback is that solution shifted
+    ok = IpoptSolver().solve(d.instance)
+    ctrl._previous = ok
+    d2 = ctrl.update(preview_state(plant.step(s, d.u_m_s3, d.k_s2, d.c_s1), ME, G0))
+    assert d2.fallback == "shifted" and d2.k_s2 == pytest.approx(ok.k_s2[1])
+
+
+def test_export_instance_round_trip(tmp_path):
+    sc = Scenario.quick()
+    settings = PreviewSettings(n_steps=150, mass_kg=MASS, com_height_m=sc.com_height_m)
+    log, (inst,) = run_reduced(controller("C3"), sc, settings, IpoptSolver(), ME, G0, capture_times_s=[1.0])
+    path = tmp_path / "inst.json"
+    save_instance(inst, path)
+    back = load_instance(path)
+    assert isinstance(back, PreviewInstance)
+    full, _ = run_reduced(controller("C3"), sc, settings, IpoptSolver(), ME, G0, n_control_steps=101)
+    k = int(round(1.0 / sc.dt_s))
+    res = IpoptSolver().solve(back)
+    assert res.success
+    assert res.k_s2[0] == pytest.approx(full.k_s2[k], rel=1e-5)
+    np.testing.assert_allclose(res.u_m_s3[0], full.u_m_s3[k], rtol=1e-4, atol=1e-6)
+
+
+def test_controller_table():
+    names = [c.name for c in CONTROLLERS]
+    assert names[:4] == ["C1", "C2", "C3", "C4"]
+    assert controller("C4").weights.w_p == 1e7 and controller("C3").weights.w_e == 1e7
+    assert not controller("C1").optimise_gains and controller("C3").optimise_gains
+    with pytest.raises(InvalidInputError, match="controller"):
+        controller("C5")
+    with pytest.raises(InvalidInputError, match="n_steps"):
+        PreviewSettings(n_steps=-5)
