@@ -5,8 +5,11 @@
    section 9 are applied (5 N +y bump at t = 2.5 s, 8 N +x bump at t = 4.5 s, 0.5 s each). The
    force is not fed to the QP (FORMULATION.md section 3).
 2. K sweep: the same events for several K: hand deviation vs ZMP shift.
-3. Force sweep: one bump (lateral, then longitudinal) of growing peak until the robot falls;
-   the largest peak survived is bracketed by bisection.
+3. Force sweep: one bump (lateral, then longitudinal) of growing peak until the run fails; the
+   largest peak that passes is bracketed by bisection, for two criteria:
+   ``balance`` (the paper's: the measured ZMP never sits on the support-polygon boundary for
+   50 ms, i.e. no foot roll) and ``upright`` (no CoM drop > 5 cm, base tilt > 0.3 rad, lift-off
+   or QP failure; the feet may roll and recover).
 
 Writes to ``--out``: ``results.json`` (rewritten after every run), ``default_run.npz``, and the
 figures hand_error.png, com.png, zmp.png, zmp_support_polygon.png, k_sweep.png,
@@ -26,6 +29,7 @@ from tqdm import tqdm
 
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.standing import (
+    FallCriteria,
     ForceBump,
     StandingLog,
     StandingRunConfig,
@@ -221,25 +225,36 @@ def _write(results: dict, out: Path) -> None:
     tmp.replace(path)
 
 
+#: Fall criteria of the force sweep: the paper's balance criterion, and staying upright.
+SWEEP_CRITERIA = {
+    "balance": FallCriteria(),
+    "upright": FallCriteria(zmp_margin_m=-1.0),
+}
+
+
 def _force_sweep(robot: IcubRobot, sim: DartSimulator, base: StandingRunConfig,
-                 direction: int, args: argparse.Namespace, quick: bool, progress: bool,
-                 record: list) -> float | None:
-    """Largest survived peak (N) of one bump along ``direction`` (0: x, 1: y), or None."""
+                 direction: int, criterion: str, start_n: float, args: argparse.Namespace,
+                 quick: bool, progress: bool, record: list) -> float | None:
+    """Largest peak (N) of one bump along ``direction`` (0: x, 1: y) that passes
+    ``criterion`` (a key of SWEEP_CRITERIA), or None."""
     t_c, duration = (0.3, 0.6) if quick else (1.0, 2.5)
 
     def trial(peak: float) -> bool:
         vec = [0.0, 0.0, 0.0]
         vec[direction] = peak
-        config = replace(base, duration_s=duration, force_events=(ForceBump(t_c, tuple(vec)),))
-        log = _run(robot, sim, config, f"{'xy'[direction]} {peak:.1f} N", progress)
+        config = replace(base, duration_s=duration, force_events=(ForceBump(t_c, tuple(vec)),),
+                         fall=SWEEP_CRITERIA[criterion])
+        label = f"{criterion} {'xy'[direction]} {peak:.1f} N"
+        log = _run(robot, sim, config, label, progress)
         summary = summarise(log, (0.05, 0.25) if quick else (0.3, 0.7))
         summary["peak_n"] = peak
+        summary["criterion"] = criterion
         record.append(summary)
         return not log.fell
 
-    peaks = [args.force_start * 2.0**i for i in range(2)] if quick else []
+    peaks = [start_n * 2.0**i for i in range(2)] if quick else []
     if not quick:
-        peak = args.force_start
+        peak = start_n
         while peak <= args.force_max:
             peaks.append(peak)
             peak *= 2.0
@@ -304,14 +319,20 @@ def main(argv: list[str] | None = None) -> int:
             summary = summarise(_run(robot, sim, config, f"K={K:g}", progress), baseline)
             results["k_sweep"].append({"stiffness": float(K), **summary})
             _write(results, out)
-        results["force_sweep"] = {"stiffness": base.stiffness, "runs": {}, "largest_survived_n": {}}
-        for direction, name in ((1, "lateral_y"), (0, "longitudinal_x")):
-            record: list = []
-            results["force_sweep"]["runs"][name] = record
-            best = _force_sweep(robot, sim, base, direction, args, args.quick, progress, record)
-            results["force_sweep"]["largest_survived_n"][name] = best
-            _write(results, out)
-            print(f"  largest {name} peak survived: {best} N")
+        sweep: dict = {"stiffness": base.stiffness, "runs": {}, "largest_survived_n": {}}
+        results["force_sweep"] = sweep
+        for criterion in SWEEP_CRITERIA:
+            for direction, name in ((1, "lateral_y"), (0, "longitudinal_x")):
+                key = f"{criterion}_{name}"
+                record: list = []
+                sweep["runs"][key] = record
+                # the upright sweep starts from the largest force that kept the balance
+                start = sweep["largest_survived_n"].get(f"balance_{name}") or args.force_start
+                best = _force_sweep(robot, sim, base, direction, criterion, start, args,
+                                    args.quick, progress, record)
+                sweep["largest_survived_n"][key] = best
+                _write(results, out)
+                print(f"  largest {name} peak passing '{criterion}': {best} N")
         _plot_sweeps(results, out)
 
     results["wall_time_s"] = time.perf_counter() - t_wall

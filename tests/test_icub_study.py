@@ -24,4 +24,5 @@ def test_quick_study_end_to_end(tmp_path):
     assert len(results["k_sweep"]) == 2
     k_soft, k_stiff = results["k_sweep"]
     assert k_stiff["hand_error_max_m"] < k_soft["hand_error_max_m"]
-    assert set(results["force_sweep"]["largest_survived_n"]) == {"lateral_y", "longitudinal_x"}
+    assert set(results["force_sweep"]["largest_survived_n"]) == {
+        f"{c}_{d}" for c in ("balance", "upright") for d in ("lateral_y", "longitudinal_x")}
