@@ -1,0 +1,27 @@
+"""The whole-body benchmark runs (quick form) and writes its table and JSON.
+
+``benchmarks`` is not an installed package (pyproject lists ocp_preview, robots, studies), so the
+benchmark runs as ``python -m benchmarks.wbc_bench`` from the repository root.
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_bench_quick(tmp_path):
+    out = tmp_path / "bench.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "benchmarks.wbc_bench", "--quick", "--out", str(out)],
+        cwd=REPO, capture_output=True, text=True, timeout=300, check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "targets:" in proc.stdout
+    results = json.loads(out.read_text())
+    for loop in ("lean", "logged"):
+        assert results[loop]["steps"] == 500
+        assert results[loop]["real_time_factor"] > 0
+        assert results[loop]["qp_build"]["median_ms"] > 0
