@@ -94,3 +94,25 @@ def test_scenario_json_roundtrip_and_errors():
             Scenario.from_dict(d)
     with pytest.raises(InvalidInputError, match="peak_n"):
         ForceEvent(1.0, 0.5, (0.0, float("inf"), 0.0))
+
+
+def test_swing_foot_reference():
+    from ocp_preview.scenario.swing import foot_reference
+
+    sc = Scenario()
+    t = np.linspace(0.0, sc.t_end_s + 0.5, 1500)
+    h = 1e-6
+    for side in ("left", "right"):
+        ref = foot_reference(sc, side, t, clearance_m=0.025)
+        plus, minus = foot_reference(sc, side, t + h), foot_reference(sc, side, t - h)
+        np.testing.assert_allclose((plus.position_m - minus.position_m) / (2 * h), ref.velocity_m_s, atol=1e-6)
+        np.testing.assert_allclose((plus.velocity_m_s - minus.velocity_m_s) / (2 * h), ref.acceleration_m_s2,
+                                   atol=1e-4)
+        assert ref.position_m[:, 2].max() == pytest.approx(0.025, rel=1e-3)
+        assert np.all(ref.position_m[ref.planned_contact, 2] == 0)
+        # planned contact agrees with the support schedule
+        for ti, c in zip(t[::50], ref.planned_contact[::50], strict=True):
+            assert c == any(f.side == side for f in feet_in_contact(sc, ti))
+    # at every instant at least one foot is planned on the ground
+    left, right = foot_reference(sc, "left", t), foot_reference(sc, "right", t)
+    assert np.all(left.planned_contact | right.planned_contact)
