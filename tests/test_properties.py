@@ -1,0 +1,213 @@
+"""Property-based checks over random valid instances (hypothesis, derandomized, no deadline).
+
+Each example draws the horizon N, dt, the masses, an SPD Me, G, the force, the weights, the bounds
+(or none) and the fec mode, then runs every registered solver on it:
+
+- a solver either returns a result or raises a documented error (``OcpPreviewError``);
+- every ``SolveResult.cost`` equals the independent numpy ``evaluate_cost`` at its K, C, u;
+- results respect the instance's bounds;
+- IPOPT and Nelder-Mead are never worse than the closed form (Kbar, Cbar, Eq. 14) when the bounds
+  contain Kbar, Cbar (the closed form is then a feasible point, and the start of both);
+- IPOPT and the fast solver (fatrop, if registered) agree when both converge;
+- instances survive the JSON round trip exactly, and a corrupted field is rejected by name.
+
+The fast solver runs interpreted (``compile_oracle=False``) here: no C compilation per horizon, the
+same fatrop algorithm; its compiled path is covered by ``test_fast_solver.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from ocp_preview.errors import InvalidInputError, OcpPreviewError
+from ocp_preview.models.hand import FecMode
+from ocp_preview.problem.cost import evaluate_cost
+from ocp_preview.problem.examples import random_instance, random_spd
+from ocp_preview.problem.instance import GainBounds, PreviewInstance, Weights
+from ocp_preview.solvers.closed_form import ClosedFormSolver
+from ocp_preview.solvers.ipopt import IpoptSolver
+from ocp_preview.solvers.nelder_mead import NelderMeadOptions, NelderMeadSolver
+from ocp_preview.solvers.registry import SOLVER_NAMES, make_solver
+
+PROPERTY_SETTINGS = settings(max_examples=100, derandomize=True, deadline=None, database=None,
+                             suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+HORIZONS = (1, 2, 3, 5, 8, 12)
+COST_RTOL = 1e-8
+#: IPOPT vs fatrop: both stop at tol 1e-9 (scaled KKT error); a relative cost gap of 1e-6 is far
+#: above what two converged solves of the same local optimum show (measured ~1e-12).
+SOLVER_AGREEMENT_RTOL = 1e-6
+
+
+@st.composite
+def instances(draw: st.DrawFn) -> PreviewInstance:
+    """A random valid instance over the whole documented input space (SI units)."""
+    seed = draw(st.integers(0, 2**32 - 1))
+    n = draw(st.sampled_from(HORIZONS))
+    mode = draw(st.sampled_from(list(FecMode)))
+    dt = draw(st.sampled_from((0.002, 0.005, 0.01, 0.02)))
+    rng = np.random.default_rng(seed)
+    mass = draw(st.floats(5.0, 100.0))
+    z = draw(st.floats(0.2, 1.2))
+    me_lo = draw(st.floats(0.05, 2.0))
+    me = random_spd(rng, me_lo, me_lo * draw(st.floats(1.0, 20.0)))
+    g_scale = draw(st.sampled_from((0.0, 0.5, 2.0)))
+    # keep M g - F_z > 0 on the whole horizon: |F| below 0.4 M g
+    force_scale = draw(st.floats(0.0, 1.0)) * 0.4 * mass * 9.81 / 3.0
+    log_w = [draw(st.floats(lo, hi)) for lo, hi in ((0.0, 8.0), (2.0, 8.0), (-1.0, 2.0), (-1.0, 1.0))]
+    w_vel, w_acc = draw(st.sampled_from(((0.0, 0.0), (1.0, 0.0), (1.0, 1e-2))))
+    weights = Weights(*(10.0**x for x in log_w), w_pos=1.0, w_vel=w_vel, w_acc=w_acc)
+    c_limit = 1.0 / dt  # C dt <= 1 (Eq. 10)
+    kind = draw(st.sampled_from(("default", "none", "tight", "excludes_bar")))
+    if kind == "none":
+        bounds = None
+    elif kind == "default":
+        bounds = GainBounds(0.0, 500.0, 0.0, min(100.0, c_limit))
+    elif kind == "tight":  # contains Kbar = 50, Cbar = 14.1
+        bounds = GainBounds(draw(st.floats(0.0, 49.0)), draw(st.floats(51.0, 300.0)), 0.0, min(30.0, c_limit))
+    else:  # excludes Kbar: the closed form is then infeasible and not a bound on the optimum
+        bounds = GainBounds(60.0, 400.0, 0.0, min(50.0, c_limit))
+    inst = random_instance(rng, n, mode, dt_s=dt, force_scale_n=force_scale, weights=weights,
+                           bounds=bounds, g_scale_s1=g_scale)
+    f = np.clip(inst.f_n, -0.4 * mass * 9.81, 0.4 * mass * 9.81)
+    return inst.with_changes(mass_kg=mass, com_height_m=z, me_kg=me, f_n=f, f0_n=f[0] * 0.5)
+
+
+def _bar_in_bounds(inst: PreviewInstance) -> bool:
+    b = inst.bounds
+    return b is None or (b.k_min <= inst.kbar_s2 <= b.k_max and b.c_min <= inst.cbar_s1 <= b.c_max)
+
+
+def _rel(a: float, b: float) -> float:
+    return abs(a - b) / max(1.0, abs(a), abs(b))
+
+
+@pytest.fixture(scope="module")
+def solvers() -> dict:
+    out = {
+        "closed-form": ClosedFormSolver(),
+        "nelder-mead": NelderMeadSolver(NelderMeadOptions(max_evaluations=40)),
+        "ipopt": IpoptSolver(),
+    }
+    if "fast" in SOLVER_NAMES:
+        from ocp_preview.solvers.fast import FastOptions
+
+        out["fast"] = make_solver("fast", FastOptions(compile_oracle=False))
+    return out
+
+
+@pytest.fixture(scope="module")
+def tally() -> dict:
+    """Counts across the examples, checked (and printed) at the end of the module."""
+    return {"examples": 0, "results": 0, "documented_errors": 0, "ipopt_vs_fast": 0, "ipopt_vs_cf": 0,
+            "max_cost_gap": {}, "max_ipopt_fast_gap": 0.0}
+
+
+@PROPERTY_SETTINGS
+@given(inst=instances())
+def test_all_solvers_on_random_instances(inst: PreviewInstance, solvers: dict, tally: dict) -> None:
+    check_all_solvers(inst, solvers, tally)
+
+
+@pytest.mark.slow
+@settings(PROPERTY_SETTINGS, max_examples=2000)
+@given(inst=instances())
+def test_all_solvers_on_many_random_instances(inst: PreviewInstance, solvers: dict) -> None:
+    check_all_solvers(inst, solvers, {"examples": 0, "results": 0, "documented_errors": 0, "ipopt_vs_fast": 0,
+                                      "ipopt_vs_cf": 0, "max_cost_gap": {}, "max_ipopt_fast_gap": 0.0})
+
+
+def check_all_solvers(inst: PreviewInstance, solvers: dict, tally: dict) -> None:
+    """The properties of the module docstring on one instance; counts go to ``tally``."""
+    tally["examples"] += 1
+    results = {}
+    for name, solver in solvers.items():
+        try:
+            results[name] = solver.solve(inst)
+        except OcpPreviewError:  # the documented kinds only; anything else fails the test
+            tally["documented_errors"] += 1
+    n = inst.n_steps
+    for name, r in results.items():
+        tally["results"] += 1
+        assert r.k_s2.shape == (n,) and r.c_s1.shape == (n,) and r.u_m_s3.shape == (n, 2), name
+        assert isinstance(r.success, bool) and isinstance(r.status, str) and r.solve_time_s >= 0.0, name
+        if not np.isfinite(r.cost):
+            assert not r.success, f"{name} reports success with cost {r.cost}"
+            continue
+        independent = evaluate_cost(inst, r.k_s2, r.c_s1, r.u_m_s3).total
+        tally["max_cost_gap"][name] = max(tally["max_cost_gap"].get(name, 0.0), _rel(r.cost, independent))
+        assert _rel(r.cost, independent) <= COST_RTOL, (name, r.cost, independent)
+        if name != "closed-form":  # the closed form holds Kbar, Cbar, whatever the bounds
+            assert r.respects_bounds(inst, 1e-6), (name, r.k_s2, r.c_s1)
+    cf = results.get("closed-form")
+    if cf is not None and _bar_in_bounds(inst) and np.isfinite(cf.cost):
+        nm = results.get("nelder-mead")
+        if nm is not None:  # the simplex starts at (Kbar, Cbar) and keeps its best vertex
+            assert nm.cost <= cf.cost * (1 + 1e-12) + 1e-12, (nm.cost, cf.cost)
+        ip = results.get("ipopt")
+        if ip is not None and ip.success:
+            tally["ipopt_vs_cf"] += 1
+            assert ip.cost <= cf.cost * (1 + 1e-7) + 1e-9, (ip.cost, cf.cost)
+    ip, fa = results.get("ipopt"), results.get("fast")
+    if ip is not None and fa is not None and ip.success and fa.success:
+        tally["ipopt_vs_fast"] += 1
+        tally["max_ipopt_fast_gap"] = max(tally["max_ipopt_fast_gap"], _rel(ip.cost, fa.cost))
+        assert _rel(ip.cost, fa.cost) <= SOLVER_AGREEMENT_RTOL, (ip.cost, fa.cost)
+
+
+def test_property_counts(tally: dict) -> None:
+    """Runs after the property test (file order): it saw 100 instances and compared the solvers."""
+    if tally["examples"] == 0:
+        pytest.skip("run together with test_all_solvers_on_random_instances")
+    print(f"\nproperty tally: {tally}")
+    assert tally["examples"] >= 100
+    assert tally["ipopt_vs_cf"] >= 30
+    if "fast" in SOLVER_NAMES:
+        assert tally["ipopt_vs_fast"] >= 30
+
+
+@PROPERTY_SETTINGS
+@given(inst=instances())
+def test_json_round_trip(inst: PreviewInstance) -> None:
+    text = json.dumps(inst.to_dict(), allow_nan=False)
+    back = PreviewInstance.from_dict(json.loads(text))
+    assert back.to_dict() == inst.to_dict()
+    k = np.full(inst.n_steps, 0.5 * (inst.kbar_s2 + 1.0))
+    c = np.full(inst.n_steps, inst.cbar_s1)
+    u = np.zeros((inst.n_steps, 2))
+    assert evaluate_cost(back, k, c, u).total == evaluate_cost(inst, k, c, u).total
+
+
+_ARRAY_FIELDS = ("chat0", "e0", "ed0", "edd0", "a0", "F0", "Me", "G", "eref", "edref", "eddref", "F", "pref")
+
+
+@settings(max_examples=100, derandomize=True, deadline=None, database=None)
+@given(inst=instances(), key=st.sampled_from(_ARRAY_FIELDS + ("dt", "N", "M", "z", "g", "weights.w_p")),
+       how=st.sampled_from(("nan", "inf", "shape", "text")), where=st.integers(0, 10**6))
+def test_corrupted_field_is_rejected_by_name(inst: PreviewInstance, key: str, how: str, where: int) -> None:
+    d = inst.to_dict()
+    parent, leaf = (d["weights"], "w_p") if key == "weights.w_p" else (d, key)
+    value = parent[leaf]
+    if isinstance(value, list):
+        arr = np.array(value, dtype=float)
+        if how == "shape":
+            bad = arr.ravel()[:-1].tolist() if arr.size > 1 else [1.0, 2.0]
+        elif how == "text":
+            bad = "abc"
+        else:
+            flat = arr.ravel()
+            flat[where % flat.size] = math.nan if how == "nan" else math.inf
+            bad = flat.reshape(arr.shape).tolist()
+    else:
+        bad = {"nan": math.nan, "inf": -math.inf, "shape": [value, value], "text": "abc"}[how]
+    parent[leaf] = bad
+    with pytest.raises(InvalidInputError) as info:
+        PreviewInstance.from_dict(d)
+    assert info.value.field.split("[")[0] == key or (key == "N" and info.value.field in ("N", "eref")), (
+        key, how, str(info.value))
+    assert "\n" not in str(info.value)
