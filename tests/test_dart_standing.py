@@ -37,6 +37,10 @@ def test_stands_without_force(robot, sim):
     np.testing.assert_allclose(np.median(log.normal_force), weight, rtol=1e-3)
     assert log.hand_error.max() < 1e-3
     assert log.tau_ratio.max() < 1.0 + 1e-6
+    last = sim.contacts(with_bodies=True)  # contacts of the run's last step
+    assert last.count == 8 and set(last.bodies) == set(robot.sole_frames)
+    assert np.all(last.forces[:, 2] > 0)  # forces on the robot push up (sign trap handled)
+    np.testing.assert_allclose(last.total_force()[2], weight, rtol=1e-2)
 
 
 def test_stiffer_hand_deviates_less_and_shifts_zmp_more(robot, sim):

@@ -35,17 +35,17 @@ class ContactMeasurement:
     Attributes:
         points: (n, 3) contact points (m).
         forces: (n, 3) contact forces ON THE ROBOT (N); the ground pushes up, f_z >= 0.
-        bodies: (n,) names of the robot bodies in contact.
+        bodies: (n,) names of the robot bodies in contact, or None if not requested.
     """
 
     points: np.ndarray
     forces: np.ndarray
-    bodies: tuple[str, ...]
+    bodies: tuple[str, ...] | None = None
 
     @property
     def count(self) -> int:
         """Number of contact points."""
-        return len(self.bodies)
+        return len(self.points)
 
     def total_force(self) -> np.ndarray:
         """(3,) sum of the contact forces on the robot (N)."""
@@ -73,6 +73,6 @@ class Simulator(Protocol):
         """Measured state after the last step."""
         ...
 
-    def contacts(self) -> ContactMeasurement:
-        """Contacts of the last step."""
+    def contacts(self, with_bodies: bool = False) -> ContactMeasurement:
+        """Contacts of the last step (body names only if ``with_bodies``)."""
         ...

@@ -188,23 +188,26 @@ class DartSimulator:
         """Robot kinetic energy (J)."""
         return float(self._skel.computeKineticEnergy())
 
-    def contacts(self) -> ContactMeasurement:
-        """Robot-ground contacts of the last step, forces on the robot (f_z >= 0)."""
-        result = self._world.getLastCollisionResult()
-        contacts = result.getContacts()
+    def contacts(self, with_bodies: bool = False) -> ContactMeasurement:
+        """Robot-ground contacts of the last step, forces on the robot (f_z >= 0); the robot
+        body names only if ``with_bodies`` (slower)."""
+        contacts = self._world.getLastCollisionResult().getContacts()
         n = len(contacts)
         points = np.empty((n, 3))
         forces = np.empty((n, 3))
-        bodies = []
         for i, contact in enumerate(contacts):
             points[i] = contact.point
             forces[i] = contact.force
-            frame1 = contact.collisionObject1.getShapeFrame()
-            frame2 = contact.collisionObject2.getShapeFrame()
-            name1 = frame1.asShapeNode().getBodyNodePtr().getName()
-            name2 = frame2.asShapeNode().getBodyNodePtr().getName()
-            bodies.append(name2 if name1 == GROUND_NAME else name1)
         if n:
             flip = forces[:, 2] < 0.0
             forces[flip] *= -1.0
-        return ContactMeasurement(points=points, forces=forces, bodies=tuple(bodies))
+        bodies = None
+        if with_bodies:
+            names = []
+            for contact in contacts:
+                name1 = contact.collisionObject1.getShapeFrame().asShapeNode().getBodyNodePtr()
+                name2 = contact.collisionObject2.getShapeFrame().asShapeNode().getBodyNodePtr()
+                name1, name2 = name1.getName(), name2.getName()
+                names.append(name2 if name1 == GROUND_NAME else name1)
+            bodies = tuple(names)
+        return ContactMeasurement(points=points, forces=forces, bodies=bodies)

@@ -21,7 +21,7 @@ import pinocchio as pin
 
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.sim.base import Simulator
-from ocp_preview.sim.zmp import MovingAverage, convex_hull_2d, polygon_margin, zmp_from_contacts
+from ocp_preview.sim.zmp import ConvexPolygon, MovingAverage, convex_hull_2d, zmp_from_contacts
 from ocp_preview.wbc.qp import WbcInput, WbcParams, WbcRobotConfig, WbcSolveError, WholeBodyQP
 from ocp_preview.wbc.tasks import ComReference, HandReference
 
@@ -218,6 +218,7 @@ def run_standing(
     corners = [(data.oMf[model.getFrameId(f)].act(np.asarray(p)))[:2]
                for f in sole_frames for p in robot.contact_points[f]]
     hull = convex_hull_2d(np.array(corners))
+    support = ConvexPolygon(hull)
     mass = float(sum(inertia.mass for inertia in model.inertias))
     weight = mass * 9.81
 
@@ -228,7 +229,7 @@ def run_standing(
         hand=HandReference(hand_ref, zero3, zero3, config.stiffness, config.hand_damping),
         contacts=tuple(sole_frames),
     )
-    tau_max = np.asarray(robot.torque_limits_nm, dtype=float)
+    inv_tau_max = 1.0 / np.asarray(robot.torque_limits_nm, dtype=float)
     zmp_filter = MovingAverage(max(1, int(round(config.zmp_filter_s / dt))), 2)
     rec = {name: np.full((n_steps, dim), np.nan) for name, dim in (
         ("com", 3), ("hand", 3), ("hand_force", 3), ("zmp_raw", 2), ("zmp_filtered", 2))}
@@ -241,10 +242,16 @@ def run_standing(
     edge_count = lift_count = 0
     fell, reason, fall_time = False, "", float("nan")
     simulator.reset(q0, np.zeros(model.nv))
+    state = simulator.state()
     n_done = 0
+    com_log, hand_log, force_log = rec["com"], rec["hand"], rec["hand_force"]
+    zmp_log, zmpf_log = rec["zmp_raw"], rec["zmp_filtered"]
+    t_log, margin_log, nc_log = scal["t_s"], scal["zmp_margin"], scal["n_contacts"]
+    fz_log, slip_log, tau_log = scal["normal_force"], scal["sole_slip"], scal["tau_ratio"]
+    build_log, solve_log, step_log = scal["qp_build_s"], scal["qp_solve_s"], scal["sim_step_s"]
+    iter_log = scal["qp_iterations"]
     t_start = time.perf_counter()
     for k in range(n_steps):
-        state = simulator.state()
         try:
             result = wbc.solve(state.q, state.v, inp)
         except WbcSolveError as err:
@@ -256,27 +263,31 @@ def run_standing(
         t1 = time.perf_counter()
         state = simulator.state()
         contacts = simulator.contacts()
-        pin.framesForwardKinematics(model, data, state.q)
+        com = pin.centerOfMass(model, data, state.q)  # also the joint placements
+        pin.updateFramePlacements(model, data)
         zmp = zmp_from_contacts(contacts.points, contacts.forces)
         zmp_f = zmp_filter(zmp)
-        margin = polygon_margin(zmp_f, hull)
-        com = pin.centerOfMass(model, data, state.q)
-        rec["com"][k] = com
-        rec["hand"][k] = data.oMf[hand_id].translation
-        rec["hand_force"][k] = force
-        rec["zmp_raw"][k] = zmp
-        rec["zmp_filtered"][k] = zmp_f
-        fz = contacts.total_force()[2]
-        sole_xy = np.array([data.oMf[i].translation[:2] for i in sole_ids])
-        for name, value in (
-            ("t_s", state.t_s), ("zmp_margin", margin), ("n_contacts", contacts.count),
-            ("normal_force", fz),
-            ("sole_slip", np.linalg.norm(sole_xy - sole_xy0, axis=1).max()),
-            ("tau_ratio", np.max(np.abs(result.tau) / tau_max)),
-            ("qp_build_s", result.build_time_s), ("qp_solve_s", result.solve_time_s),
-            ("sim_step_s", t1 - t0), ("qp_iterations", result.iterations),
-        ):
-            scal[name][k] = value
+        margin = support.margin(zmp_f)
+        fz = contacts.forces[:, 2].sum()
+        com_log[k] = com
+        hand_log[k] = data.oMf[hand_id].translation
+        force_log[k] = force
+        zmp_log[k] = zmp
+        zmpf_log[k] = zmp_f
+        t_log[k] = state.t_s
+        margin_log[k] = margin
+        nc_log[k] = contacts.count
+        fz_log[k] = fz
+        slip = 0.0
+        for i, fid in enumerate(sole_ids):
+            d = data.oMf[fid].translation[:2] - sole_xy0[i]
+            slip = max(slip, float(np.hypot(d[0], d[1])))
+        slip_log[k] = slip
+        tau_log[k] = np.max(np.abs(result.tau) * inv_tau_max)
+        build_log[k] = result.build_time_s
+        solve_log[k] = result.solve_time_s
+        step_log[k] = t1 - t0
+        iter_log[k] = result.iterations
         n_done = k + 1
         if on_step is not None:
             on_step(k)

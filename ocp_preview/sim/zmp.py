@@ -6,7 +6,8 @@
   ground this is the ZMP).
 - :class:`MovingAverage`: the ~10 ms filter SIM_NOTES.md asks for before metrics (DART reports
   fewer sphere contacts than expected in some steps and rare 1 ms force spikes).
-- :func:`convex_hull_2d`, :func:`polygon_margin`: support polygon and signed distance to it.
+- :func:`convex_hull_2d`, :class:`ConvexPolygon`, :func:`polygon_margin`: support polygon and
+  signed distance to it.
 - :func:`lip_zmp`: Eq. 1, p = c - M z alpha cdd + z alpha Fec_xy, alpha = 1/(M g - Fec_z).
 - :func:`static_zmp_with_hand_force`: exact static ZMP of a robot at rest under a force applied
   at a point e (moment balance), to compare with Eq. 1 in the quasi-static case: Eq. 1 puts the
@@ -41,7 +42,8 @@ def zmp_from_contacts(
 
 
 class MovingAverage:
-    """Causal moving average over the last ``window`` samples of a vector signal (NaNs skipped)."""
+    """Causal moving average of the last ``window`` samples of a vector signal; samples whose
+    first component is NaN (no contact) are skipped."""
 
     def __init__(self, window: int, dim: int) -> None:
         if window < 1:
@@ -53,7 +55,9 @@ class MovingAverage:
         """Push one sample, return the current average (NaN until a finite sample arrived)."""
         self._buf[self._k % len(self._buf)] = x
         self._k += 1
-        valid = np.all(np.isfinite(self._buf), axis=1)
+        valid = np.isfinite(self._buf[:, 0])
+        if valid.all():
+            return self._buf.mean(axis=0)
         if not valid.any():
             return np.full(self._buf.shape[1], np.nan)
         return self._buf[valid].mean(axis=0)
@@ -81,17 +85,29 @@ def convex_hull_2d(points_xy: np.ndarray) -> np.ndarray:
     return np.array(lower[:-1] + upper[:-1])
 
 
+class ConvexPolygon:
+    """CCW convex polygon with precomputed inward edge normals (for per-step margins)."""
+
+    def __init__(self, vertices: np.ndarray) -> None:
+        self.vertices = np.asarray(vertices, dtype=float).reshape(-1, 2)
+        if len(self.vertices) < 3:
+            raise InvalidInputError("vertices", "a polygon needs at least 3 vertices")
+        edge = np.roll(self.vertices, -1, axis=0) - self.vertices
+        normal_in = np.stack([-edge[:, 1], edge[:, 0]], axis=1)
+        self._normals = normal_in / np.linalg.norm(normal_in, axis=1, keepdims=True)
+        self._offsets = np.einsum("ij,ij->i", self.vertices, self._normals)
+
+    def margin(self, p_xy: np.ndarray) -> float:
+        """Signed distance (m) from a point to the boundary: > 0 inside, NaN for NaN input."""
+        p = np.asarray(p_xy, dtype=float)
+        if not (np.isfinite(p[0]) and np.isfinite(p[1])):
+            return float("nan")
+        return float(np.min(self._normals @ p - self._offsets))
+
+
 def polygon_margin(p_xy: np.ndarray, hull: np.ndarray) -> float:
     """Signed distance (m) from a point to the boundary of a CCW convex polygon: > 0 inside."""
-    p = np.asarray(p_xy, dtype=float)
-    if not np.all(np.isfinite(p)):
-        return float("nan")
-    a = hull
-    b = np.roll(hull, -1, axis=0)
-    edge = b - a
-    normal_in = np.stack([-edge[:, 1], edge[:, 0]], axis=1)
-    normal_in /= np.linalg.norm(normal_in, axis=1, keepdims=True)
-    return float(np.min(np.einsum("ij,ij->i", p - a, normal_in)))
+    return ConvexPolygon(hull).margin(p_xy)
 
 
 def _alpha(mass_kg: float, fec_z_n: float, g_mps2: float) -> float:
