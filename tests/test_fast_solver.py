@@ -57,8 +57,24 @@ def test_warm_started_chain(fast: FastSolver, ipopt: IpoptSolver) -> None:
                                  eddref_m_s2=base.eddref_m_s2[sl], f_n=base.f_n[sl], pref_m=base.pref_m[sl])
         r = fast.solve(inst, None if prev is None else shift_solution(prev))
         assert r.success and r.extra["warm"] == (k > 0)
+        assert r.extra["engine"] == "newton", r.status
+        assert r.kkt_residual < 1e-8
         assert _rel(r.cost, ipopt.solve(inst).cost) < 1e-8
         prev = r
+
+
+@pytest.mark.parametrize("bounds", [GainBounds(), None])
+def test_newton_from_ipopt_warm_start(fast: FastSolver, ipopt: IpoptSolver, bounds: GainBounds | None) -> None:
+    inst = random_instance(np.random.default_rng(9), N, bounds=bounds)
+    ref = ipopt.solve(inst)
+    # A perturbed warm start that carries IPOPT's multipliers (same stagewise layout).
+    ws = shift_solution(ref)
+    r = fast.solve(inst, ws)
+    assert r.success and r.extra["engine"] == "newton", r.status
+    assert _rel(r.cost, ref.cost) < 1e-8
+    assert _rel(evaluate_cost(inst, r.k_s2, r.c_s1, r.u_m_s3).total, r.cost) < 1e-10
+    assert r.respects_bounds(inst, tol=0.0)
+    assert fast.solve(inst.with_changes(bounds=bounds), r).iterations <= 2
 
 
 def test_bounds_respected_when_active(fast: FastSolver, ipopt: IpoptSolver) -> None:
@@ -72,6 +88,10 @@ def test_bounds_respected_when_active(fast: FastSolver, ipopt: IpoptSolver) -> N
     ref = ipopt.solve(inst)
     assert r.success, r.status
     assert r.respects_bounds(inst, tol=0.0)
+    warm = fast.solve(inst, shift_solution(r))
+    assert warm.success and warm.extra["engine"] == "newton"
+    assert warm.respects_bounds(inst, tol=0.0)
+    assert _rel(warm.cost, ref.cost) < 1e-8
     at_bound = np.isclose(r.k_s2, 48.0) | np.isclose(r.k_s2, 52.0) | np.isclose(r.c_s1, 13.0) \
         | np.isclose(r.c_s1, 15.0)
     assert at_bound.any()
@@ -81,10 +101,10 @@ def test_bounds_respected_when_active(fast: FastSolver, ipopt: IpoptSolver) -> N
 
 def test_fallback_reported(ipopt: IpoptSolver) -> None:
     inst = random_instance(np.random.default_rng(5), N)
-    starved = FastSolver(FastOptions(max_iter=1, tol=1e-14))
+    starved = FastSolver(FastOptions(max_iter=1, newton_max_iter=1, tol=1e-14))
     r = starved.solve(inst)
     assert not r.success
-    assert r.status.startswith("fallback:closed-form (fatrop: ")
+    assert r.status.startswith("fallback:closed-form (newton: max_iter; fatrop: ")
     assert r.extra["fallback"] == "closed-form"
     assert r.respects_bounds(inst)
     np.testing.assert_allclose(r.k_s2, inst.kbar_s2)
@@ -92,11 +112,11 @@ def test_fallback_reported(ipopt: IpoptSolver) -> None:
 
     ws = shift_solution(ipopt.solve(inst))
     r = starved.solve(inst, ws)
-    assert not r.success and r.status.startswith("fallback:shifted (fatrop: ")
+    assert not r.success and r.status.startswith("fallback:shifted (newton: max_iter; fatrop: ")
     np.testing.assert_array_equal(r.k_s2, ws.k_s2)
 
     with pytest.raises(SolverError):
-        FastSolver(FastOptions(max_iter=1, tol=1e-14, fallback=False)).solve(inst)
+        FastSolver(FastOptions(max_iter=1, newton_max_iter=1, tol=1e-14, fallback=False)).solve(inst)
 
 
 def test_real_time_iteration(fast: FastSolver) -> None:
@@ -104,7 +124,7 @@ def test_real_time_iteration(fast: FastSolver) -> None:
     conv = fast.solve(inst)
     rti = FastSolver(FastOptions(real_time_iteration=True))
     r = rti.solve(inst, shift_solution(conv))
-    assert r.status.startswith("rti:")
+    assert r.status.startswith("rti:newton") and r.iterations == 1
     assert r.respects_bounds(inst, tol=0.0)
     assert np.isfinite(r.kkt_residual)
     assert _rel(evaluate_cost(inst, r.k_s2, r.c_s1, r.u_m_s3).total, r.cost) < 1e-10
@@ -116,7 +136,7 @@ def test_interpreted_oracle_when_no_compiler(monkeypatch: pytest.MonkeyPatch) ->
     inst = random_instance(np.random.default_rng(8), 9)
     r = FastSolver().solve(inst)
     assert "no C compiler" in r.extra["oracle"] and "no C compiler" in r.status
-    assert r.success
+    assert r.success and r.extra["engine"] == "fatrop"
     ref = FastSolver(FastOptions(compile_oracle=False)).solve(inst)
     assert _rel(r.cost, ref.cost) < 1e-10
 
@@ -126,5 +146,18 @@ def test_registry_and_options() -> None:
     assert isinstance(make_solver("fast", FastOptions(tol=1e-8)), FastSolver)
     with pytest.raises(InvalidInputError, match="tol"):
         FastOptions(tol=0.0)
-    with pytest.raises(InvalidInputError, match="rti_iterations"):
-        FastOptions(rti_iterations=0)
+    with pytest.raises(InvalidInputError, match="newton_max_iter"):
+        FastOptions(newton_max_iter=0)
+    with pytest.raises(InvalidInputError, match="engine"):
+        FastOptions(engine="sqp")
+
+
+def test_fatrop_engine(ipopt: IpoptSolver) -> None:
+    inst = random_instance(np.random.default_rng(0), N)
+    solver = FastSolver(FastOptions(engine="fatrop"))
+    r = solver.solve(inst)
+    assert r.success and r.extra["engine"] == "fatrop", r.status
+    assert _rel(r.cost, ipopt.solve(inst).cost) < 1e-8
+    assert r.kkt_residual < 1e-8
+    warm = solver.solve(inst, r)
+    assert warm.success and warm.extra["engine"] == "fatrop"

@@ -1,34 +1,45 @@
-"""Real-time solver of the coupled preview OCP: fatrop on the lifted NLP with a compiled oracle.
+"""Real-time solver of the coupled preview OCP: exact-Hessian Newton on the lifted NLP, compiled.
 
-Same optimum as the reference (IPOPT on the lifted NLP, FORMULATION section 5), found by fatrop
-(an interior-point method exploiting the stage structure with a Riccati recursion) fed by the
-compiled per-step derivative oracle of :mod:`ocp_preview.solvers.fatrop_oracle`. Warm start: the
-gains and jerks of a previous result (normally shifted by one step), clipped to the gain bounds,
-the states re-simulated inside the compiled library (``warm_start_x``), and a small initial barrier
-parameter (``mu_init``). fatrop 1.1.8 takes no multiplier warm start.
+Same optimum as the reference (IPOPT on the lifted NLP, FORMULATION section 5). Two engines share
+one compiled library per (N, fec_mode) (:mod:`ocp_preview.solvers.fatrop_oracle`, built with gcc
+on first use and cached):
 
-``real_time_iteration=True`` stops fatrop after ``rti_iterations`` iterations (fatrop's
-``max_iter``; one iteration is two Newton steps) and returns that iterate: a real-time
-iteration. Its ``status`` starts with "rti" and ``success`` is True only if it happens to meet the
-tolerance. fatrop holds the bounds through slacks, so an iterate (in particular an early-stopped
-one) can sit outside them: the gains are projected onto the bounds and the cost re-evaluated on
-the re-simulated states (inside the timed solve).
+- ``newton`` (default): a primal-dual interior-point method on the gain bounds whose every
+  iteration is one compiled call (:mod:`ocp_preview.solvers.riccati`): the stage-wise exact
+  Lagrangian Hessian, a Riccati recursion for the Newton step, the fraction-to-boundary rule and
+  the KKT residuals of the new iterate, called on preallocated numpy buffers (no conversions).
+  Warm start: the previous solution shifted (gains, jerks, equality multipliers
+  ``stagewise_lam_g``, bound multipliers ``stagewise_lam_x``; IPOPT's results use the same
+  layout), states re-simulated in the library (``warm_start_x``). The barrier parameter starts at
+  ``mu_init`` (cold: ``mu_init_cold``) and is cut to max(mu_min, min(mu / 10, mu^1.5)) after a
+  step longer than 0.5, raised tenfold (up to its start value) after a step shorter than 0.05.
+  No line search: from a shifted solution the full Newton steps converge quadratically (2-4
+  iterations). When the inertia is wrong (a Cholesky pivot of the Riccati recursion <= 0) the
+  step is retried with a primal regularisation.
+- ``fatrop`` (the safety net when Newton does not converge within ``newton_max_iter``, or
+  ``engine="fatrop"``): CasADi's fatrop plugin on the same compiled oracle, with its own line
+  search and inertia correction.
 
-Honest status. ``kkt_residual`` = max(primal infeasibility |g|_inf, dual infeasibility relative to
-max(1, |grad f|_inf)), where the dual infeasibility is the stationarity |grad f + J' lam_g + lam_x|
-of fatrop's own multipliers, plus the sign violation of lam_x at active bounds. On failure
-(fatrop not converged in converged mode, any non-finite iterate, or gains outside the bounds by
-more than 1e-6) the documented fallback is returned with ``success=False``:
-"fallback:shifted (fatrop: <status>)" = the warm start itself (the previous solution, shifted by
-the caller), or without a warm start "fallback:closed-form (fatrop: <status>)" = Eq. 14 with
+``real_time_iteration=True`` (with a warm start) performs exactly one Newton iteration at
+mu = mu_min from the shifted primal-dual point and returns it: status "rti", success only if that
+iterate meets the tolerance. Without a warm start the solve converges (the first call of a
+real-time loop).
+
+Honest status. ``kkt_residual`` = max(|g|_inf (defects of the dynamics), |grad f + J' lam_g +
+lam_x|_inf / max(1, |grad f|_inf), complementarity / max(1, |grad f|_inf)) at the returned
+primal-dual point (for fatrop also the sign violation of lam_x at active bounds). Converged means
+kkt_residual <= tol (fatrop: its own scaled test at ``tol``). On failure (not converged, a
+non-finite iterate, gains outside the bounds) the documented fallback is returned with
+``success=False``: "fallback:shifted (<why>)" = the warm start itself (the previous solution,
+shifted by the caller), or without a warm start "fallback:closed-form (<why>)" = Eq. 14 with
 constant Kbar, Cbar (the C2 closed form, ``ClosedFormSolver``). ``fallback=False`` raises
-``SolverError`` instead.
+``SolverError`` instead. Without a C compiler the library is not built: fatrop runs on the
+interpreted SX problem (no Newton engine) and the status says so.
 """
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import casadi as ca
@@ -38,33 +49,40 @@ from ocp_preview.errors import InvalidInputError, SolverError
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.cost import constant_gains
 from ocp_preview.problem.instance import GainBounds, PreviewInstance
-from ocp_preview.problem.symbolic import NW, lifted_nlp, parameter_vector
+from ocp_preview.problem.symbolic import NW, NX, lifted_nlp, parameter_vector
 from ocp_preview.solvers.base import SolveResult, Timer, check_warm_start
 from ocp_preview.solvers.closed_form import ClosedFormSolver
 from ocp_preview.solvers.fatrop_oracle import NZ, OracleLibrary, fatrop_structure, oracle_library
 
 _BOUND_ACTIVE = 1e-6  # relative distance below which a gain counts as sitting on its bound
+_DELTAS = (1e-4, 1e-2, 1.0, 1e2, 1e4, 1e6)  # primal regularisations tried on a wrong inertia
 
 
 @dataclass(frozen=True)
 class FastOptions:
     """Options of the fast solver.
 
-    tol: fatrop's convergence tolerance (scaled KKT error, like IPOPT's tol); max_iter: iteration
-    limit of a converged solve; mu_init: initial barrier parameter of a warm-started solve;
-    mu_init_cold: the same without a warm start; real_time_iteration: stop after
-    ``rti_iterations`` fatrop iterations and return the iterate (see module docstring);
-    compile_oracle: compile the derivative oracle with the C compiler (False: interpreted SX
-    problem, about 3-5x slower); fallback: on failure return the documented fallback instead of
+    tol: convergence tolerance on the KKT residual (module docstring; fatrop: its own scaled
+    test); max_iter: fatrop's iteration limit; newton_max_iter: Newton iterations before handing
+    over to fatrop; mu_init: initial barrier parameter of a warm start (Newton and fatrop, cost
+    units); mu_min: final barrier parameter of the Newton engine; mu_init_cold: initial barrier
+    parameter without a warm start; engine: "newton" (Newton, fatrop as safety net) or "fatrop"
+    (fatrop only); newton_cold: use Newton for cold starts too (else fatrop);
+    real_time_iteration: one Newton iteration per warm-started call (module docstring);
+    compile_oracle: build the compiled library (False: fatrop on the interpreted SX problem,
+    several times slower); fallback: on failure return the documented fallback instead of
     raising; print_level: fatrop verbosity (0 silent).
     """
 
     tol: float = 1e-9
     max_iter: int = 100
+    newton_max_iter: int = 25
     mu_init: float = 1e-6
+    mu_min: float = 1e-9
     mu_init_cold: float = 1e-1
+    engine: str = "newton"
+    newton_cold: bool = True
     real_time_iteration: bool = False
-    rti_iterations: int = 1
     compile_oracle: bool = True
     fallback: bool = True
     print_level: int = 0
@@ -72,46 +90,88 @@ class FastOptions:
     def __post_init__(self) -> None:
         if not self.tol > 0:
             raise InvalidInputError("tol", f"must be > 0, got {self.tol}")
-        if self.max_iter < 1:
-            raise InvalidInputError("max_iter", f"must be >= 1, got {self.max_iter}")
-        if self.rti_iterations < 1:
-            raise InvalidInputError("rti_iterations", f"must be >= 1, got {self.rti_iterations}")
-        for name in ("mu_init", "mu_init_cold"):
+        for name in ("max_iter", "newton_max_iter"):
+            if getattr(self, name) < 1:
+                raise InvalidInputError(name, f"must be >= 1, got {getattr(self, name)}")
+        for name in ("mu_init", "mu_min", "mu_init_cold"):
             if not getattr(self, name) > 0:
                 raise InvalidInputError(name, f"must be > 0, got {getattr(self, name)}")
+        if self.mu_min > self.mu_init:
+            raise InvalidInputError("mu_min", f"must be <= mu_init = {self.mu_init}, got {self.mu_min}")
+        if self.engine not in ("newton", "fatrop"):
+            raise InvalidInputError("engine", f"expected 'newton' or 'fatrop', got {self.engine!r}")
+
+
+class _Buffered:
+    """Zero-copy calls of a CasADi Function on preallocated numpy arrays (``Function.buffer``).
+
+    Dense inputs and outputs only; a matrix argument is stored column-major, i.e. a (rows x cols)
+    CasADi matrix is the C-ordered numpy array of shape (cols, rows). Not re-entrant.
+    """
+
+    def __init__(self, f: ca.Function) -> None:
+        self.function = f
+        self._buf, self._call = f.buffer()
+        self.args = [np.zeros(f.nnz_in(i)) for i in range(f.n_in())]
+        self.res = [np.zeros(f.nnz_out(i)) for i in range(f.n_out())]
+        for i, a in enumerate(self.args):
+            self._buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self._buf.set_res(i, memoryview(r))
+
+    def __call__(self) -> None:
+        self._call()
 
 
 @dataclass(frozen=True)
 class _Problem:
-    """Everything built once per (N, fec_mode): the oracle and its fatrop solvers."""
+    """Everything built once per (N, fec_mode): the library's functions and the fatrop solvers."""
 
     oracle: OracleLibrary
     warm_start_x: ca.Function
     kkt_stationarity: ca.Function
     nlp_f: ca.Function
-    solver_warm: ca.Function
-    solver_cold: ca.Function
+    ipm_iteration: _Buffered | None
+    warm_start_buffered: _Buffered
+    nlp_f_buffered: _Buffered
+    fatrop_warm: ca.Function
+    fatrop_cold: ca.Function
     interpreted_note: str | None
 
 
+@dataclass
+class _Outcome:
+    """One engine's answer (numpy), before the fallback decision."""
+
+    engine: str
+    x: np.ndarray  # (N, NZ) lifted w_i, x_i
+    lam_g: np.ndarray  # (N, NX)
+    lam_x: np.ndarray  # (N, NZ)
+    cost: float
+    converged: bool
+    iterations: int
+    kkt: float
+    status: str
+    info: dict[str, Any] = field(default_factory=dict)
+
+
 class FastSolver:
-    """fatrop + compiled stage-wise oracle on the lifted NLP of Eq. 13; honours the gain bounds."""
+    """Compiled Newton / fatrop on the lifted NLP of Eq. 13; honours the gain bounds."""
 
     name = "fast"
 
     def __init__(self, options: FastOptions | None = None) -> None:
         self.options = options or FastOptions()
         self._problems: dict[tuple[int, FecMode], _Problem] = {}
-        self._bounds: dict[tuple[int, GainBounds | None], tuple[np.ndarray, np.ndarray]] = {}
+        self._bounds: dict[tuple[int, GainBounds | None], tuple[ca.DM, ca.DM, ca.DM, ca.DM]] = {}
 
     # ------------------------------------------------------------------ building
     def _nlpsol(self, name: str, oracle: OracleLibrary, n: int, fec_mode: FecMode, mu_init: float
                 ) -> ca.Function:
         o = self.options
-        iters = o.rti_iterations if o.real_time_iteration else o.max_iter
         opts: dict[str, Any] = {
             "print_time": False, "calc_lam_p": False, "error_on_fail": False,
-            "fatrop": {"print_level": o.print_level, "tol": o.tol, "max_iter": iters, "mu_init": mu_init},
+            "fatrop": {"print_level": o.print_level, "tol": o.tol, "max_iter": o.max_iter, "mu_init": mu_init},
             **fatrop_structure(n),
         }
         if oracle.compiled:
@@ -125,24 +185,29 @@ class FastSolver:
         if key not in self._problems:
             oracle = oracle_library(n_steps, key[1], self.options.compile_oracle)
             stem = f"fast_{n_steps}_{key[1].value}"
+            ipm = _Buffered(oracle.function("ipm_iteration")) if oracle.compiled and n_steps >= 2 else None
+            warm_start_x, nlp_f = oracle.function("warm_start_x"), oracle.function("nlp_f")
             self._problems[key] = _Problem(
-                oracle, oracle.function("warm_start_x"), oracle.function("kkt_stationarity"),
-                oracle.function("nlp_f"),
+                oracle, warm_start_x, oracle.function("kkt_stationarity"), nlp_f, ipm,
+                _Buffered(warm_start_x), _Buffered(nlp_f),
                 self._nlpsol(stem + "_warm", oracle, n_steps, key[1], self.options.mu_init),
                 self._nlpsol(stem + "_cold", oracle, n_steps, key[1], self.options.mu_init_cold),
                 None if oracle.compiled else oracle.note,
             )
         return self._problems[key]
 
-    def _variable_bounds(self, n: int, bounds: GainBounds | None) -> tuple[np.ndarray, np.ndarray]:
+    def _variable_bounds(self, n: int, bounds: GainBounds | None) -> tuple[ca.DM, ca.DM, ca.DM, ca.DM]:
+        """(lbx, ubx) over the lifted variables and (lb, ub) (2 x N) of K_i, C_i, as DM."""
         key = (n, bounds)
         if key not in self._bounds:
-            lbx = np.full(NZ * n, -np.inf)
-            ubx = np.full(NZ * n, np.inf)
+            lb = np.full((2, n), -np.inf)
+            ub = np.full((2, n), np.inf)
             if bounds is not None:
-                lbx[0::NZ], ubx[0::NZ] = bounds.k_min, bounds.k_max
-                lbx[1::NZ], ubx[1::NZ] = bounds.c_min, bounds.c_max
-            self._bounds[key] = (lbx, ubx)
+                lb[0], ub[0], lb[1], ub[1] = bounds.k_min, bounds.k_max, bounds.c_min, bounds.c_max
+            lbx = np.full((n, NZ), -np.inf)
+            ubx = np.full((n, NZ), np.inf)
+            lbx[:, :2], ubx[:, :2] = lb.T, ub.T
+            self._bounds[key] = (ca.DM(lbx.ravel()), ca.DM(ubx.ravel()), ca.DM(lb), ca.DM(ub))
         return self._bounds[key]
 
     # ------------------------------------------------------------------ solving
@@ -151,77 +216,150 @@ class FastSolver:
         n = instance.n_steps
         o = self.options
         prob = self.problem(n, instance.fec_mode)
-        lbx, ubx = self._variable_bounds(n, instance.bounds)
+        bounds = self._variable_bounds(n, instance.bounds)
         with Timer() as timer:
-            if warm_start is not None:
-                k0, c0, u0 = warm_start.k_s2, warm_start.c_s1, warm_start.u_m_s3
-            else:
-                k0, c0 = constant_gains(instance)
-                u0 = np.zeros((n, 2))
-            b = instance.bounds
-            if b is not None:
-                k0, c0 = np.clip(k0, b.k_min, b.k_max), np.clip(c0, b.c_min, b.c_max)
-            p = parameter_vector(instance)
-            w0 = np.vstack([k0, c0, np.asarray(u0).T])
-            x0 = prob.warm_start_x(w0, p)
-            solver = prob.solver_warm if warm_start is not None else prob.solver_cold
-            sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
-            stats = solver.stats()
-        x = np.asarray(sol["x"]).ravel()
-        blocks = x.reshape(n, NZ)
-        k, c, u = blocks[:, 0].copy(), blocks[:, 1].copy(), blocks[:, 2:NW].copy()
-        cost = float(sol["f"])
-        prim, dual = self._kkt(prob, x, p, sol, lbx, ubx)
-        kkt = max(prim, dual)
-        fatrop_status = f"{stats.get('unified_return_status', '?')}"
-        converged = bool(stats.get("success", False))
-        iters = int(stats.get("iter_count", -1))
-        extra: dict[str, Any] = {
-            "lifted_x": blocks, "primal_infeasibility": prim, "dual_infeasibility": dual,
-            "oracle": prob.oracle.note, "fatrop_status": fatrop_status,
-            "fatrop_return_flag": stats.get("fatrop", {}).get("return_flag"),
-            "warm": warm_start is not None,
-        }
-        suffix = "" if prob.interpreted_note is None else f" [{prob.interpreted_note}]"
-        finite = bool(np.all(np.isfinite(x)) and np.isfinite(cost))
-        in_bounds = finite and bool(np.all(x >= lbx - _BOUND_ACTIVE * (1 + np.abs(lbx)))
-                                    and np.all(x <= ubx + _BOUND_ACTIVE * (1 + np.abs(ubx))))
-        rti_ok = o.real_time_iteration and finite
-        if rti_ok or (converged and in_bounds):
-            # fatrop's bounds hold through slacks, so an iterate may sit marginally (or, stopped early,
-            # visibly) outside them: project the gains and re-evaluate the cost on the re-simulated states.
-            t_proj = time.perf_counter()
-            b = instance.bounds
-            if b is not None:
-                kp, cp = np.clip(k, b.k_min, b.k_max), np.clip(c, b.c_min, b.c_max)
-                if np.any(kp != k) or np.any(cp != c):
-                    extra["projected_gains_by"] = float(max(np.max(np.abs(kp - k)), np.max(np.abs(cp - c))))
-                    k, c = kp, cp
-                    cost = float(prob.nlp_f(prob.warm_start_x(np.vstack([k, c, u.T]), p), p))
-            elapsed = timer.elapsed_s + time.perf_counter() - t_proj
-            if o.real_time_iteration:
-                success = converged and in_bounds
-                status = f"rti:{fatrop_status}{suffix}"
-            else:
-                success, status = True, f"{fatrop_status}{suffix}"
-            return SolveResult(self.name, k, c, u, cost, status, success, iters, elapsed,
-                               int(stats.get("n_call_nlp_f", 0)), kkt, extra)
-        reason = fatrop_status if finite else f"{fatrop_status}, non-finite iterate"
-        if finite and not in_bounds:
-            reason += ", gains outside bounds"
-        if not o.fallback:
-            raise SolverError(f"fast solver failed (fatrop: {reason})")
-        return self._fallback(instance, warm_start, prob, reason + suffix, iters, timer.elapsed_s, kkt,
-                              extra)
+            p_np = parameter_vector(instance)
+            w0 = self._initial_decision(instance, warm_start)
+            use_newton = (prob.ipm_iteration is not None and o.engine == "newton"
+                          and (warm_start is not None or o.newton_cold))
+            rti = o.real_time_iteration and warm_start is not None and use_newton
+            out = None
+            handed_over = None
+            if use_newton:
+                out = self._solve_newton(prob, p_np, w0, warm_start, instance.bounds, rti)
+                if not (out.converged or rti):
+                    handed_over = f"newton: {out.status}"
+                    out = None
+            if out is None:
+                out = self._solve_fatrop(prob, ca.DM(p_np), w0, warm_start is not None, bounds)
+                if handed_over:
+                    out.info["newton_handed_over"] = handed_over
+        return self._finish(instance, warm_start, prob, out, rti, timer.elapsed_s)
 
-    def _kkt(self, prob: _Problem, x: np.ndarray, p: np.ndarray, sol: dict[str, ca.DM],
-             lbx: np.ndarray, ubx: np.ndarray) -> tuple[float, float]:
+    def _initial_decision(self, instance: PreviewInstance, warm_start: SolveResult | None) -> np.ndarray:
+        """w_0 (NW x N): the warm start's gains and jerks (default Kbar, Cbar, 0), inside the bounds."""
+        if warm_start is not None:
+            k0, c0, u0 = warm_start.k_s2, warm_start.c_s1, warm_start.u_m_s3
+        else:
+            k0, c0 = constant_gains(instance)
+            u0 = np.zeros((instance.n_steps, 2))
+        b = instance.bounds
+        if b is not None:
+            # Strictly inside, as the interior-point iterations need.
+            ek, ec = 1e-9 * (1 + b.k_max - b.k_min), 1e-9 * (1 + b.c_max - b.c_min)
+            k0 = np.clip(k0, b.k_min + ek, b.k_max - ek) if b.k_max - b.k_min > 2 * ek else np.full_like(k0, b.k_min)
+            c0 = np.clip(c0, b.c_min + ec, b.c_max - ec) if b.c_max - b.c_min > 2 * ec else np.full_like(c0, b.c_min)
+        return np.vstack([k0, c0, np.asarray(u0).T])
+
+    def _solve_newton(self, prob: _Problem, p: np.ndarray, w0: np.ndarray, warm_start: SolveResult | None,
+                      bounds: GainBounds | None, rti: bool) -> _Outcome:
+        o = self.options
+        n = w0.shape[1]
+        ipm = prob.ipm_iteration
+        assert ipm is not None
+        v, lam, zl, zu, p_arg, lb, ub, mu_arg, delta_arg = ipm.args
+        v_new, lam_new, zl_new, zu_new = ipm.res[:4]
+        p_arg[:] = p
+        ws = prob.warm_start_buffered
+        ws.args[0][:] = w0.T.ravel()
+        ws.args[1][:] = p
+        ws()
+        v[:] = ws.res[0]
+        extra = warm_start.extra if warm_start is not None else {}
+        lam_g0 = extra.get("stagewise_lam_g")
+        lam[:] = np.asarray(lam_g0).ravel() if lam_g0 is not None else 0.0
+        lb2, ub2 = lb.reshape(n, 2), ub.reshape(n, 2)
+        if bounds is None:
+            lb2[:], ub2[:] = -np.inf, np.inf
+        else:
+            lb2[:] = (bounds.k_min, bounds.c_min)
+            ub2[:] = (bounds.k_max, bounds.c_max)
+        mu = o.mu_min if rti else (o.mu_init if warm_start is not None else o.mu_init_cold)
+        mu_max = mu
+        gains = w0[:2].T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sl, su = gains - lb2, ub2 - gains
+            lam_x0 = extra.get("stagewise_lam_x")
+            if lam_x0 is not None:
+                lx = np.asarray(lam_x0)[:, :2]
+                zl0, zu0 = np.maximum(-lx, 0.0), np.maximum(lx, 0.0)
+            else:
+                zl0 = zu0 = np.zeros((n, 2))
+            zl.reshape(n, 2)[:] = np.where(np.isfinite(sl), np.maximum(zl0, mu / sl), 0.0)
+            zu.reshape(n, 2)[:] = np.where(np.isfinite(su), np.maximum(zu0, mu / su), 0.0)
+        iters, kkt, status, converged, retries = 0, float("inf"), "max_iter", False, 0
+        max_iter = 1 if rti else o.newton_max_iter
+        delta = 0.0
+        res = ipm.res
+        history: list[tuple[float, float, float, float]] = []  # (kkt, mu, alpha_pr, alpha_du)
+        while iters < max_iter:
+            mu_arg[0], delta_arg[0] = mu, delta
+            ipm()
+            if not res[4][0] > 0.0:  # wrong inertia (or nan): regularise and retry this step
+                bigger = [d for d in _DELTAS if d > delta]
+                if not bigger:
+                    status = "wrong inertia after regularisation"
+                    break
+                delta = bigger[0]
+                retries += 1
+                continue
+            v[:], lam[:], zl[:], zu[:] = v_new, lam_new, zl_new, zu_new
+            iters += 1
+            scale = max(1.0, res[9][0])
+            kkt = max(res[7][0], res[8][0] / scale, res[10][0] / scale)
+            history.append((kkt, mu, res[5][0], res[6][0]))
+            if not np.isfinite(kkt):
+                status = "non-finite iterate"
+                break
+            if kkt <= o.tol and mu <= o.mu_min * (1 + 1e-12):
+                converged, status = True, "converged"
+                break
+            alpha = min(res[5][0], res[6][0])
+            if alpha >= 0.5:  # the barrier problem is being solved: tighten it
+                mu = max(o.mu_min, min(0.1 * mu, mu**1.5))
+            elif alpha < 0.05:  # stuck at the boundary: relax the barrier
+                mu = min(mu_max, 10.0 * mu)
+            delta = 0.0 if delta <= _DELTAS[0] else delta / 100
+        x = v.reshape(n, NZ).copy()
+        lam_x = np.zeros((n, NZ))
+        lam_x[:, :2] = (zu - zl).reshape(n, 2)
+        nf = prob.nlp_f_buffered
+        if rti:  # the cost of the decision itself, on its re-simulated states
+            ws.args[0][:] = x[:, :NW].ravel()
+            ws()
+            nf.args[0][:] = ws.res[0]
+        else:
+            nf.args[0][:] = v
+        nf.args[1][:] = p
+        nf()
+        return _Outcome("newton", x, lam.reshape(n, NX).copy(), lam_x, float(nf.res[0][0]), converged, iters,
+                        kkt, status, {"newton_regularisations": retries, "mu_final": mu, "newton_history": history})
+
+    def _solve_fatrop(self, prob: _Problem, p: ca.DM, w0: np.ndarray, warm: bool,
+                      bounds: tuple[ca.DM, ca.DM, ca.DM, ca.DM]) -> _Outcome:
+        n = w0.shape[1]
+        lbx, ubx, _, _ = bounds
+        x0 = prob.warm_start_x(ca.DM(w0), p)
+        solver = prob.fatrop_warm if warm else prob.fatrop_cold
+        sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+        stats = solver.stats()
+        x = np.asarray(sol["x"]).ravel()
+        lam_x = np.asarray(sol["lam_x"]).ravel()
+        prim, dual = self._fatrop_kkt(prob, x, p, sol, np.asarray(lbx).ravel(), np.asarray(ubx).ravel())
+        status = str(stats.get("unified_return_status", "?"))
+        info = {"fatrop_return_flag": stats.get("fatrop", {}).get("return_flag")}
+        return _Outcome("fatrop", x.reshape(n, NZ), np.asarray(sol["lam_g"]).reshape(n, NX),
+                        lam_x.reshape(n, NZ), float(sol["f"]), bool(stats.get("success", False)),
+                        int(stats.get("iter_count", -1)), max(prim, dual), status, info)
+
+    def _fatrop_kkt(self, prob: _Problem, x: np.ndarray, p: ca.DM, sol: dict[str, ca.DM],
+                    lbx: np.ndarray, ubx: np.ndarray) -> tuple[float, float]:
         """(primal infeasibility, relative dual infeasibility) at fatrop's primal-dual point."""
         g = np.asarray(sol["g"]).ravel()
         lam_x = np.asarray(sol["lam_x"]).ravel()
         if not (np.all(np.isfinite(g)) and np.all(np.isfinite(lam_x)) and np.all(np.isfinite(x))):
             return float("inf"), float("inf")
-        stat, grad_norm = prob.kkt_stationarity(x, p, sol["lam_g"], lam_x)
+        stat, grad_norm = prob.kkt_stationarity(sol["x"], p, sol["lam_g"], sol["lam_x"])
         # lam_x < 0 at an active lower bound, > 0 at an active upper bound (CasADi's convention),
         # 0 away from the bounds.
         at_lb = x - lbx <= _BOUND_ACTIVE * (1 + np.abs(lbx))
@@ -231,9 +369,50 @@ class FastSolver:
         dual = max(float(np.max(np.abs(np.asarray(stat)))), float(np.max(wrong)))
         return float(np.max(np.abs(g))), dual / max(1.0, float(grad_norm))
 
+    def _finish(self, instance: PreviewInstance, warm_start: SolveResult | None, prob: _Problem,
+                out: _Outcome, rti: bool, elapsed_s: float) -> SolveResult:
+        o = self.options
+        k, c, u = out.x[:, 0].copy(), out.x[:, 1].copy(), out.x[:, 2:NW].copy()
+        extra: dict[str, Any] = {
+            "lifted_x": out.x, "stagewise_lam_g": out.lam_g, "stagewise_lam_x": out.lam_x,
+            "engine": out.engine, "engine_status": out.status, "oracle": prob.oracle.note,
+            "warm": warm_start is not None, **out.info,
+        }
+        suffix = "" if prob.interpreted_note is None else f" [{prob.interpreted_note}]"
+        finite = bool(np.all(np.isfinite(out.x)) and np.isfinite(out.cost))
+        b = instance.bounds
+        in_bounds = finite and (b is None or bool(
+            np.all(k >= b.k_min - _BOUND_ACTIVE * (1 + abs(b.k_min)))
+            and np.all(k <= b.k_max + _BOUND_ACTIVE * (1 + abs(b.k_max)))
+            and np.all(c >= b.c_min - _BOUND_ACTIVE * (1 + abs(b.c_min)))
+            and np.all(c <= b.c_max + _BOUND_ACTIVE * (1 + abs(b.c_max)))))
+        if finite and in_bounds and (out.converged or rti):
+            cost = out.cost
+            if b is not None:
+                # fatrop holds bounds through slacks: remove a marginal (<= 1e-6) excursion and
+                # re-evaluate the cost of the projected decision on its re-simulated states.
+                kp, cp = np.clip(k, b.k_min, b.k_max), np.clip(c, b.c_min, b.c_max)
+                if np.any(kp != k) or np.any(cp != c):
+                    extra["projected_gains_by"] = float(max(np.max(np.abs(kp - k)), np.max(np.abs(cp - c))))
+                    k, c = kp, cp
+                    p = ca.DM(parameter_vector(instance))
+                    cost = float(prob.nlp_f(prob.warm_start_x(ca.DM(np.vstack([k, c, u.T])), p), p))
+            status = f"{'rti' if rti else 'converged'}:{out.engine}:{out.status}{suffix}"
+            return SolveResult(self.name, k, c, u, cost, status, out.converged, out.iterations, elapsed_s,
+                               0, out.kkt, extra)
+        reason = f"{out.engine}: {out.status}"
+        if not finite:
+            reason += ", non-finite iterate"
+        elif not in_bounds:
+            reason += ", gains outside bounds"
+        if "newton_handed_over" in out.info:
+            reason = f"{out.info['newton_handed_over']}; {reason}"
+        if not o.fallback:
+            raise SolverError(f"fast solver failed ({reason})")
+        return self._fallback(instance, warm_start, prob, reason + suffix, out, elapsed_s, extra)
+
     def _fallback(self, instance: PreviewInstance, warm_start: SolveResult | None, prob: _Problem,
-                  reason: str, iters: int, elapsed_s: float, kkt: float, extra: dict[str, Any]
-                  ) -> SolveResult:
+                  reason: str, out: _Outcome, elapsed_s: float, extra: dict[str, Any]) -> SolveResult:
         with Timer() as timer:
             if warm_start is not None:
                 k, c, u = warm_start.k_s2.copy(), warm_start.c_s1.copy(), warm_start.u_m_s3.copy()
@@ -245,9 +424,9 @@ class FastSolver:
                 cf = ClosedFormSolver().solve(instance)
                 k, c, u = cf.k_s2, cf.c_s1, cf.u_m_s3
                 kind = "closed-form"
-            p = parameter_vector(instance)
-            v = prob.warm_start_x(np.vstack([k, c, u.T]), p)
-            cost = float(prob.nlp_f(v, p))
-        extra = {**extra, "fallback": kind, "failed_kkt_residual": kkt}
-        return SolveResult(self.name, k, c, u, cost, f"fallback:{kind} (fatrop: {reason})", False, iters,
+            p = ca.DM(parameter_vector(instance))
+            cost = float(prob.nlp_f(prob.warm_start_x(ca.DM(np.vstack([k, c, u.T])), p), p))
+        extra = {key: val for key, val in extra.items() if not key.startswith("stagewise_")}
+        extra.update({"fallback": kind, "failed_kkt_residual": out.kkt, "failed_cost": out.cost})
+        return SolveResult(self.name, k, c, u, cost, f"fallback:{kind} ({reason})", False, out.iterations,
                            elapsed_s + timer.elapsed_s, 0, float("inf"), extra)

@@ -36,6 +36,7 @@ import numpy as np
 from ocp_preview.errors import SolverError
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.symbolic import NP_GLOBAL, NP_STAGE, NW, NX, stage_functions
+from ocp_preview.solvers.riccati import ipm_iteration_function, newton_functions
 
 NZ = NW + NX  # variables per step: w_i then x_i
 CFLAGS = ("-O3", "-shared", "-fPIC")
@@ -188,6 +189,12 @@ def nlp_functions(n_steps: int, fec_mode: FecMode) -> list[ca.Function]:
     dyn, _ = stage_functions(FecMode(fec_mode))
     x_roll = dyn.mapaccum("rollout", n)(x0, w_in, ps, pg)
     xp_, ip = ["x", "p"], ["x", "p", "lam_f", "lam_g"]
+    kkt_point = ca.Function("kkt_point", [v, p, lam_g, lam_x],
+                            [ca.norm_inf(g), ca.norm_inf(stat), ca.norm_inf(grad_f)],
+                            ["x", "p", "lam_g", "lam_x"], ["g_inf", "stationarity_inf", "grad_f_inf"])
+    newton = newton_functions(n, fec_mode) if n >= 2 else []
+    if newton:
+        newton.append(ipm_iteration_function(n, fec_mode, newton[0], kkt_point))
     return [
         ca.Function("nlp", [v, p], [f, g], xp_, ["f", "g"]),
         ca.Function("nlp_f", [v, p], [f], xp_, ["f"]),
@@ -200,7 +207,9 @@ def nlp_functions(n_steps: int, fec_mode: FecMode) -> list[ca.Function]:
                     ["f", "g", "grad_gamma_x", "grad_gamma_p"]),
         ca.Function("kkt_stationarity", [v, p, lam_g, lam_x], [stat, ca.norm_inf(grad_f)],
                     ["x", "p", "lam_g", "lam_x"], ["stationarity", "grad_f_norm_inf"]),
+        kkt_point,
         ca.Function("warm_start_x", [w_in, p], [ca.vec(ca.vertcat(w_in, x_roll))], ["w", "p"], ["x"]),
+        *newton,
     ]
 
 

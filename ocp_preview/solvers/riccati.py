@@ -1,0 +1,237 @@
+"""One exact-Hessian Newton step of the lifted preview NLP by a Riccati recursion, as one CasADi function.
+
+The step solves the quadratic subproblem of a primal-dual interior-point (or SQP) iteration
+
+    min  sum_i 1/2 [dx_{i-1}; dw_i]' H_i [dx_{i-1}; dw_i] + r_i' dw_i + q_i' dx_i
+    s.t. dx_i = A_i dx_{i-1} + B_i dw_i - g_i,   dx_0 = 0,
+
+with the exact Lagrangian Hessian blocks H_i, A_i = df/dx_{i-1}, B_i = df/dw_i at the current
+iterate, g_i = x_i - f(x_{i-1}, w_i) the defects. The caller adds the barrier terms of the gain
+bounds as a diagonal Hessian shift and a gradient shift on w (``dhess``, ``dgrad``) and a primal
+regularisation ``delta``. Backward pass (mapaccum over the reversed horizon):
+Quu = R + B' P B, Qux = S + B' P A, Qxx = Q + A' P A; feedback K = -Quu^-1 Qux, k = -Quu^-1 qu;
+P <- Qxx + Qux' K. Forward pass: dw = K dx + k, dx <- A dx + B dw - g, new multipliers
+lam_i = -(P_i dx_i + p_i). Quu is factorised by an explicit Cholesky; its smallest pivot is
+returned so that the caller can detect a wrong inertia and retry with a larger ``delta``.
+Structural zeros of A and B are kept, so the generated code skips them.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import casadi as ca
+
+from ocp_preview.models.hand import FecMode
+from ocp_preview.problem.symbolic import NP_GLOBAL, NP_STAGE, NW, NX, stage_functions
+
+NZ = NW + NX
+
+
+@lru_cache(maxsize=4)
+def newton_stage_function(fec_mode: FecMode) -> ca.Function:
+    """Per step: defect, A, B (sparse), cost gradient and Lagrangian Hessian blocks (lam given)."""
+    dyn, cost = stage_functions(FecMode(fec_mode))
+    xp = ca.SX.sym("x_prev", NX)
+    w = ca.SX.sym("w", NW)
+    x = ca.SX.sym("x", NX)
+    lam = ca.SX.sym("lam", NX)
+    ps = ca.SX.sym("p_stage", NP_STAGE)
+    pg = ca.SX.sym("p_global", NP_GLOBAL)
+    fx = dyn(xp, w, ps, pg)
+    l_i = cost(x, w, ps, pg)[0]
+    dl_dw = ca.gradient(l_i, w)
+    dl_dx = ca.gradient(l_i, x)
+    lf = ca.dot(lam, fx)
+    dlf_dw = ca.gradient(lf, w)
+    d = ca.densify
+    return ca.Function(
+        "newton_stage", [xp, w, x, lam, ps, pg],
+        [x - fx, ca.jacobian(fx, xp), ca.jacobian(fx, w), d(dl_dw), d(dl_dx),
+         d(ca.jacobian(dl_dw, w) - ca.jacobian(dlf_dw, w)), d(-ca.jacobian(dlf_dw, xp)),
+         d(-ca.jacobian(ca.gradient(lf, xp), xp)), d(ca.jacobian(dl_dx, x))],
+        ["x_prev", "w", "x", "lam", "p_stage", "p_global"],
+        ["g", "a", "b", "gw", "gx", "h_ww", "h_wxp", "h_xpxp", "h_xx"])
+
+
+def _cholesky_solve(m: ca.SX, rhs: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """m^-1 rhs by an explicit Cholesky of the small SPD matrix m, and m's smallest pivot."""
+    n = m.shape[0]
+    lo = [[ca.SX(0) for _ in range(n)] for _ in range(n)]
+    pivots = []
+    for j in range(n):
+        dj = m[j, j] - sum((lo[j][k] ** 2 for k in range(j)), ca.SX(0))
+        pivots.append(dj)
+        ljj = ca.sqrt(ca.fmax(dj, 1e-300))
+        lo[j][j] = ljj
+        for i in range(j + 1, n):
+            lo[i][j] = (m[i, j] - sum((lo[i][k] * lo[j][k] for k in range(j)), ca.SX(0))) / ljj
+    low = ca.SX(n, n)
+    for i in range(n):
+        for j in range(i + 1):
+            low[i, j] = lo[i][j]
+    y = ca.solve(low, rhs)  # triangular: CasADi's SX solve on a structurally triangular matrix
+    sol = ca.solve(low.T, y)
+    min_pivot = pivots[0]
+    for pv in pivots[1:]:
+        min_pivot = ca.fmin(min_pivot, pv)
+    return sol, min_pivot
+
+
+@lru_cache(maxsize=4)
+def riccati_steps(fec_mode: FecMode) -> tuple[ca.Function, ca.Function]:
+    """(backward, forward) Riccati stage functions with A, B of the stage sparsity."""
+    stage = newton_stage_function(FecMode(fec_mode))
+    a = ca.SX.sym("a", stage.sparsity_out(1))
+    b = ca.SX.sym("b", stage.sparsity_out(2))
+    p_mat = ca.SX.sym("P", NX, NX)
+    p_vec = ca.SX.sym("p", NX)
+    c = ca.SX.sym("c", NX)
+    r_mat = ca.SX.sym("R", NW, NW)
+    s_mat = ca.SX.sym("S", NW, NX)
+    r_vec = ca.SX.sym("r", NW)
+    q_mat = ca.SX.sym("Q", NX, NX)
+    q_vec = ca.SX.sym("q", NX)
+    pa = ca.mtimes(p_mat, a)
+    pb = ca.mtimes(p_mat, b)
+    pc = ca.mtimes(p_mat, c) + p_vec
+    quu = r_mat + ca.mtimes(b.T, pb)
+    quu = 0.5 * (quu + quu.T)
+    qux = s_mat + ca.mtimes(b.T, pa)
+    qxx = q_mat + ca.mtimes(a.T, pa)
+    qu = r_vec + ca.mtimes(b.T, pc)
+    qx = q_vec + ca.mtimes(a.T, pc)
+    sol, min_pivot = _cholesky_solve(quu, ca.horzcat(qux, qu))
+    k_mat = -sol[:, :NX]
+    k_vec = -sol[:, NX]
+    p_new = qxx + ca.mtimes(qux.T, k_mat)
+    p_new = 0.5 * (p_new + p_new.T)
+    backward = ca.Function(
+        "riccati_backward", [p_mat, p_vec, a, b, c, r_mat, s_mat, r_vec, q_mat, q_vec],
+        [p_new, qx + ca.mtimes(qux.T, k_vec), k_mat, k_vec, min_pivot],
+        ["P", "p", "a", "b", "c", "R", "S", "r", "Q", "q"], ["P_prev", "p_prev", "K", "k", "min_pivot"])
+    dx = ca.SX.sym("dx", NX)
+    k_in = ca.SX.sym("K", NW, NX)
+    kv_in = ca.SX.sym("k", NW)
+    dw = ca.mtimes(k_in, dx) + kv_in
+    dx_new = ca.mtimes(a, dx) + ca.mtimes(b, dw) + c
+    forward = ca.Function(
+        "riccati_forward", [dx, k_in, kv_in, a, b, c, p_mat, p_vec],
+        [dx_new, dw, -(ca.mtimes(p_mat, dx_new) + p_vec)],
+        ["dx", "K", "k", "a", "b", "c", "P", "p"], ["dx_next", "dw", "lam"])
+    return backward, forward
+
+
+def _reverse_blocks(m: ca.MX, width: int, n: int) -> ca.MX:
+    """Columns of m in blocks of ``width``, block order reversed."""
+    return ca.horzcat(*[m[:, width * j: width * (j + 1)] for j in reversed(range(n))])
+
+
+def newton_functions(n_steps: int, fec_mode: FecMode) -> list[ca.Function]:
+    """``newton_step``(x, lam_g, p, dgrad, dhess, delta) -> (dx, lam_g_new, min_pivot), N >= 2.
+
+    dgrad, dhess (NW x N): shifts of the w-gradient and of the diagonal of the w-Hessian (the
+    barrier terms of the gain bounds); delta: primal regularisation added to every Hessian
+    diagonal.
+    """
+    n = n_steps
+    if n < 2:
+        raise ValueError("the Riccati Newton step needs N >= 2")
+    fec_mode = FecMode(fec_mode)
+    stage = newton_stage_function(fec_mode)
+    backward, forward = riccati_steps(fec_mode)
+    v = ca.MX.sym("x", NZ * n)
+    lam_g = ca.MX.sym("lam_g", NX * n)
+    p = ca.MX.sym("p", NP_GLOBAL + NP_STAGE * n)
+    dgrad = ca.MX.sym("dgrad", NW, n)
+    dhess = ca.MX.sym("dhess", NW, n)
+    delta = ca.MX.sym("delta")
+    z = ca.reshape(v, NZ, n)
+    ws, xs = z[:NW, :], z[NW:, :]
+    pg = p[:NP_GLOBAL]
+    ps = ca.reshape(p[NP_GLOBAL:], NP_STAGE, n)
+    x0 = pg[NP_GLOBAL - NX:]
+    xp = ca.horzcat(x0, xs[:, : n - 1])
+    lam = ca.reshape(lam_g, NX, n)
+    g, a, b, gw, gx, h_ww, h_wxp, h_xpxp, h_xx = stage.map(n)(xp, ws, xs, lam, ps, pg)
+
+    eye_x = delta * ca.MX.eye(NX)
+    # Step i (1..N) of the backward pass: R_i, S_i, r_i of w_i; Q, q of x_{i-1} (unused for i = 1).
+    r_blocks = ca.horzcat(*[h_ww[:, NW * i: NW * (i + 1)] + ca.diag(dhess[:, i] + delta) for i in range(n)])
+    r_vecs = gw + dgrad
+    q_blocks = ca.horzcat(ca.MX.zeros(NX, NX),
+                          *[h_xx[:, NX * (i - 1): NX * i] + h_xpxp[:, NX * i: NX * (i + 1)] + eye_x
+                            for i in range(1, n)])
+    q_vecs = ca.horzcat(ca.MX.zeros(NX, 1), gx[:, : n - 1])
+    p_n = h_xx[:, NX * (n - 1):] + eye_x
+    bw = backward.mapaccum("riccati_backward_pass", n, 2)
+    p_all, pv_all, k_all, kv_all, piv = bw(
+        p_n, gx[:, n - 1], _reverse_blocks(a, NX, n), _reverse_blocks(b, NW, n), _reverse_blocks(-g, 1, n),
+        _reverse_blocks(r_blocks, NW, n), _reverse_blocks(h_wxp, NX, n), _reverse_blocks(r_vecs, 1, n),
+        _reverse_blocks(q_blocks, NX, n), _reverse_blocks(q_vecs, 1, n))
+    # Value function at x_i, i = 1..N: P_N, then the backward outputs P_{N-1} .. P_1 reversed.
+    p_fw = ca.horzcat(_reverse_blocks(p_all[:, : NX * (n - 1)], NX, n - 1), p_n)
+    pv_fw = ca.horzcat(_reverse_blocks(pv_all[:, : n - 1], 1, n - 1), gx[:, n - 1])
+    fw = forward.mapaccum("riccati_forward_pass", n, 1)
+    dxs, dws, lam_new = fw(ca.MX.zeros(NX, 1), _reverse_blocks(k_all, NX, n), _reverse_blocks(kv_all, 1, n),
+                           a, b, -g, p_fw, pv_fw)
+    step = ca.vec(ca.vertcat(dws, dxs))
+    return [ca.Function("newton_step", [v, lam_g, p, dgrad, dhess, delta],
+                        [step, ca.vec(lam_new), ca.mmin(piv)],
+                        ["x", "lam_g", "p", "dgrad", "dhess", "delta"], ["dx", "lam_g_new", "min_pivot"])]
+
+
+def _fraction_to_boundary(s: ca.MX, ds: ca.MX, tau: float) -> ca.MX:
+    """Largest alpha in (0, 1] with s + alpha ds >= (1 - tau) s (s > 0, possibly inf)."""
+    neg = ds < 0
+    ratio = -tau * s / ca.if_else(neg, ds, -1.0)
+    return ca.fmin(1.0, ca.mmin(ca.if_else(neg, ratio, ca.inf)))
+
+
+def ipm_iteration_function(n_steps: int, fec_mode: FecMode, newton_step: ca.Function,
+                           kkt_point: ca.Function, tau: float = 0.995) -> ca.Function:
+    """One primal-dual interior-point iteration on the gain bounds, with the Riccati Newton step.
+
+    ``ipm_iteration``(x, lam_g, z_l, z_u, p, lb, ub, mu, delta) -> (x, lam_g, z_l, z_u, min_pivot,
+    alpha_pr, alpha_du, g_inf, stationarity_inf, grad_f_inf, compl_inf) where z_l, z_u, lb, ub
+    (2 x N) belong to K_i and C_i (bounds may be infinite), the barrier parameter is mu, the step
+    is cut by the fraction-to-boundary rule (tau) and the residuals are those of the new iterate.
+    """
+    n = n_steps
+    v = ca.MX.sym("x", NZ * n)
+    lam = ca.MX.sym("lam_g", NX * n)
+    zl = ca.MX.sym("z_l", 2, n)
+    zu = ca.MX.sym("z_u", 2, n)
+    p = ca.MX.sym("p", newton_step.size1_in(2))
+    lb = ca.MX.sym("lb", 2, n)
+    ub = ca.MX.sym("ub", 2, n)
+    mu = ca.MX.sym("mu")
+    delta = ca.MX.sym("delta")
+    z = ca.reshape(v, NZ, n)
+    sl = z[0:2, :] - lb
+    su = ub - z[0:2, :]
+    dhess = ca.vertcat(zl / sl + zu / su, ca.MX.zeros(NW - 2, n))
+    dgrad = ca.vertcat(-mu / sl + mu / su, ca.MX.zeros(NW - 2, n))
+    dx, lam_qp, min_pivot = newton_step(v, lam, p, dgrad, dhess, delta)
+    dv = ca.reshape(dx, NZ, n)[0:2, :]
+    dzl = mu / sl - zl - zl / sl * dv
+    dzu = mu / su - zu + zu / su * dv
+    a_pr = ca.fmin(_fraction_to_boundary(ca.vec(sl), ca.vec(dv), tau),
+                   _fraction_to_boundary(ca.vec(su), ca.vec(-dv), tau))
+    a_du = ca.fmin(_fraction_to_boundary(ca.vec(zl), ca.vec(dzl), tau),
+                   _fraction_to_boundary(ca.vec(zu), ca.vec(dzu), tau))
+    v_new = v + a_pr * dx
+    lam_new = lam + a_pr * (lam_qp - lam)
+    zl_new = zl + a_du * dzl
+    zu_new = zu + a_du * dzu
+    lam_x = ca.vec(ca.vertcat(zu_new - zl_new, ca.MX.zeros(NZ - 2, n)))
+    g_inf, stat_inf, gf_inf = kkt_point(v_new, p, lam_new, lam_x)
+    z_new = ca.reshape(v_new, NZ, n)
+    compl = ca.fmax(ca.mmax(ca.if_else(lb > -ca.inf, zl_new * (z_new[0:2, :] - lb), 0.0)),
+                    ca.mmax(ca.if_else(ub < ca.inf, zu_new * (ub - z_new[0:2, :]), 0.0)))
+    return ca.Function(
+        "ipm_iteration", [v, lam, zl, zu, p, lb, ub, mu, delta],
+        [v_new, lam_new, zl_new, zu_new, min_pivot, a_pr, a_du, g_inf, stat_inf, gf_inf, compl],
+        ["x", "lam_g", "z_l", "z_u", "p", "lb", "ub", "mu", "delta"],
+        ["x_next", "lam_g_next", "z_l_next", "z_u_next", "min_pivot", "alpha_pr", "alpha_du",
+         "g_inf", "stationarity_inf", "grad_f_inf", "compl_inf"])
