@@ -89,3 +89,40 @@ def test_measured_zmp_matches_eq1_quasi_static(robot, sim, force):
     assert np.all(np.abs(zmp - p_eq1) <= np.abs(lever_term) + 1.5e-3)
     np.testing.assert_allclose(zmp, p_eq1 + lever_term, atol=1.5e-3)
     assert np.abs(zmp - p_eq1).max() > 1e-3  # the lever term is visible at 10 N
+
+
+def test_transmitted_force_follows_eq9(robot, sim):
+    """The force reaching the body, inferred from the measured ZMP by inverting Eq. 1
+    (Fec_y = (p_y - c_y) M g / z + M cdd_y, minus the lever term of the hand being above the
+    CoM), follows Eq. 9, Fec = F - Me edd, with the fixed-base Me and the measured hand
+    acceleration (5 N lateral bump, K = 50)."""
+    from scipy.signal import savgol_filter
+
+    from ocp_preview.wbc.operational_space import hand_operational_space
+
+    config = StandingRunConfig(duration_s=1.6, stiffness=50.0,
+                               force_events=(ForceBump(0.6, (0.0, 5.0, 0.0)),))
+    log = _run(robot, sim, config)
+    assert not log.fell
+    me = hand_operational_space(robot.model, robot.model.createData(), robot.q_nominal,
+                                np.zeros(robot.model.nv), robot.right_hand_frame).Me
+    dt, mass, g = 1e-3, robot.mass_kg, 9.81
+    cdd = savgol_filter(log.com, 41, 3, deriv=2, delta=dt, axis=0)
+    edd = savgol_filter(log.hand, 41, 3, deriv=2, delta=dt, axis=0)
+    z = log.com[:, 2]
+    lever = (log.hand[:, 2] - z) / z * log.hand_force[:, 1]
+    measured = (log.zmp_filtered[:, 1] - log.com[:, 1]) * mass * g / z + mass * cdd[:, 1] - lever
+    eq9 = log.hand_force[:, 1] - (edd @ me.T)[:, 1]
+    w = log.t_s > 0.1
+    assert np.corrcoef(measured[w], eq9[w])[0, 1] > 0.9
+    assert np.sqrt(np.mean((measured[w] - eq9[w]) ** 2)) < 0.2 * 5.0
+
+
+@pytest.mark.slow
+def test_default_events_full_run(robot, sim):
+    """FORMULATION section 9 events (5 N +y at 2.5 s, 8 N +x at 4.5 s), K = 50, 6 s."""
+    log = _run(robot, sim, StandingRunConfig(duration_s=6.0))
+    assert not log.fell, log.fall_reason
+    assert log.sole_slip.max() < 1e-4
+    assert np.all(log.zmp_margin[log.t_s > 0.02] > 0.01)
+    assert 0.05 < log.hand_error.max() < 0.2  # SIM_NOTES: 0.11 m under 5 N at K = 50
