@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import NoReturn
 
 from threadpoolctl import threadpool_limits
 
@@ -22,6 +23,16 @@ from ocp_preview.solvers.registry import SOLVER_NAMES, make_solver
 
 EXIT_INPUT_ERROR = 2
 EXIT_SOLVER_FAILED = 3
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with one-line usage errors (``error: <prog>: <message> (see <prog> --help)``, status 2).
+
+    Sub-parsers inherit the class; studies use it for their own options too.
+    """
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_INPUT_ERROR, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
 
 
 def _solver(name: str, nm_budget: int):
@@ -95,7 +106,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="ocp-preview", description="Coupled ZMP preview and hand impedance "
+    p = OneLineParser(prog="ocp-preview", description="Coupled ZMP preview and hand impedance "
                                 "adaptation (Ibanez, Bidaud, Padois 2013).")
     sub = p.add_subparsers(dest="command", required=True)
 

@@ -248,6 +248,8 @@ class PreviewInstance:
 def read_json(path: str | os.PathLike, what: str) -> Any:
     """Read a JSON file with errors that name the file."""
     p = Path(path)
+    if p.is_dir():
+        raise InvalidInputError(str(p), f"is a directory, expected the {what} file")
     if not p.is_file():
         raise InvalidInputError(str(p), f"{what} file not found")
     try:
@@ -261,12 +263,20 @@ def read_json(path: str | os.PathLike, what: str) -> Any:
 def write_json_atomic(path: str | os.PathLike, data: Any) -> None:
     """Write JSON to a temporary file in the same folder, then rename (no partial file)."""
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    if p.is_dir():
+        raise InvalidInputError(str(p), "output path is a directory, expected a file name")
+    try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise InvalidInputError(str(p), f"cannot write output file: {exc.strerror or exc}") from None
     try:
         with os.fdopen(fd, "w") as fh:
             json.dump(data, fh, indent=1, allow_nan=False)
         os.replace(tmp, p)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise InvalidInputError(str(p), f"cannot write output file: {exc.strerror or exc}") from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -274,7 +284,11 @@ def write_json_atomic(path: str | os.PathLike, data: Any) -> None:
 
 def load_instance(path: str | os.PathLike) -> PreviewInstance:
     """Read and validate an instance file (FORMULATION section 8)."""
-    return PreviewInstance.from_dict(read_json(path, "instance"))
+    data = read_json(path, "instance")
+    if not isinstance(data, dict):
+        raise InvalidInputError(str(path), f"expected a JSON object with the instance fields, got "
+                                f"{type(data).__name__}")
+    return PreviewInstance.from_dict(data)
 
 
 def save_instance(instance: PreviewInstance, path: str | os.PathLike) -> None:

@@ -9,6 +9,7 @@ every reference holds its final position with zero velocity and acceleration.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
@@ -145,7 +146,12 @@ class Scenario:
                 if not isinstance(e, dict) or set(e) != {"t_center_s", "duration_s", "peak_n"}:
                     raise InvalidInputError(f"force_events[{i}]",
                                             "expected an object with t_center_s, duration_s, peak_n")
-                out.append(ForceEvent(**e))
+                try:
+                    out.append(ForceEvent(**e))
+                except InvalidInputError as exc:  # name the event: force_events[1].peak_n[2]
+                    message = str(exc)[len(exc.field) + 2:]
+                    raise InvalidInputError(f"force_events[{i}]{exc.field[len('force_events'):]}",
+                                            message) from None
             d["force_events"] = tuple(out)
         return cls(**d)
 
@@ -290,6 +296,39 @@ def hand_reference(sc: Scenario, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarra
     ed[after] = 0.0
     edd[after] = 0.0
     return e, ed, edd
+
+
+def load_scenario(path: str | os.PathLike) -> Scenario:
+    """Read and validate a scenario file; errors name the file or the field."""
+    from ocp_preview.problem.instance import read_json
+
+    data = read_json(path, "scenario")
+    if not isinstance(data, dict):
+        raise InvalidInputError(str(path), f"expected a JSON object with the scenario fields, got "
+                                f"{type(data).__name__}")
+    return Scenario.from_dict(data)
+
+
+def check_vertical_force(sc: Scenario, mass_kg: float, gravity_m_s2: float = 9.81, horizon_s: float = 0.0,
+                         scale: float = 1.0, time_shift_s: float = 0.0) -> None:
+    """Reject a scenario whose hand force makes M g - F_z <= 0 (Eq. 1) at a time the loop or its
+    preview (``horizon_s`` beyond the end) sees, naming the event: ``force_events[j].peak_n[2]``.
+
+    Checked on the control grid k dt, which is where the preview and the plant sample the force.
+    """
+    from ocp_preview.errors import InfeasibleModelError
+
+    n = sc.n_control_steps + int(math.ceil(horizon_s / sc.dt_s - 1e-9)) + 1
+    t = sc.dt_s * np.arange(n)
+    margin = mass_kg * gravity_m_s2 - hand_force(sc, t, scale, time_shift_s)[:, 2]
+    bad = np.flatnonzero(margin <= 0.0)
+    if bad.size:
+        i = int(bad[0])
+        shifted = np.array([t[i] - time_shift_s])
+        j = int(np.argmax([scale * ev.force(shifted)[0, 2] for ev in sc.force_events]))
+        raise InfeasibleModelError(
+            f"force_events[{j}].peak_n[2]",
+            f"M g - F_z = {margin[i]:.6g} N at t = {t[i]:.3f} s must be > 0 (Eq. 1, M = {mass_kg:g} kg)")
 
 
 def hand_force(sc: Scenario, t_s: np.ndarray, scale: float = 1.0, time_shift_s: float = 0.0) -> np.ndarray:
