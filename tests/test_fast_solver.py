@@ -161,3 +161,20 @@ def test_fatrop_engine(ipopt: IpoptSolver) -> None:
     assert r.kkt_residual < 1e-8
     warm = solver.solve(inst, r)
     assert warm.success and warm.extra["engine"] == "fatrop"
+
+
+def test_bench_measure_and_fit() -> None:
+    from ocp_preview.bench.fast_solver import VARIANTS, fit_exponent, format_row, measure, rows_for
+
+    base = random_instance(np.random.default_rng(12), 13)
+    chain = [base.with_changes(n_steps=10, eref_m=base.eref_m[k:k + 10], edref_m_s=base.edref_m_s[k:k + 10],
+                               eddref_m_s2=base.eddref_m_s2[k:k + 10], f_n=base.f_n[k:k + 10],
+                               pref_m=base.pref_m[k:k + 10]) for k in range(3)]
+    rows = rows_for(10, measure(chain))
+    assert [r.variant for r in rows] == list(VARIANTS)
+    by = {r.variant: r for r in rows}
+    assert by["fast warm"].samples == 2 and by["fast cold"].samples == 3
+    assert by["fast warm"].max_abs_cost_gap < 1e-8 and by["fast cold"].max_abs_cost_gap < 1e-8
+    assert "newton" in by["fast warm"].engines
+    assert format_row(by["fast rti"]).startswith("  10 fast rti")
+    assert fit_exponent([10, 20, 40], [1.0, 2.0, 4.0]) == pytest.approx(1.0)

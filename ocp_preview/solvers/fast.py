@@ -21,8 +21,10 @@ on first use and cached):
   search and inertia correction.
 
 ``real_time_iteration=True`` (with a warm start) performs exactly one Newton iteration at
-mu = mu_min from the shifted primal-dual point and returns it: status "rti", success only if that
-iterate meets the tolerance. Without a warm start the solve converges (the first call of a
+mu = mu_init from the shifted primal-dual point and returns it, with the cost of its decision
+evaluated on the re-simulated states: status "rti", success only if that iterate meets the
+tolerance (measured: mu_init = 1e-6 gives 10-100x smaller cost gaps than mu_min = 1e-9, whose
+fraction-to-boundary cuts shorten the step). Without a warm start the solve converges (the first call of a
 real-time loop).
 
 Honest status. ``kkt_residual`` = max(|g|_inf (defects of the dynamics), |grad f + J' lam_g +
@@ -65,8 +67,9 @@ class FastOptions:
     tol: convergence tolerance on the KKT residual (module docstring; fatrop: its own scaled
     test); max_iter: fatrop's iteration limit; newton_max_iter: Newton iterations before handing
     over to fatrop; mu_init: initial barrier parameter of a warm start (Newton and fatrop, cost
-    units); mu_min: final barrier parameter of the Newton engine; mu_init_cold: initial barrier
-    parameter without a warm start; engine: "newton" (Newton, fatrop as safety net) or "fatrop"
+    units); mu_min: final barrier parameter of the Newton engine; mu_init_cold: Newton's initial
+    barrier parameter without a warm start (large: keeps the first iterates central);
+    fatrop_mu_init_cold: fatrop's one; engine: "newton" (Newton, fatrop as safety net) or "fatrop"
     (fatrop only); newton_cold: use Newton for cold starts too (else fatrop);
     real_time_iteration: one Newton iteration per warm-started call (module docstring);
     compile_oracle: build the compiled library (False: fatrop on the interpreted SX problem,
@@ -79,7 +82,8 @@ class FastOptions:
     newton_max_iter: int = 25
     mu_init: float = 1e-6
     mu_min: float = 1e-9
-    mu_init_cold: float = 1e-1
+    mu_init_cold: float = 1e3
+    fatrop_mu_init_cold: float = 1e-1
     engine: str = "newton"
     newton_cold: bool = True
     real_time_iteration: bool = False
@@ -93,7 +97,7 @@ class FastOptions:
         for name in ("max_iter", "newton_max_iter"):
             if getattr(self, name) < 1:
                 raise InvalidInputError(name, f"must be >= 1, got {getattr(self, name)}")
-        for name in ("mu_init", "mu_min", "mu_init_cold"):
+        for name in ("mu_init", "mu_min", "mu_init_cold", "fatrop_mu_init_cold"):
             if not getattr(self, name) > 0:
                 raise InvalidInputError(name, f"must be > 0, got {getattr(self, name)}")
         if self.mu_min > self.mu_init:
@@ -191,7 +195,7 @@ class FastSolver:
                 oracle, warm_start_x, oracle.function("kkt_stationarity"), nlp_f, ipm,
                 _Buffered(warm_start_x), _Buffered(nlp_f),
                 self._nlpsol(stem + "_warm", oracle, n_steps, key[1], self.options.mu_init),
-                self._nlpsol(stem + "_cold", oracle, n_steps, key[1], self.options.mu_init_cold),
+                self._nlpsol(stem + "_cold", oracle, n_steps, key[1], self.options.fatrop_mu_init_cold),
                 None if oracle.compiled else oracle.note,
             )
         return self._problems[key]
@@ -274,7 +278,7 @@ class FastSolver:
         else:
             lb2[:] = (bounds.k_min, bounds.c_min)
             ub2[:] = (bounds.k_max, bounds.c_max)
-        mu = o.mu_min if rti else (o.mu_init if warm_start is not None else o.mu_init_cold)
+        mu = o.mu_init if warm_start is not None else o.mu_init_cold
         mu_max = mu
         gains = w0[:2].T
         with np.errstate(divide="ignore", invalid="ignore"):
