@@ -85,6 +85,8 @@ def cmd_study(args: argparse.Namespace, rest: list[str]) -> int:
         from studies.reduced_four_controllers import main as study_main
     elif args.name == "icub-standing":
         from studies.icub_standing_push import main as study_main
+    elif args.name == "icub":
+        from studies.icub_walk_four_controllers import main as study_main
     else:  # argparse choices guard this
         raise AssertionError(args.name)
     return study_main(rest)
@@ -131,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("-o", "--output", type=Path, required=True)
 
     st = sub.add_parser("study", help="run a study (further arguments go to the study; see --help there)")
-    st.add_argument("name", choices=("reduced", "icub-standing"))
+    st.add_argument("name", choices=("reduced", "icub-standing", "icub"))
 
     b = sub.add_parser("bench", help="solver benchmark table + JSON")
     b.add_argument("--quick", action="store_true", help="N in {25, 50}, short chain (smoke test)")

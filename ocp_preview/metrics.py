@@ -9,8 +9,13 @@ import numpy as np
 
 
 def cumulated_error(error: np.ndarray, dt_s: float) -> np.ndarray:
-    """E(t_k) = sum_{j <= k} |error_j| dt over control steps (same unit as error times s)."""
-    return np.cumsum(np.abs(np.asarray(error, dtype=float))) * dt_s
+    """E(t_k) = sum_{j <= k} |error_j| dt over control steps (same unit as error times s).
+
+    Non-finite samples (a measured ZMP with no contact force) contribute nothing; count them
+    with ``np.isfinite`` where that matters.
+    """
+    e = np.abs(np.asarray(error, dtype=float))
+    return np.cumsum(np.where(np.isfinite(e), e, 0.0)) * dt_s
 
 
 def normalised(cumulated: Mapping[str, np.ndarray], reference: str = "C1") -> dict[str, np.ndarray]:

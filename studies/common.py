@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -34,6 +35,21 @@ def icub_reduced_terms() -> ReducedRobotTerms:
     h = hand_operational_space(robot.model, data, robot.q_nominal, v0, robot.right_hand_frame)
     com = pin.centerOfMass(robot.model, data, robot.q_nominal).copy()
     return ReducedRobotTerms(robot.mass_kg, h.Me.copy(), h.G.copy(), com, h.position.copy())
+
+
+def json_safe(obj: Any) -> Any:
+    """A copy of a results tree where non-finite floats become None (strict JSON)."""
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
 
 
 def prepare_out_dir(out: str | Path) -> Path:

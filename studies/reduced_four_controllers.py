@@ -30,7 +30,7 @@ from ocp_preview.scenario.scenario import Scenario, hand_force, support_y_limits
 from ocp_preview.solvers.ipopt import IpoptOptions
 from ocp_preview.solvers.nelder_mead import NelderMeadOptions
 from ocp_preview.solvers.registry import make_solver
-from studies.common import icub_reduced_terms, prepare_out_dir, same_config
+from studies.common import icub_reduced_terms, json_safe, prepare_out_dir, same_config
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -89,7 +89,8 @@ def summarise(logs: dict[str, RunLog], scenario: Scenario, kbar_s2: float) -> di
         rows[k] = {
             "hand_normalised": float(hand_n[k][-1]), "balance_normalised": float(bal_n[k][-1]),
             "hand_cumulated_m_s": float(hand_cum[k][-1]), "balance_cumulated_m_s": float(bal_cum[k][-1]),
-            "max_hand_error_m": float(v.hand_error_m.max()), "max_zmp_error_m": float(v.zmp_error_m.max()),
+            "max_hand_error_m": float(np.nanmax(v.hand_error_m)),
+            "max_zmp_error_m": float(np.nanmax(v.zmp_error_m)),
             "mean_K_under_force": mean_k[k], "K_range": [float(v.k_s2.min()), float(v.k_s2.max())],
             "solve_time_median_s": float(np.median(v.solve_time_s)),
             "solve_time_p95_s": float(np.percentile(v.solve_time_s, 95)),
@@ -165,9 +166,9 @@ def main(argv: list[str] | None = None) -> int:
           f"solver for C3/C4: {args.solver}, wall time {wall:.1f} s")
     print_table(summary)
     figs = write_figures(logs, summary, scenario, settings.kbar_s2, out)
-    write_json_atomic(out / "results.json", {"rows": summary["rows"], "claims": summary["claims"],
-                                             "config": config, "wall_time_s": wall,
-                                             "figures": [str(f) for f in figs]})
+    write_json_atomic(out / "results.json", json_safe({"rows": summary["rows"], "claims": summary["claims"],
+                                                       "config": config, "wall_time_s": wall,
+                                                       "figures": [str(f) for f in figs]}))
     print(f"\nwrote {out / 'results.json'}, runs/*.npz and " + ", ".join(f.name for f in figs))
     return 0
 

@@ -1,0 +1,231 @@
+"""Study: the paper's full experiment, iCub walking in DART with C1-C4 in the loop (Figs. 2-5).
+
+Every 10 ms the controller's preview solves its OCP from the measured state; the whole-body QP
+and DART run at 1 kHz in between (``ocp_preview.runs.walking``). Each controller's run is written
+as soon as it ends (``runs/<name>.npz``; a fall ends a run cleanly and keeps its data;
+``--resume`` keeps finished runs with the same config), runs may go in parallel processes
+(``--workers``). Prints the normalised cumulated errors (ZMP measured from the contact forces,
+10 ms average), the walking quality per controller (CoM height, foot slip, ZMP tracking, landing
+peaks, real-time factor, preview solve time), the paper's claims, and the consistency of the
+reduced models with the simulation (Eq. 1's first-step ZMP and the previewed hand vs measured).
+
+    python -m studies.icub_walk_four_controllers --quick --out out/icub_walk
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+from tqdm import tqdm
+
+from ocp_preview.control.controllers import PAPER_CONTROLLERS, controller
+from ocp_preview.control.preview import PreviewSettings
+from ocp_preview.problem.instance import write_json_atomic
+from ocp_preview.runs.reduced import RunLog
+from ocp_preview.runs.walking import COM_FEEDBACK, WalkingParams, WalkingRobot, WalkLog, run_walking
+from ocp_preview.scenario.scenario import Scenario
+from studies.common import json_safe, prepare_out_dir, same_config
+from studies.reduced_four_controllers import load_scenario, solver_for, summarise, write_figures
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="ocp-preview study icub", description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="short walk (2 steps, 2.4 s) for smoke tests")
+    p.add_argument("--out", default="out/icub_walk_four_controllers", help="output folder")
+    p.add_argument("--horizon", type=int, default=150, help="preview steps N (C4 needs N >= 150)")
+    p.add_argument("--solver", default="ipopt", help="solver for C3, C4: ipopt, fast, nelder-mead")
+    p.add_argument("--nm-budget", type=int, default=300, help="Nelder-Mead evaluations per solve")
+    p.add_argument("--controllers", nargs="+", default=list(PAPER_CONTROLLERS))
+    p.add_argument("--com-feedback", choices=COM_FEEDBACK, default="measured-pv",
+                   help="CoM state the preview reads (see ocp_preview.runs.walking)")
+    p.add_argument("--duration", type=float, help="simulated time (s), default the whole scenario")
+    p.add_argument("--scenario", type=Path, help="scenario JSON (default: the paper's experiment)")
+    p.add_argument("--reduced-dir", type=Path, help="a reduced study's --out, for side-by-side figures")
+    p.add_argument("--workers", type=int, default=1, help="controllers run in this many processes")
+    p.add_argument("--resume", action="store_true", help="keep finished runs with the same config")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def _icub_setup():
+    import pinocchio as pin
+
+    from ocp_preview.sim.dart import DartSimulator
+    from robots.icub import load_icub
+    from robots.icub.control import icub_wbc_config
+
+    r = load_icub()
+    robot = WalkingRobot(r.model, icub_wbc_config(r), r.right_sole_frame, r.left_sole_frame, r.root_frame,
+                         r.q_nominal)
+    com0 = pin.centerOfMass(r.model, r.model.createData(), r.q_nominal)
+    return r, robot, DartSimulator(r.urdf_xml, r.model, r.right_hand_frame), float(com0[2])
+
+
+def run_one(name: str, scenario: Scenario, args: argparse.Namespace, out_npz: Path, progress: bool) -> dict:
+    """One controller's walk; writes its npz and returns its walking-quality row."""
+    with threadpool_limits(1):
+        icub, robot, sim, z0 = _icub_setup()
+        settings = PreviewSettings(n_steps=args.horizon, mass_kg=icub.mass_kg, com_height_m=z0)
+        n = int(round((args.duration or scenario.t_end_s) / scenario.dt_s))
+        bar = tqdm(total=n, desc=name, disable=not progress, file=sys.stderr)
+        log = run_walking(robot, sim, scenario, controller(name), settings, solver_for(args.solver, args.nm_budget),
+                          WalkingParams(com_feedback=args.com_feedback), duration_s=args.duration,
+                          on_update=lambda _k, _d: bar.update())
+        bar.close()
+        log.save(out_npz)
+    return quality(log, scenario, icub.mass_kg, z0)
+
+
+def quality(log: WalkLog, scenario: Scenario, mass_kg: float, z0_m: float) -> dict:
+    """Acceptance figures of one walk (issue 5): CoM height, slip, ZMP tracking, landings, RTF."""
+    mg = mass_kg * 9.81
+    walking = log.t_s >= scenario.t_first_s
+    err = np.linalg.norm(log.zmp_filtered - log.zmp_ref, axis=1)
+    ok = walking & np.isfinite(err)
+    c = log.control
+    pz = np.linalg.norm(c.predicted_zmp_m - c.zmp_m[1:], axis=1)
+    ph = np.linalg.norm(log.predicted_hand_m - c.hand_m[1:], axis=1)
+    return {
+        "fell": bool(log.fell), "fall_reason": log.fall_reason,
+        "simulated_s": float(log.t_s[-1]) if len(log.t_s) else 0.0,
+        "com_height_min_m": float(np.nanmin(log.com[:, 2]) - z0_m),
+        "com_height_max_m": float(np.nanmax(log.com[:, 2]) - z0_m),
+        "max_stance_slip_m": float(np.nanmax(log.stance_slip_m)),
+        "zmp_rms_walking_m": float(np.sqrt(np.mean(err[ok] ** 2))) if ok.any() else float("nan"),
+        "zmp_samples_without_contact": int((~np.isfinite(err)).sum()),
+        "landing_peak_max_mg": float(log.landing_peaks_n.max() / mg) if log.landing_peaks_n.size else float("nan"),
+        "landings": int(log.landing_peaks_n.size),
+        "max_tau_ratio": float(np.nanmax(log.tau_ratio)),
+        "real_time_factor": log.real_time_factor,
+        "preview_update_median_s": float(np.median(log.preview_solve_s)),
+        "preview_update_p95_s": float(np.percentile(log.preview_solve_s, 95)),
+        "qp_step_median_s": float(np.nanmedian(log.qp_build_s + log.qp_solve_s)),
+        "sim_step_median_s": float(np.nanmedian(log.sim_step_s)),
+        "consistency_zmp_first_step_rms_m": float(np.sqrt(np.nanmean(pz**2))),
+        "consistency_zmp_first_step_max_m": float(np.nanmax(pz)),
+        "consistency_hand_first_step_rms_m": float(np.sqrt(np.nanmean(ph**2))),
+        "consistency_hand_first_step_max_m": float(np.nanmax(ph)),
+    }
+
+
+def print_quality(rows: dict[str, dict]) -> None:
+    print(f"\n{'ctrl':<5} {'fell':<5} {'CoM z (mm)':>14} {'slip':>7} {'ZMP rms':>8} {'land/mg':>8} {'RTF':>5} "
+          f"{'preview':>9} {'QP':>7} {'DART':>7} {'dZMP_1':>7} {'de_1':>7}")
+    for k, r in rows.items():
+        print(f"{k:<5} {str(r['fell']):<5} {r['com_height_min_m'] * 1e3:+6.1f}/{r['com_height_max_m'] * 1e3:+6.1f} "
+              f"{r['max_stance_slip_m'] * 1e3:5.2f}mm {r['zmp_rms_walking_m'] * 1e3:6.1f}mm "
+              f"{r['landing_peak_max_mg']:8.2f} {r['real_time_factor']:5.2f} "
+              f"{r['preview_update_median_s'] * 1e3:7.2f}ms {r['qp_step_median_s'] * 1e3:5.2f}ms "
+              f"{r['sim_step_median_s'] * 1e3:5.2f}ms {r['consistency_zmp_first_step_rms_m'] * 1e3:5.1f}mm "
+              f"{r['consistency_hand_first_step_rms_m'] * 1e3:5.2f}mm")
+        if r["fell"]:
+            print(f"      fell: {r['fall_reason']}")
+    print("acceptance: CoM z within +-10 mm, slip < 1 mm, ZMP rms < 15 mm, landing peaks < 2 mg; "
+          "dZMP_1, de_1: rms of (Eq. 1 / Eqs. 10-12 first-step prediction - measured)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    scenario = load_scenario(args)
+    out = prepare_out_dir(args.out)
+    runs_dir = out / "runs"
+    config = {"scenario": scenario.to_dict(), "horizon": args.horizon, "solver": args.solver,
+              "nm_budget": args.nm_budget, "com_feedback": args.com_feedback, "duration": args.duration}
+    for name in args.controllers:
+        controller(name)  # unknown names fail before any run
+    todo, rows = [], {}
+    for name in args.controllers:
+        npz, cfg = runs_dir / f"{name}.npz", runs_dir / f"{name}.config.json"
+        if args.resume and npz.is_file() and same_config(cfg, config):
+            print(f"{name}: resumed from {npz}")
+        else:
+            todo.append(name)
+    t0 = time.perf_counter()
+    progress = not args.no_progress and args.workers <= 1
+    if args.workers > 1 and len(todo) > 1:
+        with ProcessPoolExecutor(max_workers=args.workers) as pool:
+            futures = {pool.submit(run_one, n, scenario, args, runs_dir / f"{n}.npz", False): n for n in todo}
+            for fut in as_completed(futures):
+                name = futures[fut]
+                fut.result()
+                write_json_atomic(runs_dir / f"{name}.config.json", config)
+                print(f"{name}: done", flush=True)
+    else:
+        for name in todo:
+            run_one(name, scenario, args, runs_dir / f"{name}.npz", progress)
+            write_json_atomic(runs_dir / f"{name}.config.json", config)
+    wall = time.perf_counter() - t0
+    icub, _, _, z0 = _icub_setup()
+    logs = {name: WalkLog.load(runs_dir / f"{name}.npz") for name in args.controllers}
+    rows = {name: quality(log, scenario, icub.mass_kg, z0) for name, log in logs.items()}
+    control = _common_length({k: v.control for k, v in logs.items()})
+    print(f"\niCub in DART, N = {args.horizon}, solver for C3/C4: {args.solver}, CoM feedback: {args.com_feedback}, "
+          f"wall time {wall:.1f} s")
+    summary = None
+    if "C1" in control:
+        summary = summarise(control, scenario, 50.0)
+        from studies.reduced_four_controllers import print_table
+
+        print_table(summary)
+    print_quality(rows)
+    figs = []
+    if summary is not None:
+        figs = write_figures(control, summary, scenario, 50.0, out)
+        if args.reduced_dir is not None:
+            figs.append(_compare_with_reduced(summary, args.reduced_dir, out))
+    write_json_atomic(out / "results.json", json_safe({
+        "quality": rows, "config": config, "wall_time_s": wall, "figures": [str(f) for f in figs],
+        **({"rows": summary["rows"], "claims": summary["claims"]} if summary else {}),
+    }))
+    print(f"\nwrote {out / 'results.json'}, runs/*.npz" + (", " + ", ".join(f.name for f in figs) if figs else ""))
+    return 0
+
+
+def _common_length(logs: dict[str, RunLog]) -> dict[str, RunLog]:
+    """Cut every control log to the shortest one (a fall ends a run early), for comparable metrics."""
+    from dataclasses import fields, replace
+
+    n = min(len(v.t_s) for v in logs.values())
+    out = {}
+    for k, v in logs.items():
+        cut = {}
+        for f in fields(RunLog):
+            a = getattr(v, f.name)
+            if isinstance(a, np.ndarray) and a.ndim and f.name != "controller":
+                cut[f.name] = a[: n if len(a) == len(v.t_s) else n - 1]
+        out[k] = replace(v, **cut)
+    return out
+
+
+def _compare_with_reduced(summary: dict, reduced_dir: Path, out: Path) -> Path:
+    """Bar chart of the final normalised errors, reduced closed loop vs full simulation."""
+    import json
+
+    import matplotlib.pyplot as plt
+
+    red = json.loads((reduced_dir / "results.json").read_text())["rows"]
+    names = [n for n in summary["rows"] if n in red]
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
+    x = np.arange(len(names))
+    for a, key, title in ((ax[0], "hand_normalised", "hand"), (ax[1], "balance_normalised", "balance (ZMP)")):
+        a.bar(x - 0.2, [red[n][key] for n in names], 0.4, label="reduced plant")
+        a.bar(x + 0.2, [summary["rows"][n][key] for n in names], 0.4, label="iCub in DART")
+        a.set_xticks(x, names)
+        a.set(title=f"normalised cumulated {title} error at T_end")
+        a.grid(alpha=0.3, axis="y")
+    ax[0].legend()
+    path = out / "fig2_reduced_vs_dart.png"
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

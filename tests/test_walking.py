@@ -1,0 +1,81 @@
+"""iCub walking in DART with the preview in the loop (issue 5): stays up, lands softly, and the
+controller's instance round-trips through the instance file."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from ocp_preview.control.controllers import controller
+from ocp_preview.control.preview import PreviewSettings
+from ocp_preview.problem.instance import load_instance, save_instance
+from ocp_preview.runs.walking import WalkingRobot, WalkLog, run_walking
+from ocp_preview.scenario import Scenario
+from ocp_preview.sim.dart import DartSimulator
+from ocp_preview.solvers.ipopt import IpoptSolver
+from robots.icub import load_icub
+from robots.icub.control import icub_wbc_config
+
+
+@pytest.fixture(scope="module")
+def icub():
+    r = load_icub()
+    robot = WalkingRobot(r.model, icub_wbc_config(r), r.right_sole_frame, r.left_sole_frame, r.root_frame,
+                         r.q_nominal)
+    z0 = float(pin.centerOfMass(r.model, r.model.createData(), r.q_nominal)[2])
+    return r, robot, z0
+
+
+@pytest.fixture(scope="module")
+def c1_walk(icub):
+    """C1, no hand force, one full step of the quick walk (lift-off 0.6 s, landing 1.2 s)."""
+    r, robot, z0 = icub
+    sc = Scenario.quick().with_changes(force_events=())
+    sim = DartSimulator(r.urdf_xml, r.model, r.right_hand_frame)
+    settings = PreviewSettings(n_steps=150, mass_kg=r.mass_kg, com_height_m=z0)
+    log = run_walking(robot, sim, sc, controller("C1"), settings, IpoptSolver(), duration_s=1.5)
+    return log, sc, r.mass_kg, z0
+
+
+def test_c1_walk_stays_up(c1_walk):
+    log, sc, mass, z0 = c1_walk
+    assert not log.fell, log.fall_reason
+    assert log.t_s[-1] == pytest.approx(1.5, abs=2e-3)
+    assert np.nanmax(np.abs(log.com[:, 2] - z0)) < 0.01
+    assert np.nanmax(log.stance_slip_m) < 1e-3
+    assert log.landing_peaks_n.size >= 1 and log.landing_peaks_n.max() < 2 * mass * 9.81
+    # the swing foot really left the ground and came back: one sole alone in contact for a while
+    single = log.qp_contacts.sum(axis=1) == 1
+    assert single.sum() * (log.t_s[1] - log.t_s[0]) > 0.4
+
+
+def test_walk_log_roundtrip(c1_walk, tmp_path):
+    log = c1_walk[0]
+    log.save(tmp_path / "walk.npz")
+    back = WalkLog.load(tmp_path / "walk.npz")
+    np.testing.assert_array_equal(back.zmp_filtered, log.zmp_filtered)
+    np.testing.assert_array_equal(back.control.k_s2, log.control.k_s2)
+    assert back.fell == log.fell
+
+
+def test_first_preview_step_matches_the_exported_instance(icub, tmp_path):
+    """The instance the controller faced in the loop, written and read back, gives the same
+    first step (K_1, C_1, u_1) when solved again."""
+    r, robot, z0 = icub
+    sc = Scenario.quick()
+    sim = DartSimulator(r.urdf_xml, r.model, r.right_hand_frame)
+    settings = PreviewSettings(n_steps=150, mass_kg=r.mass_kg, com_height_m=z0)
+    seen = {}
+
+    def keep(k, decision):
+        if k == 60:  # t = 0.6 s: lift-off of the first swing, hand moving
+            seen["decision"] = decision
+
+    run_walking(robot, sim, sc, controller("C3"), settings, IpoptSolver(), duration_s=0.62, on_update=keep)
+    d = seen["decision"]
+    path = tmp_path / "inst.json"
+    save_instance(d.instance, path)
+    res = IpoptSolver().solve(load_instance(path))
+    assert res.success and d.fallback is None
+    assert res.k_s2[0] == pytest.approx(d.k_s2, rel=1e-5)
+    assert res.c_s1[0] == pytest.approx(d.c_s1, rel=1e-5)
+    np.testing.assert_allclose(res.u_m_s3[0], d.u_m_s3, rtol=1e-4, atol=1e-6)
