@@ -3,7 +3,8 @@
 The robot is loaded from the same sanitised URDF text as the controller's Pinocchio model
 (robots/icub/urdf.py), with a FreeJoint root; its only collision shapes are the sole spheres of
 that URDF. The ground is a fixed box whose top face is the plane z = 0. Contacts use
-DARTCollisionDetector (SIM_NOTES.md). Joint position limits are not enforced (DART's default).
+DARTCollisionDetector (SIM_NOTES.md). Joint position limits are not enforced unless
+``DartConfig.enforce_joint_limits`` (DART's default; the QP does not know the limits either).
 
 Sign trap (SIM_NOTES.md): DART ``Contact.force`` may carry the ground side's sign; the force on
 the robot is the one pushing up, so :meth:`DartSimulator.contacts` flips forces with f_z < 0.
@@ -33,6 +34,8 @@ class DartConfig:
         gravity_mps2: gravity magnitude (m s^-2), along -z.
         ground_size_m: ground box side length (m); its top face is z = 0.
         ground_thickness_m: ground box thickness (m).
+        enforce_joint_limits: let DART enforce the URDF joint position limits (constraint
+            impulses the controller does not model).
     """
 
     dt_s: float = 1e-3
@@ -40,6 +43,7 @@ class DartConfig:
     gravity_mps2: float = 9.81
     ground_size_m: float = 10.0
     ground_thickness_m: float = 0.1
+    enforce_joint_limits: bool = False
 
     def __post_init__(self) -> None:
         for name in ("dt_s", "friction", "gravity_mps2", "ground_size_m", "ground_thickness_m"):
@@ -97,6 +101,10 @@ class DartSimulator:
                     node.getDynamicsAspect().setFrictionCoeff(self._config.friction)
                 else:
                     node.createDynamicsAspect().setFrictionCoeff(self._config.friction)
+        for i in range(skel.getNumJoints()):
+            joint = skel.getJoint(i)
+            if joint.getNumDofs() == 1:
+                joint.setLimitEnforcement(self._config.enforce_joint_limits)
         dof_names = [skel.getDof(i).getName() for i in range(skel.getNumDofs())]
         self._map = DartStateMap.from_names(model, dof_names)
         self._world = dart.simulation.World()

@@ -107,6 +107,8 @@ class WbcRobotConfig:
         trunk_frames: frames whose world orientation is held (e.g. pelvis, chest).
         q_posture: (nq,) posture reference; also gives the trunk orientation references.
         torque_limits_nm: (nv - 6,) actuated torque limits (N m).
+        posture_overrides: joint name -> posture gains replacing ``WbcParams.posture`` for
+            that joint (e.g. stiffer wrists).
     """
 
     hand_frame: str
@@ -114,6 +116,7 @@ class WbcRobotConfig:
     trunk_frames: tuple[str, ...]
     q_posture: np.ndarray
     torque_limits_nm: np.ndarray
+    posture_overrides: Mapping[str, TaskGains] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -277,7 +280,7 @@ class WholeBodyQP:
         ]
         self.swing_tasks = {name: FramePoseTask(fid, p.swing)
                             for name, fid in self.contact_ids.items()}
-        self.posture_task = PostureTask(model, q_post, p.posture)
+        self.posture_task = PostureTask(model, q_post, p.posture, robot.posture_overrides)
         self._modes: dict[tuple[str, ...], _ModeQP] = {}
         self._zero_nv = np.zeros(nv)
         self._lower = np.tril_indices(nv, -1)
@@ -370,7 +373,7 @@ class WholeBodyQP:
         g[:nv] = -Aw @ b_t
         posture = self.posture_task.rows(q, v)
         P[self._posture_diag] += posture.weight
-        g[6:nv] -= posture.weight * posture.b
+        g[6:nv] -= posture.weight * posture.b  # weight: (nv - 6,) per joint
         P[np.diag_indices(mode.n)] += mode.reg
         t1 = time.perf_counter()
 

@@ -12,6 +12,7 @@ All quantities are in the world frame, read from a Pinocchio ``Data`` on which
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,11 +46,12 @@ class TaskGains:
 
 @dataclass(frozen=True)
 class TaskRows:
-    """One weighted least-squares term: weight * |A vdot - b|^2 (A: m x nv, b: m)."""
+    """One weighted least-squares term: sum_i weight_i (A vdot - b)_i^2 (A: m x nv, b: m;
+    weight a scalar or an (m,) array)."""
 
     A: np.ndarray
     b: np.ndarray
-    weight: float
+    weight: float | np.ndarray
 
 
 def _vec3(name: str, x: np.ndarray) -> np.ndarray:
@@ -187,18 +189,31 @@ class FramePoseTask:
 
 
 class PostureTask:
-    """Joint posture task on the actuated joints: vdot_a = Kp (q*_a - q_a) - Kd v_a."""
+    """Joint posture task on the actuated joints: vdot_a = Kp (q*_a - q_a) - Kd v_a.
 
-    def __init__(self, model: pin.Model, q_ref: np.ndarray, gains: TaskGains) -> None:
+    ``gains`` applies to every joint except those named in ``overrides`` (joint name -> gains);
+    the weight is then per joint (``TaskRows.weight`` is an (nv - 6,) array).
+    """
+
+    def __init__(self, model: pin.Model, q_ref: np.ndarray, gains: TaskGains,
+                 overrides: Mapping[str, TaskGains] | None = None) -> None:
         if model.nq != model.nv + 1:
             raise InvalidInputError("model", "PostureTask expects a free-flyer model")
+        n_act = model.nv - 6
         self.q_ref_joints = np.array(q_ref[7:], dtype=float)
         self.gains = gains
-        A = np.zeros((model.nv - 6, model.nv))
-        A[:, 6:] = np.eye(model.nv - 6)
+        self.kp = np.full(n_act, gains.stiffness)
+        self.kd = np.full(n_act, gains.damping)
+        self.weight = np.full(n_act, gains.weight)
+        for name, g in (overrides or {}).items():
+            if not model.existJointName(name) or model.getJointId(name) < 2:
+                raise InvalidInputError("posture overrides", f"no actuated joint {name!r}")
+            i = model.idx_vs[model.getJointId(name)] - 6
+            self.kp[i], self.kd[i], self.weight[i] = g.stiffness, g.damping, g.weight
+        A = np.zeros((n_act, model.nv))
+        A[:, 6:] = np.eye(n_act)
         self._A = A
 
     def rows(self, q: np.ndarray, v: np.ndarray) -> TaskRows:
-        g = self.gains
-        acc = g.stiffness * (self.q_ref_joints - q[7:]) - g.damping * v[6:]
-        return TaskRows(A=self._A, b=acc, weight=g.weight)
+        acc = self.kp * (self.q_ref_joints - q[7:]) - self.kd * v[6:]
+        return TaskRows(A=self._A, b=acc, weight=self.weight)

@@ -3,14 +3,25 @@
 from __future__ import annotations
 
 from ocp_preview.wbc.qp import WbcRobotConfig
+from ocp_preview.wbc.tasks import TaskGains
 from robots.icub.model import IcubRobot
 
 #: Frames whose world orientation the QP holds (pelvis and chest, SIM_NOTES.md).
 TRUNK_FRAMES = ("root_link", "chest")
 
+#: Stiffer posture on the wrists. The iCub hand frame origin is the wrist centre, so the hand
+#: task does not see the three wrist joints; with the default posture gains (20 s^-2, weight
+#: 0.05) the light wrist swung 1.7 rad past its pitch limit under the default 5 N push
+#: (DART limits not enforced). Holding the hand orientation instead made it worse (the wrist
+#: counter-rotates the forearm's motion: 0.8 rad past the limit, larger hand error). With these
+#: gains no joint leaves its limits in the default 6 s run (400 s^-2 still gave 0.05 rad).
+WRIST_POSTURE = TaskGains(stiffness=1000.0, damping=63.0, weight=1.0)
+WRIST_JOINTS = tuple(f"{side}_wrist_{j}" for side in "rl" for j in ("prosup", "pitch", "yaw"))
+
 
 def icub_wbc_config(robot: IcubRobot) -> WbcRobotConfig:
-    """QP description of the iCub: right hand, 4 sole corners per foot, trunk, nominal posture."""
+    """QP description of the iCub: right hand, 4 sole corners per foot, trunk, nominal posture,
+    stiffer wrists."""
     return WbcRobotConfig(
         hand_frame=robot.right_hand_frame,
         contact_points={robot.right_sole_frame: robot.sole_corners_local,
@@ -18,4 +29,5 @@ def icub_wbc_config(robot: IcubRobot) -> WbcRobotConfig:
         trunk_frames=TRUNK_FRAMES,
         q_posture=robot.q_nominal,
         torque_limits_nm=robot.torque_limits_nm,
+        posture_overrides={name: WRIST_POSTURE for name in WRIST_JOINTS},
     )
