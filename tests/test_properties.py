@@ -8,7 +8,8 @@ Each example draws the horizon N, dt, the masses, an SPD Me, G, the force, the w
 - results respect the instance's bounds;
 - IPOPT and Nelder-Mead are never worse than the closed form (Kbar, Cbar, Eq. 14) when the bounds
   contain Kbar, Cbar (the closed form is then a feasible point, and the start of both);
-- IPOPT and the fast solver (fatrop, if registered) agree when both converge;
+- IPOPT and the fast solver (fatrop, if registered) agree when both converge, except on unbounded
+  instances with several local optima, where IPOPT started at fast's point must stay there;
 - instances survive the JSON round trip exactly, and a corrupted field is rejected by name.
 
 The fast solver runs interpreted (``compile_oracle=False``) here: no C compilation per horizon, the
@@ -30,6 +31,7 @@ from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.cost import evaluate_cost
 from ocp_preview.problem.examples import random_instance, random_spd
 from ocp_preview.problem.instance import GainBounds, PreviewInstance, Weights
+from ocp_preview.solvers.base import SolveResult
 from ocp_preview.solvers.closed_form import ClosedFormSolver
 from ocp_preview.solvers.ipopt import IpoptSolver
 from ocp_preview.solvers.nelder_mead import NelderMeadOptions, NelderMeadSolver
@@ -57,7 +59,7 @@ def instances(draw: st.DrawFn) -> PreviewInstance:
     me_lo = draw(st.floats(0.05, 2.0))
     me = random_spd(rng, me_lo, me_lo * draw(st.floats(1.0, 20.0)))
     g_scale = draw(st.sampled_from((0.0, 0.5, 2.0)))
-    # keep M g - F_z > 0 on the whole horizon: |F| below 0.4 M g
+    # keep M g - F_z > 0 on the whole horizon: |F| below 0.4 M g (unit force here, scaled below)
     force_scale = draw(st.floats(0.0, 1.0)) * 0.4 * mass * 9.81 / 3.0
     log_w = [draw(st.floats(lo, hi)) for lo, hi in ((0.0, 8.0), (2.0, 8.0), (-1.0, 2.0), (-1.0, 1.0))]
     w_vel, w_acc = draw(st.sampled_from(((0.0, 0.0), (1.0, 0.0), (1.0, 1e-2))))
@@ -72,9 +74,9 @@ def instances(draw: st.DrawFn) -> PreviewInstance:
         bounds = GainBounds(draw(st.floats(0.0, 49.0)), draw(st.floats(51.0, 300.0)), 0.0, min(30.0, c_limit))
     else:  # excludes Kbar: the closed form is then infeasible and not a bound on the optimum
         bounds = GainBounds(60.0, 400.0, 0.0, min(50.0, c_limit))
-    inst = random_instance(rng, n, mode, dt_s=dt, force_scale_n=force_scale, weights=weights,
+    inst = random_instance(rng, n, mode, dt_s=dt, force_scale_n=1.0, weights=weights,
                            bounds=bounds, g_scale_s1=g_scale)
-    f = np.clip(inst.f_n, -0.4 * mass * 9.81, 0.4 * mass * 9.81)
+    f = np.clip(force_scale * inst.f_n, -0.4 * mass * 9.81, 0.4 * mass * 9.81)
     return inst.with_changes(mass_kg=mass, com_height_m=z, me_kg=me, f_n=f, f0_n=f[0] * 0.5)
 
 
@@ -156,8 +158,19 @@ def check_all_solvers(inst: PreviewInstance, solvers: dict, tally: dict) -> None
     ip, fa = results.get("ipopt"), results.get("fast")
     if ip is not None and fa is not None and ip.success and fa.success:
         tally["ipopt_vs_fast"] += 1
-        tally["max_ipopt_fast_gap"] = max(tally["max_ipopt_fast_gap"], _rel(ip.cost, fa.cost))
-        assert _rel(ip.cost, fa.cost) <= SOLVER_AGREEMENT_RTOL, (ip.cost, fa.cost)
+        gap = _rel(ip.cost, fa.cost)
+        if gap > SOLVER_AGREEMENT_RTOL:
+            # Without bounds the problem is non-convex enough to have several local optima (measured:
+            # 7 of 2000 unbounded instances, gains far negative). Then fast's point must itself be a
+            # KKT point: IPOPT started there stays there.
+            assert inst.bounds is None, (ip.cost, fa.cost)
+            again = solvers["ipopt"].solve(inst, SolveResult("fast", fa.k_s2, fa.c_s1, fa.u_m_s3, fa.cost,
+                                                             "start", True, 0, 0.0))
+            assert again.success and _rel(again.cost, fa.cost) <= SOLVER_AGREEMENT_RTOL, (ip.cost, fa.cost,
+                                                                                          again.cost)
+            tally["distinct_local_optima"] = tally.get("distinct_local_optima", 0) + 1
+        else:
+            tally["max_ipopt_fast_gap"] = max(tally["max_ipopt_fast_gap"], gap)
 
 
 def test_property_counts(tally: dict) -> None:
