@@ -116,3 +116,18 @@ def test_forward_dynamics_agree(robot, sim, seed):
     acc_pin = pin.aba(model, data, q, v, np.r_[np.zeros(6), tau])[sim.state_map.pin_v_index]
     np.testing.assert_allclose(acc_dart, acc_pin, rtol=1e-8, atol=1e-8 * np.abs(acc_pin).max())
     skel.setForces(np.zeros(model.nv))
+
+
+def test_simulator_input_checks_and_options(robot, sim):
+    from ocp_preview.sim.dart import DartConfig
+
+    with pytest.raises(ValueError, match="tau"):
+        sim.step(np.zeros(3), np.zeros(3))
+    with pytest.raises(ValueError, match="hand_force"):
+        sim.step(np.zeros(robot.model.nv - 6), np.zeros(2))
+    with pytest.raises(ValueError, match="DartConfig.dt_s"):
+        DartConfig(dt_s=0.0)
+    assert not sim.skeleton.getJoint("r_elbow").areLimitsEnforced()
+    limited = DartSimulator(robot.urdf_xml, robot.model, robot.right_hand_frame,
+                            DartConfig(enforce_joint_limits=True))
+    assert limited.skeleton.getJoint("r_elbow").areLimitsEnforced()
