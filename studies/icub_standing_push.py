@@ -11,7 +11,8 @@
    50 ms, i.e. no foot roll) and ``upright`` (no CoM drop > 5 cm, base tilt > 0.3 rad, lift-off
    or QP failure; the feet may roll and recover).
 
-Writes to ``--out``: ``results.json`` (rewritten after every run), ``default_run.npz``, and the
+Writes to ``--out``: ``results.json`` (rewritten after every run), ``default_run.npz``,
+``k_sweep_K<K>.npz`` (per-step logs of :class:`~ocp_preview.sim.standing.StandingLog`), and the
 figures hand_error.png, com.png, zmp.png, zmp_support_polygon.png, k_sweep.png,
 force_sweep.png. Headless (matplotlib Agg). ``--quick``: about 1 s simulated per part.
 """
@@ -316,8 +317,9 @@ def main(argv: list[str] | None = None) -> int:
         results["k_sweep"] = []
         for K in k_values:
             config = replace(base, stiffness=float(K), damping=None)
-            summary = summarise(_run(robot, sim, config, f"K={K:g}", progress), baseline)
-            results["k_sweep"].append({"stiffness": float(K), **summary})
+            k_log = _run(robot, sim, config, f"K={K:g}", progress)
+            np.savez(out / f"k_sweep_K{K:g}.npz", **k_log.as_arrays())
+            results["k_sweep"].append({"stiffness": float(K), **summarise(k_log, baseline)})
             _write(results, out)
         sweep: dict = {"stiffness": base.stiffness, "runs": {}, "largest_survived_n": {}}
         results["force_sweep"] = sweep

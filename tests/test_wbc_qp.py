@@ -157,3 +157,19 @@ def test_bad_inputs_name_the_field(robot):
         wbc.solve(q, v, WbcInput(com=inp.com, hand=inp.hand, contacts=("r_hand",)))
     with pytest.raises(InvalidInputError, match="ComReference.position"):
         ComReference(np.zeros(2), np.zeros(3), np.zeros(3))
+
+
+def test_only_sim_dart_imports_dartpy():
+    """Architecture rule: the controller never imports the simulator."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    package = Path(__file__).resolve().parents[1] / "ocp_preview"
+    offenders = [p.relative_to(package).as_posix() for p in package.rglob("*.py")
+                 if "import dartpy" in p.read_text()]
+    offenders.remove("sim/dart.py")
+    assert offenders == []
+    code = ("import sys, ocp_preview.wbc.qp, ocp_preview.wbc.tasks, "
+            "ocp_preview.wbc.operational_space; assert 'dartpy' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True)
