@@ -119,10 +119,11 @@ def test_fallback_reported(ipopt: IpoptSolver) -> None:
         FastSolver(FastOptions(max_iter=1, newton_max_iter=1, tol=1e-14, fallback=False)).solve(inst)
 
 
-def test_real_time_iteration(fast: FastSolver) -> None:
+@pytest.mark.parametrize("step", ["projected", "interior"])
+def test_real_time_iteration(fast: FastSolver, step: str) -> None:
     inst = random_instance(np.random.default_rng(6), N)
     conv = fast.solve(inst)
-    rti = FastSolver(FastOptions(real_time_iteration=True))
+    rti = FastSolver(FastOptions(real_time_iteration=True, rti_step=step))
     r = rti.solve(inst, shift_solution(conv))
     assert r.status.startswith("rti:newton") and r.iterations == 1
     assert r.respects_bounds(inst, tol=0.0)
@@ -150,6 +151,8 @@ def test_registry_and_options() -> None:
         FastOptions(newton_max_iter=0)
     with pytest.raises(InvalidInputError, match="engine"):
         FastOptions(engine="sqp")
+    with pytest.raises(InvalidInputError, match="rti_step"):
+        FastOptions(rti_step="sideways")
 
 
 def test_fatrop_engine(ipopt: IpoptSolver) -> None:

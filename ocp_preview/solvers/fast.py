@@ -14,8 +14,11 @@ on first use and cached):
   ``mu_init`` (cold: ``mu_init_cold``) and is cut to max(mu_min, min(mu / 10, mu^1.5)) after a
   step longer than 0.5, raised tenfold (up to its start value) after a step shorter than 0.05.
   No line search: from a shifted solution the full Newton steps converge quadratically (2-4
-  iterations). When the inertia is wrong (a Cholesky pivot of the Riccati recursion <= 0) the
-  step is retried with a primal regularisation.
+  iterations). When a warm-started step is cut below ``projected_rescue_below`` by the
+  fraction-to-boundary rule (a gain wants to cross its bound: the iterate sticks to the
+  boundary), the full Newton step is taken instead with the gains projected into the bounds
+  (measured on a receding chain at N = 50: 5-13 iterations -> 4). When the inertia is wrong (a
+  Cholesky pivot of the Riccati recursion <= 0) the step is retried with a primal regularisation.
 - ``fatrop`` (the safety net when Newton does not converge within ``newton_max_iter``, or
   ``engine="fatrop"``): CasADi's fatrop plugin on the same compiled oracle, with its own line
   search and inertia correction.
@@ -23,8 +26,10 @@ on first use and cached):
 ``real_time_iteration=True`` (with a warm start) performs exactly one Newton iteration at
 mu = mu_init from the shifted primal-dual point and returns it, with the cost of its decision
 evaluated on the re-simulated states: status "rti", success only if that iterate meets the
-tolerance (measured: mu_init = 1e-6 gives 10-100x smaller cost gaps than mu_min = 1e-9, whose
-fraction-to-boundary cuts shorten the step). Without a warm start the solve converges (the first call of a
+tolerance. ``rti_step="projected"`` (default) takes the full Newton step with the gains projected
+into the bounds, "interior" the fraction-to-boundary step (measured on a receding chain at N = 50:
+median cost gap to the optimum 5e-7 projected vs 2e-2 interior, whose cut steps stall at the
+bounds; identical at N >= 100). Without a warm start the solve converges (the first call of a
 real-time loop).
 
 Honest status. ``kkt_residual`` = max(|g|_inf (defects of the dynamics), |grad f + J' lam_g +
@@ -72,6 +77,9 @@ class FastOptions:
     fatrop_mu_init_cold: fatrop's one; engine: "newton" (Newton, fatrop as safety net) or "fatrop"
     (fatrop only); newton_cold: use Newton for cold starts too (else fatrop);
     real_time_iteration: one Newton iteration per warm-started call (module docstring);
+    rti_step: "projected" or "interior" RTI step; projected_rescue_below: warm-started Newton steps
+    cut below this fraction are replaced by the projected full step (0 disables); bound_push:
+    the initial gains are kept this fraction of the bound range inside the bounds;
     compile_oracle: build the compiled library (False: fatrop on the interpreted SX problem,
     several times slower); fallback: on failure return the documented fallback instead of
     raising; print_level: fatrop verbosity (0 silent).
@@ -84,6 +92,9 @@ class FastOptions:
     mu_min: float = 1e-9
     mu_init_cold: float = 1e3
     fatrop_mu_init_cold: float = 1e-1
+    bound_push: float = 1e-9
+    rti_step: str = "projected"
+    projected_rescue_below: float = 0.5
     engine: str = "newton"
     newton_cold: bool = True
     real_time_iteration: bool = False
@@ -102,6 +113,8 @@ class FastOptions:
                 raise InvalidInputError(name, f"must be > 0, got {getattr(self, name)}")
         if self.mu_min > self.mu_init:
             raise InvalidInputError("mu_min", f"must be <= mu_init = {self.mu_init}, got {self.mu_min}")
+        if self.rti_step not in ("projected", "interior"):
+            raise InvalidInputError("rti_step", f"expected 'projected' or 'interior', got {self.rti_step!r}")
         if self.engine not in ("newton", "fatrop"):
             raise InvalidInputError("engine", f"expected 'newton' or 'fatrop', got {self.engine!r}")
 
@@ -138,6 +151,7 @@ class _Problem:
     ipm_iteration: _Buffered | None
     warm_start_buffered: _Buffered
     nlp_f_buffered: _Buffered
+    kkt_point_buffered: _Buffered | None
     fatrop_warm: ca.Function
     fatrop_cold: ca.Function
     interpreted_note: str | None
@@ -160,7 +174,11 @@ class _Outcome:
 
 
 class FastSolver:
-    """Compiled Newton / fatrop on the lifted NLP of Eq. 13; honours the gain bounds."""
+    """Compiled Newton / fatrop on the lifted NLP of Eq. 13; honours the gain bounds.
+
+    Caches per (N, fec_mode) what it builds, including the work buffers of the compiled calls:
+    one instance must not be used from several threads at once.
+    """
 
     name = "fast"
 
@@ -194,6 +212,7 @@ class FastSolver:
             self._problems[key] = _Problem(
                 oracle, warm_start_x, oracle.function("kkt_stationarity"), nlp_f, ipm,
                 _Buffered(warm_start_x), _Buffered(nlp_f),
+                _Buffered(oracle.function("kkt_point")) if oracle.compiled else None,
                 self._nlpsol(stem + "_warm", oracle, n_steps, key[1], self.options.mu_init),
                 self._nlpsol(stem + "_cold", oracle, n_steps, key[1], self.options.fatrop_mu_init_cold),
                 None if oracle.compiled else oracle.note,
@@ -250,9 +269,10 @@ class FastSolver:
         b = instance.bounds
         if b is not None:
             # Strictly inside, as the interior-point iterations need.
-            ek, ec = 1e-9 * (1 + b.k_max - b.k_min), 1e-9 * (1 + b.c_max - b.c_min)
-            k0 = np.clip(k0, b.k_min + ek, b.k_max - ek) if b.k_max - b.k_min > 2 * ek else np.full_like(k0, b.k_min)
-            c0 = np.clip(c0, b.c_min + ec, b.c_max - ec) if b.c_max - b.c_min > 2 * ec else np.full_like(c0, b.c_min)
+            push = self.options.bound_push
+            ek, ec = push * (b.k_max - b.k_min), push * (b.c_max - b.c_min)
+            k0 = np.clip(k0, b.k_min + ek, b.k_max - ek) if b.k_max > b.k_min else np.full_like(k0, b.k_min)
+            c0 = np.clip(c0, b.c_min + ec, b.c_max - ec) if b.c_max > b.c_min else np.full_like(c0, b.c_min)
         return np.vstack([k0, c0, np.asarray(u0).T])
 
     def _solve_newton(self, prob: _Problem, p: np.ndarray, w0: np.ndarray, warm_start: SolveResult | None,
@@ -291,6 +311,7 @@ class FastSolver:
                 zl0 = zu0 = np.zeros((n, 2))
             zl.reshape(n, 2)[:] = np.where(np.isfinite(sl), np.maximum(zl0, mu / sl), 0.0)
             zu.reshape(n, 2)[:] = np.where(np.isfinite(su), np.maximum(zu0, mu / su), 0.0)
+        warm = warm_start is not None
         iters, kkt, status, converged, retries = 0, float("inf"), "max_iter", False, 0
         max_iter = 1 if rti else o.newton_max_iter
         delta = 0.0
@@ -307,10 +328,14 @@ class FastSolver:
                 delta = bigger[0]
                 retries += 1
                 continue
-            v[:], lam[:], zl[:], zu[:] = v_new, lam_new, zl_new, zu_new
             iters += 1
-            scale = max(1.0, res[9][0])
-            kkt = max(res[7][0], res[8][0] / scale, res[10][0] / scale)
+            if res[5][0] < 1.0 and ((rti and o.rti_step == "projected")
+                                    or (not rti and warm and res[5][0] < o.projected_rescue_below)):
+                kkt = self._projected_step(prob, v, lam, zl, zu, lb2, ub2, mu)
+            else:
+                v[:], lam[:], zl[:], zu[:] = v_new, lam_new, zl_new, zu_new
+                scale = max(1.0, res[9][0])
+                kkt = max(res[7][0], res[8][0] / scale, res[10][0] / scale)
             history.append((kkt, mu, res[5][0], res[6][0]))
             if not np.isfinite(kkt):
                 status = "non-finite iterate"
@@ -338,6 +363,36 @@ class FastSolver:
         nf()
         return _Outcome("newton", x, lam.reshape(n, NX).copy(), lam_x, float(nf.res[0][0]), converged, iters,
                         kkt, status, {"newton_regularisations": retries, "mu_final": mu, "newton_history": history})
+
+    def _projected_step(self, prob: _Problem, v: np.ndarray, lam: np.ndarray, zl: np.ndarray, zu: np.ndarray,
+                        lb2: np.ndarray, ub2: np.ndarray, mu: float) -> float:
+        """Full Newton step with the gains projected into the bounds (in place); its KKT residual."""
+        ipm = prob.ipm_iteration
+        assert ipm is not None
+        n = lb2.shape[0]
+        dx, lam_qp = ipm.res[11], ipm.res[12]
+        z = v.reshape(n, NZ)
+        sl, su = z[:, :2] - lb2, ub2 - z[:, :2]
+        dv = dx.reshape(n, NZ)[:, :2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dzl = np.where(np.isfinite(sl), mu / sl - zl.reshape(n, 2) - zl.reshape(n, 2) / sl * dv, 0.0)
+            dzu = np.where(np.isfinite(su), mu / su - zu.reshape(n, 2) + zu.reshape(n, 2) / su * dv, 0.0)
+            v += dx
+            rng = ub2 - lb2
+            margin = np.where(np.isfinite(rng), 1e-9 * rng, 0.0)
+            z[:, :2] = np.clip(z[:, :2], lb2 + margin, ub2 - margin)
+            sl, su = z[:, :2] - lb2, ub2 - z[:, :2]
+            zl.reshape(n, 2)[:] = np.where(np.isfinite(sl), np.maximum(zl.reshape(n, 2) + dzl, mu / sl), 0.0)
+            zu.reshape(n, 2)[:] = np.where(np.isfinite(su), np.maximum(zu.reshape(n, 2) + dzu, mu / su), 0.0)
+        lam[:] = lam_qp
+        kp = prob.kkt_point_buffered
+        kp.args[0][:] = v
+        kp.args[1][:] = ipm.args[4]
+        kp.args[2][:] = lam
+        lx = kp.args[3].reshape(n, NZ)
+        lx[:, :2] = (zu - zl).reshape(n, 2)
+        kp()
+        return max(kp.res[0][0], kp.res[1][0] / max(1.0, kp.res[2][0]))
 
     def _solve_fatrop(self, prob: _Problem, p: ca.DM, w0: np.ndarray, warm: bool,
                       bounds: tuple[ca.DM, ca.DM, ca.DM, ca.DM]) -> _Outcome:

@@ -193,9 +193,10 @@ def ipm_iteration_function(n_steps: int, fec_mode: FecMode, newton_step: ca.Func
     """One primal-dual interior-point iteration on the gain bounds, with the Riccati Newton step.
 
     ``ipm_iteration``(x, lam_g, z_l, z_u, p, lb, ub, mu, delta) -> (x, lam_g, z_l, z_u, min_pivot,
-    alpha_pr, alpha_du, g_inf, stationarity_inf, grad_f_inf, compl_inf) where z_l, z_u, lb, ub
+    alpha_pr, alpha_du, g_inf, stationarity_inf, grad_f_inf, compl_inf, dx, lam_g_qp) where z_l, z_u, lb, ub
     (2 x N) belong to K_i and C_i (bounds may be infinite), the barrier parameter is mu, the step
-    is cut by the fraction-to-boundary rule (tau) and the residuals are those of the new iterate.
+    is cut by the fraction-to-boundary rule (tau) and the residuals are those of the new iterate;
+    dx, lam_g_qp: the full Newton step and the multipliers of the quadratic subproblem.
     """
     n = n_steps
     v = ca.MX.sym("x", NZ * n)
@@ -231,7 +232,7 @@ def ipm_iteration_function(n_steps: int, fec_mode: FecMode, newton_step: ca.Func
                     ca.mmax(ca.if_else(ub < ca.inf, zu_new * (ub - z_new[0:2, :]), 0.0)))
     return ca.Function(
         "ipm_iteration", [v, lam, zl, zu, p, lb, ub, mu, delta],
-        [v_new, lam_new, zl_new, zu_new, min_pivot, a_pr, a_du, g_inf, stat_inf, gf_inf, compl],
+        [v_new, lam_new, zl_new, zu_new, min_pivot, a_pr, a_du, g_inf, stat_inf, gf_inf, compl, dx, lam_qp],
         ["x", "lam_g", "z_l", "z_u", "p", "lb", "ub", "mu", "delta"],
         ["x_next", "lam_g_next", "z_l_next", "z_u_next", "min_pivot", "alpha_pr", "alpha_du",
-         "g_inf", "stationarity_inf", "grad_f_inf", "compl_inf"])
+         "g_inf", "stationarity_inf", "grad_f_inf", "compl_inf", "dx", "lam_g_qp"])
