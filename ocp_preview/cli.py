@@ -23,6 +23,9 @@ from ocp_preview.solvers.registry import SOLVER_NAMES, make_solver
 
 EXIT_INPUT_ERROR = 2
 EXIT_SOLVER_FAILED = 3
+#: Robustness studies (issue 6): study name -> module with ``main(argv)``.
+ROBUSTNESS_STUDIES = {"force-estimate": "studies.robustness_force_estimate", "horizon": "studies.robustness_horizon",
+                      "tradeoff": "studies.tradeoff_weights", "max-force": "studies.max_force"}
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -87,6 +90,10 @@ def cmd_study(args: argparse.Namespace, rest: list[str]) -> int:
         from studies.icub_standing_push import main as study_main
     elif args.name == "icub":
         from studies.icub_walk_four_controllers import main as study_main
+    elif args.name in ROBUSTNESS_STUDIES:
+        import importlib
+
+        study_main = importlib.import_module(ROBUSTNESS_STUDIES[args.name]).main
     else:  # argparse choices guard this
         raise AssertionError(args.name)
     return study_main(rest)
@@ -133,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("-o", "--output", type=Path, required=True)
 
     st = sub.add_parser("study", help="run a study (further arguments go to the study; see --help there)")
-    st.add_argument("name", choices=("reduced", "icub-standing", "icub"))
+    st.add_argument("name", choices=("reduced", "icub-standing", "icub", *ROBUSTNESS_STUDIES))
 
     b = sub.add_parser("bench", help="solver benchmark table + JSON")
     b.add_argument("--quick", action="store_true", help="N in {25, 50}, short chain (smoke test)")

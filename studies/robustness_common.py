@@ -1,0 +1,140 @@
+"""What the robustness studies share: one reduced closed-loop case, its metrics, the CLI options.
+
+``reduced_case(params)`` runs one controller on the reduced plant (``ocp_preview.runs.reduced``)
+and returns JSON metrics; it is the picklable case function the sweeps hand to an executor
+(``ocp_preview.sweeps``). Its parameters carry everything (scenario, robot terms, horizon, dt,
+solver, force estimate, weights), so a case runs on any worker and its parameters are its
+``--resume`` key.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Mapping
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from ocp_preview.cli import OneLineParser
+from ocp_preview.solvers.registry import SOLVER_NAMES
+from ocp_preview.sweeps import Case, CaseOutcome, run_sweep
+
+#: Default horizon (C4 needs N >= 150: FORMULATION section 6).
+N_DEFAULT = 150
+DEFAULT_SOLVER = "fast" if "fast" in SOLVER_NAMES else "ipopt"
+
+
+def base_parser(prog: str, description: str, default_out: str) -> argparse.ArgumentParser:
+    """Options every robustness study takes."""
+    p = OneLineParser(prog=prog, description=description)
+    p.add_argument("--quick", action="store_true", help="short walk and few cases (smoke test, < 60 s)")
+    p.add_argument("--out", default=default_out, help="output folder")
+    p.add_argument("--resume", action="store_true", help="keep finished cases with the same parameters")
+    p.add_argument("--workers", type=int, default=1,
+                   help="local processes (default 1: the machine is shared; see ocp_preview.sweeps for Dask/Ray)")
+    p.add_argument("--solver", default=DEFAULT_SOLVER, choices=SOLVER_NAMES,
+                   help=f"solver of C3/C4 (default {DEFAULT_SOLVER})")
+    p.add_argument("--horizon", type=int, default=N_DEFAULT, help="preview steps N (C4 needs N >= 150)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def robot_params() -> dict[str, Any]:
+    """The iCub's reduced terms as JSON (mass, Me, G at the nominal posture)."""
+    from studies.common import icub_reduced_terms
+
+    t = icub_reduced_terms()
+    return {"mass_kg": float(t.mass_kg), "me_kg": t.me_kg.tolist(), "g_s1": t.g_s1.tolist()}
+
+
+def case_params(controller: str, scenario: Mapping[str, Any], robot: Mapping[str, Any], *, n_steps: int,
+                solver: str, force_scale: float = 1.0, force_shift_s: float = 0.0,
+                weights: Mapping[str, float] | None = None) -> dict[str, Any]:
+    """Parameters of one reduced closed-loop case (JSON)."""
+    d: dict[str, Any] = {"controller": controller, "scenario": dict(scenario), **robot, "n_steps": n_steps,
+                         "solver": solver, "force_scale": force_scale, "force_shift_s": force_shift_s}
+    if weights is not None:
+        d["weights"] = dict(weights)
+    return d
+
+
+def reduced_case(params: Mapping[str, Any]) -> dict[str, Any]:
+    """Run one case; metrics in SI units (cumulated errors in m s, FORMULATION section 7)."""
+    from ocp_preview.control.controllers import controller
+    from ocp_preview.control.preview import PreviewSettings
+    from ocp_preview.problem.instance import GainBounds, Weights
+    from ocp_preview.runs.reduced import run_reduced
+    from ocp_preview.scenario.scenario import Scenario, check_vertical_force
+    from ocp_preview.solvers.registry import make_solver
+
+    sc = Scenario.from_dict(params["scenario"])
+    cfg = controller(params["controller"])
+    if "weights" in params:
+        cfg = replace(cfg, weights=Weights(**params["weights"]))
+    n = int(params["n_steps"])
+    check_vertical_force(sc, params["mass_kg"], horizon_s=n * sc.dt_s)
+    check_vertical_force(sc, params["mass_kg"], horizon_s=n * sc.dt_s, scale=params["force_scale"],
+                         time_shift_s=params["force_shift_s"])
+    settings = PreviewSettings(
+        n_steps=n, mass_kg=params["mass_kg"], com_height_m=sc.com_height_m,
+        bounds=GainBounds(c_max=min(100.0, 1.0 / sc.dt_s)),  # C dt <= 1 (Eq. 10)
+        force_scale=params["force_scale"], force_shift_s=params["force_shift_s"],
+    )
+    log, _ = run_reduced(cfg, sc, settings, make_solver(params["solver"]), np.asarray(params["me_kg"]),
+                         np.asarray(params["g_s1"]))
+    return run_metrics(log, sc, settings.kbar_s2)
+
+
+def run_metrics(log: Any, sc: Any, kbar_s2: float) -> dict[str, Any]:
+    """Cumulated errors, worst errors, the ZMP's support margin and the gains of one RunLog."""
+    from ocp_preview.scenario.scenario import hand_force, support_margin, support_polygon
+
+    dt = sc.dt_s
+    t = log.t_s
+    margins = np.array([support_margin(support_polygon(sc, min(tk, sc.t_end_s)), p)
+                        for tk, p in zip(t, log.zmp_m, strict=True)])
+    force_on = np.linalg.norm(hand_force(sc, t[:-1]), axis=1) > 1e-3
+    worst = int(np.argmin(margins))
+    return {
+        "hand_cumulated_m_s": float(np.sum(log.hand_error_m[1:]) * dt),
+        "balance_cumulated_m_s": float(np.sum(log.zmp_error_m[1:]) * dt),
+        "max_hand_error_m": float(log.hand_error_m.max()),
+        "max_zmp_error_m": float(log.zmp_error_m.max()),
+        "min_support_margin_m": float(margins[worst]),
+        "min_support_margin_t_s": float(t[worst]),
+        "zmp_left_support": bool(margins[worst] < 0.0),
+        "mean_K_under_force": float(np.mean(log.k_s2[force_on])) if force_on.any() else float(kbar_s2),
+        "K_range": [float(log.k_s2.min()), float(log.k_s2.max())],
+        "solver_failures": int((~log.success).sum()),
+        "fallbacks": int((log.fallback != "").sum()),
+        "solve_time_median_s": float(np.median(log.solve_time_s)),
+        "n_steps_run": int(len(t) - 1),
+    }
+
+
+def sweep(cases: list[Case], args: argparse.Namespace, desc: str, executor: Any = None) -> dict[str, CaseOutcome]:
+    """Run the cases through ``ocp_preview.sweeps.run_sweep`` with a progress bar; print failures."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(cases), desc=desc, disable=args.no_progress, file=sys.stderr)
+
+    def done(o: CaseOutcome) -> None:
+        bar.update()
+        if o.status == "error":
+            tqdm.write(f"  case {o.key} failed: {o.error}", file=sys.stderr)
+
+    try:
+        return run_sweep(cases, reduced_case, args.out, executor=executor, workers=args.workers,
+                         resume=args.resume, on_done=done)
+    finally:
+        bar.close()
+
+
+def metric(outcomes: Mapping[str, CaseOutcome], key: str, name: str) -> float:
+    """One metric of a finished case (NaN if the case failed or is missing)."""
+    o = outcomes.get(key)
+    if o is None or not o.ok or o.result is None:
+        return float("nan")
+    return float(o.result[name])

@@ -1,0 +1,110 @@
+"""Study: how the preview horizon N and the control period dt change C2, C3, C4 (issue 6 item 4b).
+
+Two sweeps on the reduced loop: N at dt = 0.01 s, and dt at the default preview length
+N dt = 1.5 s (so N = 1.5 / dt). The scenario's dt is the control and preview period; the gain
+bound C_max follows C dt <= 1 (Eq. 10). Errors are normalised by C1 at the default N = 150,
+dt = 0.01 s. FORMULATION section 6 measured C4 unstable at N = 100 (w_p / w_ph = 1e7): this
+study maps where it holds. Each case is written as it finishes (``--resume``).
+
+The fast solver compiles one oracle per horizon (tens of seconds each, cached on disk), so the
+``--quick`` form defaults to IPOPT.
+
+    ocp-preview study horizon --quick --out out/horizon
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ocp_preview import plots
+from ocp_preview.problem.instance import write_json_atomic
+from ocp_preview.scenario.scenario import Scenario
+from ocp_preview.sweeps import Case
+from studies.robustness_common import base_parser, case_params, metric, robot_params, sweep
+
+CONTROLLERS = ("C2", "C3", "C4")
+HORIZONS = (50, 100, 125, 150, 200)
+PERIODS_S = (0.005, 0.01, 0.02)
+PREVIEW_S = 1.5
+QUICK_CONTROLLERS = ("C3", "C4")
+QUICK_HORIZONS = (100, 150)
+QUICK_PERIODS_S = (0.01, 0.02)
+
+
+def build_parser():
+    p = base_parser("ocp-preview study horizon", __doc__.splitlines()[0], "out/robustness_horizon")
+    p.set_defaults(solver=None)
+    return p
+
+
+def _key(ctrl: str, n: int, dt: float) -> str:
+    return f"{ctrl}_N={n}_dt={dt:g}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.solver is None:
+        args.solver = "ipopt" if args.quick else "fast"
+    base = Scenario.quick() if args.quick else Scenario()
+    ctrls = QUICK_CONTROLLERS if args.quick else CONTROLLERS
+    horizons = QUICK_HORIZONS if args.quick else HORIZONS
+    periods = QUICK_PERIODS_S if args.quick else PERIODS_S
+    robot = robot_params()
+    grid = {(c, n, 0.01) for c in ctrls for n in horizons}
+    grid |= {(c, int(round(PREVIEW_S / dt)), dt) for c in ctrls for dt in periods}
+    grid_sorted = sorted(grid, key=lambda g: (g[0], g[2], g[1]))
+    cases = [Case("C1_reference", case_params("C1", base.to_dict(), robot, n_steps=150, solver=args.solver))]
+    for ctrl, n, dt in grid_sorted:
+        sc = base.with_changes(dt_s=dt)
+        cases.append(Case(_key(ctrl, n, dt), case_params(ctrl, sc.to_dict(), robot, n_steps=n, solver=args.solver)))
+    t0 = time.perf_counter()
+    outcomes = sweep(cases, args, "horizon")
+    wall = time.perf_counter() - t0
+    ref_hand = metric(outcomes, "C1_reference", "hand_cumulated_m_s")
+    ref_bal = metric(outcomes, "C1_reference", "balance_cumulated_m_s")
+    rows = []
+    for ctrl, n, dt in grid_sorted:
+        k = _key(ctrl, n, dt)
+        rows.append({"key": k, "controller": ctrl, "n_steps": n, "dt_s": dt, "preview_s": n * dt,
+                     "status": outcomes[k].status, "error": outcomes[k].error,
+                     "hand_normalised": metric(outcomes, k, "hand_cumulated_m_s") / ref_hand,
+                     "balance_normalised": metric(outcomes, k, "balance_cumulated_m_s") / ref_bal,
+                     "max_zmp_error_m": metric(outcomes, k, "max_zmp_error_m"),
+                     "min_support_margin_m": metric(outcomes, k, "min_support_margin_m"),
+                     "solve_time_median_s": metric(outcomes, k, "solve_time_median_s")})
+    out = Path(args.out)
+    figs = []
+    for axis, fixed, values, label, fname in (
+            ("n_steps", ("dt_s", 0.01), horizons, "preview steps N (dt = 0.01 s)", "horizon_N"),
+            ("dt_s", ("preview_s", PREVIEW_S), periods, f"dt (s), N dt = {PREVIEW_S} s", "horizon_dt")):
+        series = {}
+        for ctrl in ctrls:
+            by = {r[axis]: r["balance_normalised"] for r in rows
+                  if r["controller"] == ctrl and abs(r[fixed[0]] - fixed[1]) < 1e-9}
+            series[ctrl] = np.array([by.get(v, np.nan) for v in values])
+        figs.append(plots.line_plot(np.asarray(values, dtype=float), series, label,
+                                    "normalised cumulated ZMP error (C1 = 1)", "balance vs preview",
+                                    out / f"{fname}.png"))
+    print(f"\nhorizon and period, solver {args.solver}, {len(cases)} cases, wall {wall:.1f} s")
+    print(f"{'controller':<6} {'N':>5} {'dt':>6} {'hand':>7} {'balance':>9} {'max|p-pbar|':>12} {'solve':>8}")
+    for r in rows:
+        print(f"{r['controller']:<6} {r['n_steps']:5d} {r['dt_s']:6.3f} {r['hand_normalised']:7.3f} "
+              f"{r['balance_normalised']:9.3f} {r['max_zmp_error_m'] * 1e3:10.1f}mm "
+              f"{r['solve_time_median_s'] * 1e3:6.1f}ms")
+    write_json_atomic(out / "results.json", {
+        "study": "horizon", "quick": args.quick, "solver": args.solver,
+        "reference": {"hand_cumulated_m_s": ref_hand, "balance_cumulated_m_s": ref_bal, "n_steps": 150, "dt_s": 0.01},
+        "rows": [{k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in r.items()}
+                 for r in rows],
+        "figures": [str(f) for f in figs], "wall_time_s": wall,
+        "failed_cases": [k for k, o in outcomes.items() if not o.ok],
+    })
+    print(f"wrote {out / 'results.json'} and " + ", ".join(f.name for f in figs))
+    return 0 if all(o.ok for o in outcomes.values()) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
