@@ -21,8 +21,9 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.dart import DartSimulator
-from ocp_preview.sim.standing import ForceBump, StandingRunConfig, run_standing
+from ocp_preview.sim.standing import StandingRunConfig, run_standing
 from ocp_preview.wbc.qp import WbcInput, WholeBodyQP
 from ocp_preview.wbc.tasks import ComReference, HandReference
 from robots.icub import load_icub
@@ -60,7 +61,7 @@ def _lean_loop(duration_s: float) -> dict:
         hand=HandReference(hand0, zero, zero, 50.0, 2.0 * np.sqrt(50.0)),
         contacts=robot.sole_frames,
     )
-    bump = ForceBump(0.5 * duration_s, (0.0, 5.0, 0.0))
+    bump = ForceEvent(0.5 * duration_s, 0.5, (0.0, 5.0, 0.0))
     n = int(round(duration_s / sim.dt_s))
     t_state, t_build, t_solve, t_sim, t_step = (np.empty(n) for _ in range(5))
     sim.reset(robot.q_nominal, np.zeros(model.nv))
@@ -92,7 +93,7 @@ def _logged_loop(duration_s: float) -> dict:
     robot = load_icub()
     sim = DartSimulator(robot.urdf_xml, robot.model, robot.right_hand_frame)
     config = StandingRunConfig(duration_s=duration_s,
-                               force_events=(ForceBump(0.5 * duration_s, (0.0, 5.0, 0.0)),))
+                               force_events=(ForceEvent(0.5 * duration_s, 0.5, (0.0, 5.0, 0.0)),))
     log = run_standing(robot.model, sim, icub_wbc_config(robot), robot.q_nominal,
                        robot.sole_frames, robot.root_frame, config)
     return {

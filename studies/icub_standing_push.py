@@ -28,10 +28,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.standing import (
     FallCriteria,
-    ForceBump,
     StandingLog,
     StandingRunConfig,
     default_force_events,
@@ -243,7 +243,7 @@ def _force_sweep(robot: IcubRobot, sim: DartSimulator, base: StandingRunConfig,
     def trial(peak: float) -> bool:
         vec = [0.0, 0.0, 0.0]
         vec[direction] = peak
-        config = replace(base, duration_s=duration, force_events=(ForceBump(t_c, tuple(vec)),),
+        config = replace(base, duration_s=duration, force_events=(ForceEvent(t_c, 0.5, tuple(vec)),),
                          fall=SWEEP_CRITERIA[criterion])
         label = f"{criterion} {'xy'[direction]} {peak:.1f} N"
         log = _run(robot, sim, config, label, progress)
@@ -287,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
     t_wall = time.perf_counter()
 
     if args.quick:
-        events = (ForceBump(0.5, (0.0, 5.0, 0.0)),)
+        events = (ForceEvent(0.5, 0.5, (0.0, 5.0, 0.0)),)
         base = StandingRunConfig(duration_s=1.0, stiffness=args.stiffness, force_events=events)
         baseline = (0.05, 0.25)
     else:

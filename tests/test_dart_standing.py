@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
+from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.dart import DartSimulator
-from ocp_preview.sim.standing import ForceBump, StandingRunConfig, run_standing
+from ocp_preview.sim.standing import StandingRunConfig, run_standing
 from ocp_preview.sim.zmp import lip_zmp, static_zmp_with_hand_force
 from robots.icub import load_icub
 from robots.icub.control import icub_wbc_config
@@ -55,7 +56,7 @@ def test_stiffer_hand_deviates_less_and_shifts_zmp_more(robot, sim):
     out = {}
     for K in (30.0, 400.0):
         config = StandingRunConfig(duration_s=1.2, stiffness=K,
-                                   force_events=(ForceBump(0.6, (0.0, 5.0, 0.0), 0.2),))
+                                   force_events=(ForceEvent(0.6, 0.2, (0.0, 5.0, 0.0)),))
         log = _run(robot, sim, config)
         assert not log.fell, log.fall_reason
         zmp_y0 = log.zmp_filtered[400, 1]
@@ -73,7 +74,7 @@ def test_measured_zmp_matches_eq1_quasi_static(robot, sim, force):
     the hand is at rest); Eq. 1 differs by ((e_z - c_z) F_xy - (e_xy - c_xy) F_z) / (M g - F_z),
     the moment of moving the force from the hand to the CoM."""
     config = StandingRunConfig(duration_s=1.6, stiffness=300.0,
-                               force_events=(ForceBump(1.5, force, 3.0),))
+                               force_events=(ForceEvent(1.5, 3.0, force),))
     log = _run(robot, sim, config)
     assert not log.fell
     k = int(np.argmin(np.abs(log.t_s - 1.5)))
@@ -105,7 +106,7 @@ def test_transmitted_force_follows_eq9(robot, sim):
     from ocp_preview.wbc.operational_space import hand_operational_space
 
     config = StandingRunConfig(duration_s=1.6, stiffness=50.0,
-                               force_events=(ForceBump(0.6, (0.0, 5.0, 0.0)),))
+                               force_events=(ForceEvent(0.6, 0.5, (0.0, 5.0, 0.0)),))
     log = _run(robot, sim, config)
     assert not log.fell
     me = hand_operational_space(robot.model, robot.model.createData(), robot.q_nominal,

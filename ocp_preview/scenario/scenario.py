@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from ocp_preview.errors import InvalidInputError
+from ocp_preview.geometry import convex_hull_2d, polygon_margin
 from ocp_preview.problem.validation import as_array, as_float, as_int
 
 
@@ -36,6 +37,13 @@ class ForceEvent:
         object.__setattr__(self, "duration_s", as_float("force_events.duration_s", self.duration_s,
                                                         low=0.0, low_open=True))
         object.__setattr__(self, "peak_n", tuple(as_array("force_events.peak_n", self.peak_n, (3,))))
+
+    def value(self, t_s: float) -> np.ndarray:
+        """Force (3,) in N at one time t_s (s)."""
+        s = (t_s - self.t_center_s) / self.duration_s + 0.5
+        if s < 0.0 or s > 1.0:
+            return np.zeros(3)
+        return np.asarray(self.peak_n, dtype=float) * (0.5 * (1.0 - math.cos(2.0 * math.pi * s)))
 
     def force(self, t_s: np.ndarray) -> np.ndarray:
         """Force (len(t), 3) in N."""
@@ -233,19 +241,12 @@ def sole_corners_world(sc: Scenario, foot: Footstep) -> np.ndarray:
 
 def support_polygon(sc: Scenario, t_s: float) -> np.ndarray:
     """Convex hull (counter-clockwise vertices, (M, 2)) of the soles in contact at t."""
-    from scipy.spatial import ConvexHull
-
-    pts = np.vstack([sole_corners_world(sc, f) for f in feet_in_contact(sc, t_s)])
-    hull = ConvexHull(pts)
-    return pts[hull.vertices]
+    return convex_hull_2d(np.vstack([sole_corners_world(sc, f) for f in feet_in_contact(sc, t_s)]))
 
 
 def support_margin(polygon: np.ndarray, p: np.ndarray) -> float:
     """Signed distance (m) of point p inside the convex polygon (>0 inside, <0 outside)."""
-    v = np.asarray(polygon)
-    e = np.roll(v, -1, axis=0) - v
-    normal_in = np.column_stack([-e[:, 1], e[:, 0]]) / np.linalg.norm(e, axis=1)[:, None]
-    return float(np.min(np.sum((np.asarray(p)[None, :] - v) * normal_in, axis=1)))
+    return polygon_margin(p, polygon)
 
 
 def support_y_limits(sc: Scenario, t_s: np.ndarray) -> np.ndarray:

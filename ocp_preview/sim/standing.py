@@ -20,45 +20,18 @@ import numpy as np
 import pinocchio as pin
 
 from ocp_preview.errors import InvalidInputError
+from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.base import Simulator
 from ocp_preview.sim.zmp import ConvexPolygon, MovingAverage, convex_hull_2d, zmp_from_contacts
 from ocp_preview.wbc.qp import WbcInput, WbcParams, WbcRobotConfig, WbcSolveError, WholeBodyQP
 from ocp_preview.wbc.tasks import ComReference, HandReference
 
 
-@dataclass(frozen=True)
-class ForceBump:
-    """Hand force bump F_peak (1 - cos(2 pi s)) / 2, s = (t - t_c) / T + 1/2 in [0, 1] (else 0).
-
-    Attributes:
-        t_center_s: bump centre t_c (s).
-        peak_n: (3,) peak force, world frame (N).
-        duration_s: bump length T (s).
-    """
-
-    t_center_s: float
-    peak_n: tuple[float, float, float]
-    duration_s: float = 0.5
-
-    def __post_init__(self) -> None:
-        if not self.duration_s > 0:
-            raise InvalidInputError("ForceBump.duration_s", f"must be > 0, got {self.duration_s}")
-        if len(self.peak_n) != 3:
-            raise InvalidInputError("ForceBump.peak_n", f"expected 3 values, got {self.peak_n}")
-
-    def value(self, t_s: float) -> np.ndarray:
-        """(3,) force at time t (N)."""
-        s = (t_s - self.t_center_s) / self.duration_s + 0.5
-        if s < 0.0 or s > 1.0:
-            return np.zeros(3)
-        return np.asarray(self.peak_n, dtype=float) * 0.5 * (1.0 - np.cos(2.0 * np.pi * s))
-
-
 def default_force_events(lateral_peak_n: float = 5.0,
-                         longitudinal_peak_n: float = 8.0) -> tuple[ForceBump, ...]:
+                         longitudinal_peak_n: float = 8.0) -> tuple[ForceEvent, ...]:
     """FORMULATION.md section 9: +y bump at t_c = 2.5 s, +x bump at t_c = 4.5 s, 0.5 s each."""
-    return (ForceBump(2.5, (0.0, lateral_peak_n, 0.0)),
-            ForceBump(4.5, (longitudinal_peak_n, 0.0, 0.0)))
+    return (ForceEvent(2.5, 0.5, (0.0, lateral_peak_n, 0.0)),
+            ForceEvent(4.5, 0.5, (longitudinal_peak_n, 0.0, 0.0)))
 
 
 @dataclass(frozen=True)
@@ -99,7 +72,7 @@ class StandingRunConfig:
     duration_s: float = 6.0
     stiffness: float = 50.0
     damping: float | None = None
-    force_events: tuple[ForceBump, ...] = field(default_factory=default_force_events)
+    force_events: tuple[ForceEvent, ...] = field(default_factory=default_force_events)
     zmp_filter_s: float = 0.01
     params: WbcParams = field(default_factory=WbcParams)
     fall: FallCriteria = field(default_factory=FallCriteria)

@@ -19,6 +19,13 @@ from __future__ import annotations
 import numpy as np
 
 from ocp_preview.errors import InvalidInputError
+from ocp_preview.geometry import ConvexPolygon, convex_hull_2d, polygon_margin
+from ocp_preview.models.balance import zmp, zmp_alpha
+
+__all__ = [
+    "ConvexPolygon", "MovingAverage", "convex_hull_2d", "lip_zmp", "polygon_margin",
+    "static_zmp_with_hand_force", "zmp_from_contacts",
+]
 
 
 def zmp_from_contacts(
@@ -63,58 +70,8 @@ class MovingAverage:
         return self._buf[valid].mean(axis=0)
 
 
-def convex_hull_2d(points_xy: np.ndarray) -> np.ndarray:
-    """(k, 2) counter-clockwise convex hull of 2D points (Andrew's monotone chain)."""
-    pts = np.unique(np.asarray(points_xy, dtype=float).reshape(-1, 2), axis=0)
-    if len(pts) < 3:
-        return pts
-
-    def cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-
-    lower: list[np.ndarray] = []
-    for p in pts:
-        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0:
-            lower.pop()
-        lower.append(p)
-    upper: list[np.ndarray] = []
-    for p in pts[::-1]:
-        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0:
-            upper.pop()
-        upper.append(p)
-    return np.array(lower[:-1] + upper[:-1])
-
-
-class ConvexPolygon:
-    """CCW convex polygon with precomputed inward edge normals (for per-step margins)."""
-
-    def __init__(self, vertices: np.ndarray) -> None:
-        self.vertices = np.asarray(vertices, dtype=float).reshape(-1, 2)
-        if len(self.vertices) < 3:
-            raise InvalidInputError("vertices", "a polygon needs at least 3 vertices")
-        edge = np.roll(self.vertices, -1, axis=0) - self.vertices
-        normal_in = np.stack([-edge[:, 1], edge[:, 0]], axis=1)
-        self._normals = normal_in / np.linalg.norm(normal_in, axis=1, keepdims=True)
-        self._offsets = np.einsum("ij,ij->i", self.vertices, self._normals)
-
-    def margin(self, p_xy: np.ndarray) -> float:
-        """Signed distance (m) from a point to the boundary: > 0 inside, NaN for NaN input."""
-        p = np.asarray(p_xy, dtype=float)
-        if not (np.isfinite(p[0]) and np.isfinite(p[1])):
-            return float("nan")
-        return float(np.min(self._normals @ p - self._offsets))
-
-
-def polygon_margin(p_xy: np.ndarray, hull: np.ndarray) -> float:
-    """Signed distance (m) from a point to the boundary of a CCW convex polygon: > 0 inside."""
-    return ConvexPolygon(hull).margin(p_xy)
-
-
 def _alpha(mass_kg: float, fec_z_n: float, g_mps2: float) -> float:
-    denom = mass_kg * g_mps2 - fec_z_n
-    if not denom > 0:
-        raise InvalidInputError("Fec_z", f"M g - Fec_z must be > 0, got {denom}")
-    return 1.0 / denom
+    return float(zmp_alpha(mass_kg, np.array([fec_z_n]), g_mps2)[0])
 
 
 def lip_zmp(
@@ -126,11 +83,8 @@ def lip_zmp(
     g_mps2: float = 9.81,
 ) -> np.ndarray:
     """Eq. 1: p = c - M z alpha cdd + z alpha Fec_xy, alpha = 1 / (M g - Fec_z); (2,) m."""
-    fec = np.asarray(fec_n, dtype=float)
-    alpha = _alpha(mass_kg, fec[2], g_mps2)
-    return (np.asarray(com_xy_m, dtype=float)
-            - mass_kg * com_height_m * alpha * np.asarray(com_acc_xy_mps2, dtype=float)
-            + com_height_m * alpha * fec[:2])
+    return zmp(np.asarray(com_xy_m, dtype=float), np.asarray(com_acc_xy_mps2, dtype=float),
+               np.asarray(fec_n, dtype=float), mass_kg, com_height_m, g_mps2)
 
 
 def static_zmp_with_hand_force(
