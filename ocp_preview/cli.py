@@ -1,4 +1,4 @@
-"""Command line: ``ocp-preview solve | compare | export-instance | study | bench``.
+"""Command line: ``ocp-preview solve | compare | export-instance | study | bench | replay``.
 
 Errors in user input print one line naming the field and exit with status 2; no output file is
 written on error (files are written to a temporary name, then renamed). Robot-specific commands
@@ -99,6 +99,22 @@ def cmd_study(args: argparse.Namespace, rest: list[str]) -> int:
     return study_main(rest)
 
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    from ocp_preview.replay import Recording, load_urdf_models, replay_html
+
+    rec = Recording.load(args.run)
+    urdf, packages = args.urdf, list(args.package_dir)
+    if urdf is None:  # the iCub of example-robot-data, with its meshes
+        from robots.icub.urdf import example_robot_data_dir, icub_urdf_path
+
+        urdf, packages = icub_urdf_path(), [str(example_robot_data_dir().parent), *packages]
+    model, visual = load_urdf_models(urdf, packages, visuals=not args.stick)
+    out = replay_html(rec, model, visual, args.html, max_frames=args.max_frames, title=f"replay of {args.run.name}")
+    print(f"replay of {args.run} ({rec.t_s.size} samples, {rec.t_s[-1] - rec.t_s[0]:.2f} s) -> {out} "
+          f"({out.stat().st_size / 1e6:.1f} MB, self-contained)")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from ocp_preview.bench import solvers as bench
     from studies.common import icub_reduced_terms
@@ -142,6 +158,14 @@ def build_parser() -> argparse.ArgumentParser:
     st = sub.add_parser("study", help="run a study (further arguments go to the study; see --help there)")
     st.add_argument("name", choices=("reduced", "icub-standing", "icub", *ROBUSTNESS_STUDIES))
 
+    r = sub.add_parser("replay", help="3D replay of a recorded DART run (npz with q) as a self-contained HTML file")
+    r.add_argument("run", type=Path, help="recorded run (.npz: t_s, q, hand_force, com, zmp; see ocp_preview.replay)")
+    r.add_argument("--html", type=Path, required=True, help="output HTML file")
+    r.add_argument("--urdf", type=Path, help="robot URDF (default: the iCub of example-robot-data)")
+    r.add_argument("--package-dir", action="append", default=[], help="folder that resolves package:// meshes")
+    r.add_argument("--stick", action="store_true", help="stick figure instead of the meshes (smaller file)")
+    r.add_argument("--max-frames", type=int, default=400, help="animation frames at most (even decimation)")
+
     b = sub.add_parser("bench", help="solver benchmark table + JSON")
     b.add_argument("--quick", action="store_true", help="N in {25, 50}, short chain (smoke test)")
     b.add_argument("--horizons", type=int, nargs="+", default=[25, 50, 100, 150])
@@ -167,6 +191,8 @@ def main(argv: list[str] | None = None) -> int:
                 return cmd_export(args)
             if args.command == "study":
                 return cmd_study(args, rest)
+            if args.command == "replay":
+                return cmd_replay(args)
             return cmd_bench(args)
     except OcpPreviewError as exc:
         print(f"error: {exc}", file=sys.stderr)

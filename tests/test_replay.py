@@ -1,0 +1,107 @@
+"""3D replay, headless: a real (short) DART run recorded with QRecorder, replayed to HTML.
+
+No browser: the HTML is decoded (meshcat's base64 msgpack commands) and checked for the robot,
+the markers (hand force, CoM, ZMP), the animation covering every frame, and self-containment.
+"""
+
+from __future__ import annotations
+
+import base64
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+import umsgpack
+
+from ocp_preview.cli import main as cli_main
+from ocp_preview.replay import Recorder, Recording
+
+pytest.importorskip("meshcat")
+
+
+def _commands(html: str) -> list[dict]:
+    return [umsgpack.unpackb(base64.b64decode(b)) for b in re.findall(r'data:application/octet-binary;base64,'
+                                                                       r'([A-Za-z0-9+/=]+)"', html)]
+
+
+@pytest.fixture(scope="module")
+def dart_recording(tmp_path_factory) -> Path:
+    """0.15 s of the iCub standing in DART under a lateral hand force, q recorded every step."""
+    from ocp_preview.replay import QRecorder
+    from ocp_preview.scenario.scenario import ForceEvent
+    from ocp_preview.sim.dart import DartSimulator
+    from ocp_preview.sim.standing import StandingRunConfig, run_standing
+    from robots.icub import load_icub
+    from robots.icub.control import icub_wbc_config
+
+    robot = load_icub()
+    sim = DartSimulator(robot.urdf_xml, robot.model, robot.right_hand_frame)
+    rec = QRecorder(sim)
+    config = StandingRunConfig(duration_s=0.15, force_events=(ForceEvent(0.075, 0.15, (0.0, 20.0, 0.0)),))
+    log = run_standing(robot.model, sim, icub_wbc_config(robot), robot.q_nominal, robot.sole_frames,
+                       robot.root_frame, config, on_step=rec)
+    assert not log.fell
+    recording = Recording.from_log(log.as_arrays(), rec.q, robot.right_hand_frame)
+    assert recording.q.shape == (150, robot.model.nq)
+    path = tmp_path_factory.mktemp("run") / "standing_run.npz"
+    recording.save(path)
+    return path
+
+
+def test_replay_dart_run_with_meshes(dart_recording: Path, tmp_path: Path) -> None:
+    out = tmp_path / "replay.html"
+    assert cli_main(["replay", str(dart_recording), "--html", str(out), "--max-frames", "60"]) == 0
+    html = out.read_text()
+    assert "MeshCat.Viewer" in html and "<script src" not in html and "<link" not in html  # self-contained
+    cmds = _commands(html)
+    objects = {c["path"] for c in cmds if c["type"] == "set_object"}
+    assert {"/meshcat/markers/force", "/meshcat/markers/com", "/meshcat/markers/zmp"} <= objects
+    robot_meshes = [c for c in cmds if c["type"] == "set_object" and c["path"].startswith("/meshcat/robot/")]
+    assert len(robot_meshes) >= 20  # the iCub's visual meshes, inline
+    (anim,) = [c for c in cmds if c["type"] == "set_animation"]
+    tracks = {a["path"]: a["clip"] for a in anim["animations"]}
+    assert set(tracks) <= objects and "/meshcat/markers/force" in tracks
+    frames = {len(tr["keys"]) for clip in tracks.values() for tr in clip["tracks"]}
+    assert len(frames) == 1 and 40 <= frames.pop() <= 60  # 150 samples evenly decimated to <= 60 frames
+    # the force arrow grows and shrinks with the bump: its length (scale track) follows |F|
+    force = {tr["name"]: [k["value"] for k in tr["keys"]] for tr in tracks["/meshcat/markers/force"]["tracks"]}
+    lengths = np.array([v[1] for v in force[".scale"]])
+    assert lengths.max() == pytest.approx(0.02 * 20.0, rel=0.05) and lengths[0] < 0.01 * lengths.max()
+
+
+def test_replay_stick_figure_and_recorder(tmp_path: Path) -> None:
+    from robots.icub import load_icub
+
+    robot = load_icub()
+    r = Recorder(robot.right_hand_frame)
+    for k in range(5):
+        q = robot.q_nominal.copy()
+        q[10] += 0.1 * k
+        r.add(0.01 * k, q, [0.0, 2.0 * k, 0.0], [0.04, 0.0, 0.47], [0.03, 0.0])
+    path = tmp_path / "rec.npz"
+    r.recording().save(path)
+    out = tmp_path / "stick.html"
+    assert cli_main(["replay", str(path), "--html", str(out), "--stick"]) == 0
+    cmds = _commands(out.read_text())
+    assert any(c["type"] == "set_animation" for c in cmds)
+    assert sum(c["path"].startswith("/meshcat/robot/joint_") for c in cmds if c["type"] == "set_object") > 30
+
+
+def test_recording_without_q_is_one_clear_error(tmp_path: Path, capsys) -> None:
+    """What the DART studies save today (no q): the replay says what is missing, writes nothing."""
+    path = tmp_path / "default_run.npz"
+    np.savez(path, t_s=np.arange(3.0), com=np.zeros((3, 3)), hand_force=np.zeros((3, 3)),
+             zmp_filtered=np.zeros((3, 2)))
+    out = tmp_path / "x.html"
+    assert cli_main(["replay", str(path), "--html", str(out)]) == 2
+    err = [x for x in capsys.readouterr().err.splitlines() if x.strip()]
+    assert len(err) == 1 and "q" in err[0] and "Pinocchio order" in err[0]
+    assert not out.exists()
+    with pytest.raises(ValueError, match="nq"):
+        from ocp_preview.replay import replay_html
+        from robots.icub import load_icub
+
+        bad = Recording(np.arange(2.0), np.zeros((2, 5)), np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 2)))
+        replay_html(bad, load_icub().model, None, tmp_path / "y.html")
+    assert not (tmp_path / "y.html").exists()
