@@ -87,11 +87,16 @@ def riccati_steps(fec_mode: FecMode) -> tuple[ca.Function, ca.Function]:
     p_mat = ca.SX.sym("P", NX, NX)
     p_vec = ca.SX.sym("p", NX)
     c = ca.SX.sym("c", NX)
-    r_mat = ca.SX.sym("R", NW, NW)
+    h_ww = ca.SX.sym("h_ww", NW, NW)
+    dhess = ca.SX.sym("dhess", NW)
+    delta = ca.SX.sym("delta")
     s_mat = ca.SX.sym("S", NW, NX)
     r_vec = ca.SX.sym("r", NW)
-    q_mat = ca.SX.sym("Q", NX, NX)
+    h_xx_prev = ca.SX.sym("h_xx_prev", NX, NX)
+    h_xpxp = ca.SX.sym("h_xpxp", NX, NX)
     q_vec = ca.SX.sym("q", NX)
+    r_mat = h_ww + ca.diag(dhess + delta)
+    q_mat = h_xx_prev + h_xpxp + delta * ca.SX.eye(NX)
     pa = ca.mtimes(p_mat, a)
     pb = ca.mtimes(p_mat, b)
     pc = ca.mtimes(p_mat, c) + p_vec
@@ -107,9 +112,11 @@ def riccati_steps(fec_mode: FecMode) -> tuple[ca.Function, ca.Function]:
     p_new = qxx + ca.mtimes(qux.T, k_mat)
     p_new = 0.5 * (p_new + p_new.T)
     backward = ca.Function(
-        "riccati_backward", [p_mat, p_vec, a, b, c, r_mat, s_mat, r_vec, q_mat, q_vec],
+        "riccati_backward",
+        [p_mat, p_vec, a, b, c, h_ww, dhess, delta, s_mat, r_vec, h_xx_prev, h_xpxp, q_vec],
         [p_new, qx + ca.mtimes(qux.T, k_vec), k_mat, k_vec, min_pivot],
-        ["P", "p", "a", "b", "c", "R", "S", "r", "Q", "q"], ["P_prev", "p_prev", "K", "k", "min_pivot"])
+        ["P", "p", "a", "b", "c", "h_ww", "dhess", "delta", "S", "r", "h_xx_prev", "h_xpxp", "q"],
+        ["P_prev", "p_prev", "K", "k", "min_pivot"])
     dx = ca.SX.sym("dx", NX)
     k_in = ca.SX.sym("K", NW, NX)
     kv_in = ca.SX.sym("k", NW)
@@ -123,8 +130,8 @@ def riccati_steps(fec_mode: FecMode) -> tuple[ca.Function, ca.Function]:
 
 
 def _reverse_blocks(m: ca.MX, width: int, n: int) -> ca.MX:
-    """Columns of m in blocks of ``width``, block order reversed."""
-    return ca.horzcat(*[m[:, width * j: width * (j + 1)] for j in reversed(range(n))])
+    """Columns of m in blocks of ``width``, block order reversed (one indexing node, any N)."""
+    return m[:, [width * j + c for j in reversed(range(n)) for c in range(width)]]
 
 
 def newton_functions(n_steps: int, fec_mode: FecMode) -> list[ca.Function]:
@@ -155,20 +162,17 @@ def newton_functions(n_steps: int, fec_mode: FecMode) -> list[ca.Function]:
     lam = ca.reshape(lam_g, NX, n)
     g, a, b, gw, gx, h_ww, h_wxp, h_xpxp, h_xx = stage.map(n)(xp, ws, xs, lam, ps, pg)
 
-    eye_x = delta * ca.MX.eye(NX)
     # Step i (1..N) of the backward pass: R_i, S_i, r_i of w_i; Q, q of x_{i-1} (unused for i = 1).
-    r_blocks = ca.horzcat(*[h_ww[:, NW * i: NW * (i + 1)] + ca.diag(dhess[:, i] + delta) for i in range(n)])
-    r_vecs = gw + dgrad
-    q_blocks = ca.horzcat(ca.MX.zeros(NX, NX),
-                          *[h_xx[:, NX * (i - 1): NX * i] + h_xpxp[:, NX * i: NX * (i + 1)] + eye_x
-                            for i in range(1, n)])
+    zero_blk = ca.MX.zeros(NX, NX)
+    h_xx_prev = ca.horzcat(zero_blk, h_xx[:, : NX * (n - 1)])
     q_vecs = ca.horzcat(ca.MX.zeros(NX, 1), gx[:, : n - 1])
-    p_n = h_xx[:, NX * (n - 1):] + eye_x
+    p_n = h_xx[:, NX * (n - 1):] + delta * ca.MX.eye(NX)
     bw = backward.mapaccum("riccati_backward_pass", n, 2)
     p_all, pv_all, k_all, kv_all, piv = bw(
         p_n, gx[:, n - 1], _reverse_blocks(a, NX, n), _reverse_blocks(b, NW, n), _reverse_blocks(-g, 1, n),
-        _reverse_blocks(r_blocks, NW, n), _reverse_blocks(h_wxp, NX, n), _reverse_blocks(r_vecs, 1, n),
-        _reverse_blocks(q_blocks, NX, n), _reverse_blocks(q_vecs, 1, n))
+        _reverse_blocks(h_ww, NW, n), _reverse_blocks(dhess, 1, n), delta, _reverse_blocks(h_wxp, NX, n),
+        _reverse_blocks(gw + dgrad, 1, n), _reverse_blocks(h_xx_prev, NX, n), _reverse_blocks(h_xpxp, NX, n),
+        _reverse_blocks(q_vecs, 1, n))
     # Value function at x_i, i = 1..N: P_N, then the backward outputs P_{N-1} .. P_1 reversed.
     p_fw = ca.horzcat(_reverse_blocks(p_all[:, : NX * (n - 1)], NX, n - 1), p_n)
     pv_fw = ca.horzcat(_reverse_blocks(pv_all[:, : n - 1], 1, n - 1), gx[:, n - 1])
