@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -181,3 +183,12 @@ def test_bench_measure_and_fit() -> None:
     assert "newton" in by["fast warm"].engines
     assert format_row(by["fast rti"]).startswith("  10 fast rti")
     assert fit_exponent([10, 20, 40], [1.0, 2.0, 4.0]) == pytest.approx(1.0)
+
+
+def test_non_finite_warm_start_is_ignored(fast: FastSolver) -> None:
+    inst = random_instance(np.random.default_rng(0), N)
+    good = fast.solve(inst)
+    bad = dataclasses.replace(shift_solution(good), k_s2=np.full(N, np.nan))
+    r = fast.solve(inst, bad)
+    assert r.success and "ignored" in r.extra["warm_start_ignored"]
+    assert _rel(r.cost, good.cost) < 1e-8

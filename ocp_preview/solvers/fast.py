@@ -236,6 +236,12 @@ class FastSolver:
     # ------------------------------------------------------------------ solving
     def solve(self, instance: PreviewInstance, warm_start: SolveResult | None = None) -> SolveResult:
         check_warm_start(instance, warm_start)
+        ignored = None
+        if warm_start is not None:
+            arrays = [warm_start.k_s2, warm_start.c_s1, warm_start.u_m_s3]
+            arrays += [v for key, v in warm_start.extra.items() if key.startswith("stagewise_")]
+            if not all(np.all(np.isfinite(a)) for a in arrays):
+                ignored, warm_start = "non-finite warm start ignored (cold start)", None
         n = instance.n_steps
         o = self.options
         prob = self.problem(n, instance.fec_mode)
@@ -257,6 +263,8 @@ class FastSolver:
                 out = self._solve_fatrop(prob, ca.DM(p_np), w0, warm_start is not None, bounds)
                 if handed_over:
                     out.info["newton_handed_over"] = handed_over
+            if ignored:
+                out.info["warm_start_ignored"] = ignored
         return self._finish(instance, warm_start, prob, out, rti, timer.elapsed_s)
 
     def _initial_decision(self, instance: PreviewInstance, warm_start: SolveResult | None) -> np.ndarray:
