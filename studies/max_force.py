@@ -77,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     sc = Scenario.quick() if args.quick else Scenario()
     robot = robot_params()
     brackets = {c: Bracket() for c in args.controllers}
+    cases_wall = 0.0
     t0 = time.perf_counter()
     for k in range(rounds):
         todo = {c: b.next_scale(tol, 1.0 / 64) for c, b in brackets.items()}
@@ -86,6 +87,7 @@ def main(argv: list[str] | None = None) -> int:
         cases = [Case(f"{c}_x{s:.6g}", case_params(c, scaled(sc, s).to_dict(), robot, n_steps=args.horizon,
                                                     solver=args.solver)) for c, s in todo.items()]
         outcomes = sweep(cases, args, f"max-force round {k + 1}")
+        cases_wall += sum(o.wall_time_s for o in outcomes.values())
         for (c, s), case in zip(todo.items(), cases, strict=True):
             o = outcomes[case.key]
             ok = withstood(o)
@@ -120,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         "nominal_events": [{"t_center_s": e.t_center_s, "duration_s": e.duration_s,
                             "peak_n": [float(x) for x in e.peak_n]}
                            for e in sc.force_events],
-        "rows": rows, "figures": [str(fig)], "wall_time_s": wall,
+        "rows": rows, "figures": [str(fig)], "wall_time_s": wall, "cases_wall_time_s": cases_wall,
     })
     print(f"wrote {out / 'results.json'} and {fig.name}")
     return 0

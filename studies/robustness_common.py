@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ocp_preview.cli import OneLineParser
+from ocp_preview.errors import InvalidInputError
 from ocp_preview.solvers.registry import SOLVER_NAMES
 from ocp_preview.sweeps import Case, CaseOutcome, run_sweep
 
@@ -37,6 +38,9 @@ def base_parser(prog: str, description: str, default_out: str) -> argparse.Argum
     p.add_argument("--solver", default=DEFAULT_SOLVER, choices=SOLVER_NAMES,
                    help=f"solver of C3/C4 (default {DEFAULT_SOLVER})")
     p.add_argument("--horizon", type=int, default=N_DEFAULT, help="preview steps N (C4 needs N >= 150)")
+    p.add_argument("--dask", metavar="ADDRESS", default=None,
+                   help="run the cases on a Dask cluster (scheduler address, e.g. tcp://host:8786; needs "
+                        "'pip install distributed' and ocp-preview on the workers)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -125,11 +129,21 @@ def sweep(cases: list[Case], args: argparse.Namespace, desc: str, executor: Any 
         if o.status == "error":
             tqdm.write(f"  case {o.key} failed: {o.error}", file=sys.stderr)
 
+    client = None
+    if executor is None and getattr(args, "dask", None):
+        try:
+            from distributed import Client
+        except ImportError:
+            raise InvalidInputError("--dask", "needs the optional dependency: pip install distributed") from None
+        client = Client(args.dask)
+        executor = client.get_executor()
     try:
         return run_sweep(cases, reduced_case, args.out, executor=executor, workers=args.workers,
                          resume=args.resume, on_done=done)
     finally:
         bar.close()
+        if client is not None:
+            client.close()
 
 
 def metric(outcomes: Mapping[str, CaseOutcome], key: str, name: str) -> float:

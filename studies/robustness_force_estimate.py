@@ -81,6 +81,7 @@ def main(argv: list[str] | None = None) -> int:
         "study": "force-estimate", "quick": args.quick, "n_steps": args.horizon, "solver": args.solver,
         "reference": {"hand_cumulated_m_s": ref_hand, "balance_cumulated_m_s": ref_bal},
         "rows": [_finite(r) for r in rows], "figures": [str(f) for f in figs], "wall_time_s": wall,
+        "cases_wall_time_s": sum(o.wall_time_s for o in outcomes.values()),
         "failed_cases": [k for k, o in outcomes.items() if not o.ok],
     })
     print(f"wrote {out / 'results.json'} and " + ", ".join(f.name for f in figs))

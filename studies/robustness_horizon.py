@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ocp_preview import plots
 from ocp_preview.problem.instance import write_json_atomic
 from ocp_preview.scenario.scenario import Scenario
 from ocp_preview.sweeps import Case
@@ -76,18 +75,7 @@ def main(argv: list[str] | None = None) -> int:
                      "min_support_margin_m": metric(outcomes, k, "min_support_margin_m"),
                      "solve_time_median_s": metric(outcomes, k, "solve_time_median_s")})
     out = Path(args.out)
-    figs = []
-    for axis, fixed, values, label, fname in (
-            ("n_steps", ("dt_s", 0.01), horizons, "preview steps N (dt = 0.01 s)", "horizon_N"),
-            ("dt_s", ("preview_s", PREVIEW_S), periods, f"dt (s), N dt = {PREVIEW_S} s", "horizon_dt")):
-        series = {}
-        for ctrl in ctrls:
-            by = {r[axis]: r["balance_normalised"] for r in rows
-                  if r["controller"] == ctrl and abs(r[fixed[0]] - fixed[1]) < 1e-9}
-            series[ctrl] = np.array([by.get(v, np.nan) for v in values])
-        figs.append(plots.line_plot(np.asarray(values, dtype=float), series, label,
-                                    "normalised cumulated ZMP error (C1 = 1)", "balance vs preview",
-                                    out / f"{fname}.png"))
+    figs = [_figure(rows, ctrls, horizons, periods, out / "horizon.png")]
     print(f"\nhorizon and period, solver {args.solver}, {len(cases)} cases, wall {wall:.1f} s")
     print(f"{'controller':<6} {'N':>5} {'dt':>6} {'hand':>7} {'balance':>9} {'max|p-pbar|':>12} {'solve':>8}")
     for r in rows:
@@ -100,10 +88,36 @@ def main(argv: list[str] | None = None) -> int:
         "rows": [{k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in r.items()}
                  for r in rows],
         "figures": [str(f) for f in figs], "wall_time_s": wall,
+        "cases_wall_time_s": sum(o.wall_time_s for o in outcomes.values()),
         "failed_cases": [k for k, o in outcomes.items() if not o.ok],
     })
     print(f"wrote {out / 'results.json'} and " + ", ".join(f.name for f in figs))
     return 0 if all(o.ok for o in outcomes.values()) else 1
+
+
+def _figure(rows: list[dict], ctrls: tuple, horizons: tuple, periods: tuple, path: Path) -> Path:
+    """Balance (log scale: a diverging loop reaches 1e9) and hand errors against N and dt."""
+    from ocp_preview.plots import _save, _style, plt
+
+    fig, ax = plt.subplots(2, 2, figsize=(11, 7), sharex="col")
+    for col, (axis, fixed, values, label) in enumerate((
+            ("n_steps", ("dt_s", 0.01), horizons, "preview steps N (dt = 0.01 s)"),
+            ("dt_s", ("preview_s", PREVIEW_S), periods, f"dt (s), at N dt = {PREVIEW_S} s"))):
+        for ctrl in ctrls:
+            sel = [r for r in rows if r["controller"] == ctrl and abs(r[fixed[0]] - fixed[1]) < 1e-9]
+            by = {r[axis]: r for r in sel}
+            x = np.asarray([v for v in values if v in by], dtype=float)
+            style = {**_style(ctrl), "marker": "o", "markevery": 1}
+            ax[0, col].semilogy(x, [by[v]["balance_normalised"] for v in x], label=ctrl, **style)
+            ax[1, col].semilogy(x, [by[v]["hand_normalised"] for v in x], label=ctrl, **style)
+        ax[0, col].axhline(1.0, color="0.5", lw=0.8, ls=":")
+        ax[1, col].axhline(1.0, color="0.5", lw=0.8, ls=":")
+        ax[0, col].set(ylabel="ZMP error (C1 at N = 150 = 1)", title="balance")
+        ax[1, col].set(xlabel=label, ylabel="hand error (C1 = 1)", title="hand")
+        for a in ax[:, col]:
+            a.grid(alpha=0.3, which="both")
+    ax[0, 0].legend()
+    return _save(fig, path)
 
 
 if __name__ == "__main__":

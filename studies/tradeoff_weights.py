@@ -95,6 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         "rows": [{k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in r.items()}
                  for r in rows],
         "pareto": [rows[i]["key"] for i in front], "figures": [str(fig)], "wall_time_s": wall,
+        "cases_wall_time_s": sum(o.wall_time_s for o in outcomes.values()),
         "failed_cases": [k for k, o in outcomes.items() if not o.ok],
     })
     print(f"wrote {out / 'results.json'} and {fig.name}")
