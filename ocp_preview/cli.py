@@ -31,8 +31,13 @@ ROBUSTNESS_STUDIES = {"force-estimate": "studies.robustness_force_estimate", "ho
 class OneLineParser(argparse.ArgumentParser):
     """argparse with one-line usage errors (``error: <prog>: <message> (see <prog> --help)``, status 2).
 
-    Sub-parsers inherit the class; studies use it for their own options too.
+    Sub-parsers inherit the class; studies use it for their own options too. Abbreviated long
+    options are refused (``--out`` must not silently mean ``--output``).
     """
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:
         self.exit(EXIT_INPUT_ERROR, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
@@ -115,6 +120,15 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_other(args: argparse.Namespace, rest: list[str]) -> int:
+    """bench-fast / bench-wbc: every further argument goes to that benchmark's own parser."""
+    if args.command == "bench-fast":
+        from ocp_preview.bench.fast_solver import main as bench_main
+    else:
+        from benchmarks.wbc_bench import main as bench_main
+    return bench_main(rest)
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from ocp_preview.bench import solvers as bench
     from studies.common import icub_reduced_terms
@@ -166,7 +180,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--stick", action="store_true", help="stick figure instead of the meshes (smaller file)")
     r.add_argument("--max-frames", type=int, default=400, help="animation frames at most (even decimation)")
 
-    b = sub.add_parser("bench", help="solver benchmark table + JSON")
+    for name, what in (("bench-fast", "the real-time solver vs IPOPT (arguments: bench-fast --help)"),
+                       ("bench-wbc", "whole-body QP + DART step timings (arguments: bench-wbc --help)")):
+        sub.add_parser(name, help=what, add_help=False)
+
+    b = sub.add_parser("bench", help="IPOPT / Nelder-Mead benchmark table + JSON")
     b.add_argument("--quick", action="store_true", help="N in {25, 50}, short chain (smoke test)")
     b.add_argument("--horizons", type=int, nargs="+", default=[25, 50, 100, 150])
     b.add_argument("--chain", type=int, default=8, help="receding instances per N")
@@ -179,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     parser = build_parser()
     args, rest = parser.parse_known_args(argv)
-    if rest and args.command != "study":
+    if rest and args.command not in ("study", "bench-fast", "bench-wbc"):
         parser.error(f"unrecognized arguments: {' '.join(rest)}")
     try:
         with threadpool_limits(1):
@@ -193,6 +211,8 @@ def main(argv: list[str] | None = None) -> int:
                 return cmd_study(args, rest)
             if args.command == "replay":
                 return cmd_replay(args)
+            if args.command in ("bench-fast", "bench-wbc"):
+                return cmd_bench_other(args, rest)
             return cmd_bench(args)
     except OcpPreviewError as exc:
         print(f"error: {exc}", file=sys.stderr)

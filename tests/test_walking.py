@@ -79,3 +79,14 @@ def test_first_preview_step_matches_the_exported_instance(icub, tmp_path):
     assert res.k_s2[0] == pytest.approx(d.k_s2, rel=1e-5)
     assert res.c_s1[0] == pytest.approx(d.c_s1, rel=1e-5)
     np.testing.assert_allclose(res.u_m_s3[0], d.u_m_s3, rtol=1e-4, atol=1e-6)
+
+
+def test_walk_log_replays_as_html(c1_walk, icub, tmp_path):
+    """A walking run saved by the study opens in the 3D replay (robot, force arrow, CoM, ZMP)."""
+    from ocp_preview.replay import Recording
+
+    log = c1_walk[0]
+    log.save(tmp_path / "walk.npz")
+    rec = Recording.load(tmp_path / "walk.npz")
+    assert rec.q.shape == (len(log.t_s), icub[0].model.nq)
+    np.testing.assert_array_equal(rec.zmp_m, log.zmp_filtered)

@@ -100,6 +100,8 @@ class WalkLog:
     control: RunLog
     predicted_hand_m: np.ndarray  # (K, 3) the preview's e_1 for each update
     t_s: np.ndarray
+    q: np.ndarray  # (n, nq) simulated configuration after each step (Pinocchio order), for replays
+    hand_force: np.ndarray  # (n, 3) hand force applied during each step (N)
     com: np.ndarray
     zmp_raw: np.ndarray
     zmp_filtered: np.ndarray
@@ -205,7 +207,8 @@ def run_walking(
         pc = ref.planned_contact
         t_land[side] = list(t_grid[1:][pc[1:] & ~pc[:-1]])
 
-    rec = {name: np.full((n_steps, dim), np.nan) for name, dim in (("com", 3), ("zmp_raw", 2), ("zmp_filtered", 2))}
+    rec = {name: np.full((n_steps, dim), np.nan) for name, dim in (("com", 3), ("zmp_raw", 2), ("zmp_filtered", 2),
+                                                                    ("q", model.nq), ("hand_force", 3))}
     scal = {name: np.full(n_steps, np.nan) for name in ("normal_force_n", "n_contacts", "stance_slip_m",
                                                          "tau_ratio", "qp_build_s", "qp_solve_s", "sim_step_s")}
     qp_contacts = np.zeros((n_steps, 2), dtype=bool)
@@ -324,6 +327,7 @@ def run_walking(
         com = pin.centerOfMass(model, data, after.q, after.v)
         com_pv_avg = com_pv_filter(np.concatenate([com[:2], data.vcom[0][:2]]))
         rec["com"][step], rec["zmp_raw"][step], rec["zmp_filtered"][step] = com, zmp_raw, zmp_f
+        rec["q"][step], rec["hand_force"][step] = after.q, f_hand
         slip = max((np.linalg.norm(data.oMf[sole_ids[s]].translation[:2] - stance_anchor[s])
                     for s in feet if in_contact[s]), default=0.0)
         for i in range(len(landing_windows)):
@@ -371,7 +375,8 @@ def run_walking(
     n = n_done
     return WalkLog(
         control=control, predicted_hand_m=np.array(pred_hand).reshape(-1, 3)[:n_dec],
-        t_s=t_grid[:n], com=rec["com"][:n], zmp_raw=rec["zmp_raw"][:n], zmp_filtered=rec["zmp_filtered"][:n],
+        t_s=t_grid[:n], q=rec["q"][:n], hand_force=rec["hand_force"][:n],
+        com=rec["com"][:n], zmp_raw=rec["zmp_raw"][:n], zmp_filtered=rec["zmp_filtered"][:n],
         zmp_ref=zmp_reference(scenario, t_grid[:n]), normal_force_n=scal["normal_force_n"][:n],
         n_contacts=scal["n_contacts"][:n], qp_contacts=qp_contacts[:n], stance_slip_m=scal["stance_slip_m"][:n],
         tau_ratio=scal["tau_ratio"][:n], landing_peaks_n=np.array(landing_peaks), qp_build_s=scal["qp_build_s"][:n],
