@@ -62,6 +62,7 @@ from ocp_preview.solvers.closed_form import ClosedFormSolver
 from ocp_preview.solvers.fatrop_oracle import NZ, OracleLibrary, fatrop_structure, oracle_library
 
 _BOUND_ACTIVE = 1e-6  # relative distance below which a gain counts as sitting on its bound
+_MU_COLD_COST_FRACTION = 1e-3  # cold-start barrier parameter at most this fraction of the initial cost
 _DELTAS = (1e-4, 1e-2, 1.0, 1e2, 1e4, 1e6)  # primal regularisations tried on a wrong inertia
 
 
@@ -73,7 +74,8 @@ class FastOptions:
     test); max_iter: fatrop's iteration limit; newton_max_iter: Newton iterations before handing
     over to fatrop; mu_init: initial barrier parameter of a warm start (Newton and fatrop, cost
     units); mu_min: final barrier parameter of the Newton engine; mu_init_cold: Newton's initial
-    barrier parameter without a warm start (large: keeps the first iterates central);
+    barrier parameter without a warm start (large: keeps the first iterates central; capped at
+    1e-3 of the initial cost for problems of small cost scale);
     fatrop_mu_init_cold: fatrop's one; engine: "newton" (Newton, fatrop as safety net) or "fatrop"
     (fatrop only); newton_cold: use Newton for cold starts too (else fatrop);
     real_time_iteration: one Newton iteration per warm-started call (module docstring);
@@ -257,12 +259,12 @@ class FastSolver:
             if use_newton:
                 out = self._solve_newton(prob, p_np, w0, warm_start, instance.bounds, rti)
                 if not (out.converged or rti):
-                    handed_over = f"newton: {out.status}"
+                    handed_over = (f"newton: {out.status}", out.info.get("newton_history"))
                     out = None
             if out is None:
                 out = self._solve_fatrop(prob, ca.DM(p_np), w0, warm_start is not None, bounds)
                 if handed_over:
-                    out.info["newton_handed_over"] = handed_over
+                    out.info["newton_handed_over"], out.info["newton_history"] = handed_over
             if ignored:
                 out.info["warm_start_ignored"] = ignored
         return self._finish(instance, warm_start, prob, out, rti, timer.elapsed_s)
@@ -306,7 +308,16 @@ class FastSolver:
         else:
             lb2[:] = (bounds.k_min, bounds.c_min)
             ub2[:] = (bounds.k_max, bounds.c_max)
-        mu = o.mu_init if warm_start is not None else o.mu_init_cold
+        if warm_start is not None:
+            mu = o.mu_init
+        else:  # cold: mu_init_cold, but at most 1e-3 of the initial cost (problems of small cost scale)
+            nf = prob.nlp_f_buffered
+            nf.args[0][:] = v
+            nf.args[1][:] = p
+            nf()
+            f0 = float(nf.res[0][0])
+            mu = min(o.mu_init_cold, _MU_COLD_COST_FRACTION * f0) if np.isfinite(f0) else o.mu_init_cold
+            mu = max(mu, 1e-3 * o.mu_min)
         mu_max = mu
         gains = w0[:2].T
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -348,12 +359,15 @@ class FastSolver:
             if not np.isfinite(kkt):
                 status = "non-finite iterate"
                 break
-            if kkt <= o.tol and mu <= o.mu_min * (1 + 1e-12):
+            # Final barrier: mu_min, lower if the gradient scale is small (its complementarity
+            # counts in the KKT residual relative to max(1, |grad f|)).
+            mu_target = min(o.mu_min, 0.1 * o.tol * max(1.0, res[9][0]))
+            if kkt <= o.tol and mu <= mu_target * (1 + 1e-12):
                 converged, status = True, "converged"
                 break
             alpha = min(res[5][0], res[6][0])
             if alpha >= 0.5:  # the barrier problem is being solved: tighten it
-                mu = max(o.mu_min, min(0.1 * mu, mu**1.5))
+                mu = max(mu_target, min(0.1 * mu, mu**1.5))
             elif alpha < 0.05:  # stuck at the boundary: relax the barrier
                 mu = min(mu_max, 10.0 * mu)
             delta = 0.0 if delta <= _DELTAS[0] else delta / 100
