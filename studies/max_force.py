@@ -25,7 +25,7 @@ from ocp_preview import plots
 from ocp_preview.problem.instance import write_json_atomic
 from ocp_preview.scenario.scenario import ForceEvent, Scenario
 from ocp_preview.sweeps import Case, CaseOutcome
-from studies.robustness_common import base_parser, case_params, robot_params, sweep
+from studies.robustness_common import base_parser, case_params, positive_int, robot_params, sweep
 
 CONTROLLERS = ("C1", "C2", "C3", "C4")
 
@@ -65,13 +65,16 @@ def withstood(o: CaseOutcome) -> bool:
 def build_parser():
     p = base_parser("ocp-preview study max-force", __doc__.splitlines()[0], "out/max_force")
     p.add_argument("--tol", type=float, default=None, help="relative bracket width to stop (default 0.05; quick 0.25)")
-    p.add_argument("--max-rounds", type=int, default=None, help="bisection rounds (default 10; quick 4)")
+    p.add_argument("--max-rounds", type=positive_int, default=None, help="bisection rounds (default 10; quick 4)")
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.tol is not None and not 0.0 < args.tol < 1.0:
+        parser.error(f"argument --tol: expected a relative width in (0, 1), got {args.tol}")
     tol = args.tol if args.tol is not None else (0.25 if args.quick else 0.05)
     rounds = args.max_rounds if args.max_rounds is not None else (4 if args.quick else 10)
     sc = Scenario.quick() if args.quick else Scenario()

@@ -27,17 +27,28 @@ N_DEFAULT = 150
 DEFAULT_SOLVER = "fast" if "fast" in SOLVER_NAMES else "ipopt"
 
 
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {n}")
+    return n
+
+
 def base_parser(prog: str, description: str, default_out: str) -> argparse.ArgumentParser:
     """Options every robustness study takes."""
     p = OneLineParser(prog=prog, description=description)
     p.add_argument("--quick", action="store_true", help="short walk and few cases (smoke test, < 60 s)")
     p.add_argument("--out", default=default_out, help="output folder")
     p.add_argument("--resume", action="store_true", help="keep finished cases with the same parameters")
-    p.add_argument("--workers", type=int, default=1,
+    p.add_argument("--workers", type=positive_int, default=1,
                    help="local processes (default 1: the machine is shared; see ocp_preview.sweeps for Dask/Ray)")
     p.add_argument("--solver", default=DEFAULT_SOLVER, choices=SOLVER_NAMES,
                    help=f"solver of C3/C4 (default {DEFAULT_SOLVER})")
-    p.add_argument("--horizon", type=int, default=N_DEFAULT, help="preview steps N (C4 needs N >= 150)")
+    p.add_argument("--horizon", type=positive_int, default=N_DEFAULT, help="preview steps N (C4 needs N >= 150)")
     p.add_argument("--dask", metavar="ADDRESS", default=None,
                    help="run the cases on a Dask cluster (scheduler address, e.g. tcp://host:8786; needs "
                         "'pip install distributed' and ocp-preview on the workers)")

@@ -74,9 +74,19 @@ def test_max_force_quick(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("name", ["force-estimate", "horizon", "tradeoff", "max-force"])
-def test_bad_option_is_one_line(name: str, tmp_path: Path, capsys) -> None:
+@pytest.mark.parametrize(("option", "value"), [("--horizon", "many"), ("--horizon", "0"), ("--workers", "-2"),
+                                               ("--solver", "gurobi")])
+def test_bad_option_is_one_line(name: str, option: str, value: str, tmp_path: Path, capsys) -> None:
     with pytest.raises(SystemExit) as info:
-        cli_main(["study", name, "--horizon", "many", "--out", str(tmp_path)])
+        cli_main(["study", name, option, value, "--out", str(tmp_path / "out")])
     assert info.value.code == 2
     err = [x for x in capsys.readouterr().err.splitlines() if x.strip()]
-    assert len(err) == 1 and "--horizon" in err[0]
+    assert len(err) == 1 and option in err[0], err
+    assert not (tmp_path / "out").exists()
+
+
+def test_max_force_bad_tolerance(tmp_path: Path, capsys) -> None:
+    with pytest.raises(SystemExit):
+        cli_main(["study", "max-force", "--tol", "2", "--out", str(tmp_path / "out")])
+    err = [x for x in capsys.readouterr().err.splitlines() if x.strip()]
+    assert len(err) == 1 and "--tol" in err[0]

@@ -86,18 +86,19 @@ def test_dask_executor_if_installed(tmp_path: Path) -> None:
 
 
 class _FailingForC4:
-    """Solver double: delegates to a real solver, raises for C4's instances (w_p = 1e7)."""
+    """Solver double: delegates to a real solver, raises ``error`` for C4's instances (w_p = 1e7)."""
 
     name = "failing-for-C4"
 
-    def __init__(self, inner, calls: list) -> None:
+    def __init__(self, inner, calls: list, error: type[BaseException] = RuntimeError) -> None:
         self.inner = inner
         self.calls = calls
+        self.error = error
 
     def solve(self, instance, warm_start=None):
         self.calls.append(instance.weights.w_p)
         if instance.weights.w_p == 1e7:
-            raise RuntimeError("simulated crash in C4's solver")
+            raise self.error("simulated crash in C4's solver")
         return self.inner.solve(instance, warm_start)
 
 
@@ -107,15 +108,16 @@ class _Counting(_FailingForC4):
         return self.inner.solve(instance, warm_start)
 
 
-def test_reduced_study_crash_in_one_controller_then_resume(tmp_path: Path, monkeypatch, capsys) -> None:
-    """Item 3: a crash in C4 keeps C1-C3; --resume recomputes only C4."""
+@pytest.mark.parametrize("error", [RuntimeError, KeyboardInterrupt], ids=["crash", "ctrl-c"])
+def test_reduced_study_crash_in_one_controller_then_resume(error, tmp_path: Path, monkeypatch, capsys) -> None:
+    """Item 3: a crash (or Ctrl-C) in C4 keeps C1-C3; --resume recomputes only C4."""
     import studies.reduced_four_controllers as study
 
     real = study.solver_for
     calls: list = []
-    monkeypatch.setattr(study, "solver_for", lambda name, budget: _FailingForC4(real(name, budget), calls))
+    monkeypatch.setattr(study, "solver_for", lambda name, budget: _FailingForC4(real(name, budget), calls, error))
     argv = ["--quick", "--out", str(tmp_path), "--no-progress", "--solver", "fast"]
-    with pytest.raises(RuntimeError, match="simulated crash"):
+    with pytest.raises(error):
         study.main(argv)
     runs = tmp_path / "runs"
     assert sorted(p.name for p in runs.glob("*.npz")) == ["C1.npz", "C2.npz", "C3.npz"]
