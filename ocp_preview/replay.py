@@ -5,7 +5,8 @@ A recording (``Recording``, npz) holds, per recorded instant: time ``t_s`` (n,),
 the hand force ``hand_force_n`` (n, 3, world frame), the CoM ``com_m`` (n, 3) and the ZMP
 ``zmp_m`` (n, 2), plus the hand frame's name. The DART loops' logs hold all but q: pass
 ``QRecorder(simulator)`` as their ``on_step`` hook and build
-``Recording.from_log(log.as_arrays(), recorder.q)``, or record sample by sample with
+``Recording.from_log(log.as_arrays(), recorder.q)`` (standing loop), pass ``WalkRecorder`` as the
+walking loop's ``on_update`` hook, or record sample by sample with
 ``Recorder.add(t, q, hand_force, com, zmp)``. ``Recording.load`` also reads a run log saved with
 an added ``q`` array (keys ``t_s``, ``q``, ``hand_force``, ``com``, ``zmp_filtered``).
 
@@ -148,6 +149,34 @@ class QRecorder:
     @property
     def q(self) -> np.ndarray:
         return np.array(self._q)
+
+
+class WalkRecorder:
+    """``on_update`` hook for the walking loop (``run_walking(..., on_update=WalkRecorder(sim, model,
+    force))``): at every preview update it stores t, q, the hand force ``force_n(t)`` (N) and the
+    CoM (Pinocchio, at q); ``recording(log)`` adds the measured ZMP of the walk log (``t_s``,
+    ``zmp_filtered``, sampled at the update times; NaN, i.e. no contact, shown at the origin)."""
+
+    def __init__(self, simulator: Any, model: Any, force_n: Any, hand_frame: str = "r_hand") -> None:
+        self.simulator = simulator
+        self.model = model
+        self.data = model.createData()
+        self.force_n = force_n
+        self._rec = Recorder(hand_frame)
+
+    def __call__(self, _k: int, _decision: Any = None) -> None:
+        import pinocchio as pin
+
+        s = self.simulator.state()
+        com = pin.centerOfMass(self.model, self.data, s.q)
+        self._rec.add(s.t_s, s.q, self.force_n(s.t_s), com, np.zeros(2))
+
+    def recording(self, log: Any) -> Recording:
+        r = self._rec.recording()
+        t_log = np.asarray(log.t_s)
+        idx = np.clip(np.searchsorted(t_log, r.t_s), 0, len(t_log) - 1)
+        zmp = np.nan_to_num(np.asarray(log.zmp_filtered)[idx])
+        return Recording(r.t_s, r.q, r.hand_force_n, r.com_m, zmp, r.hand_frame)
 
 
 class StaticSceneWindow:

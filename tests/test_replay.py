@@ -105,3 +105,54 @@ def test_recording_without_q_is_one_clear_error(tmp_path: Path, capsys) -> None:
         bad = Recording(np.arange(2.0), np.zeros((2, 5)), np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 2)))
         replay_html(bad, load_icub().model, None, tmp_path / "y.html")
     assert not (tmp_path / "y.html").exists()
+
+
+def test_walk_recorder_with_a_stand_in_simulator(tmp_path: Path) -> None:
+    from types import SimpleNamespace
+
+    from ocp_preview.replay import WalkRecorder
+    from robots.icub import load_icub
+
+    robot = load_icub()
+    state = SimpleNamespace(t_s=0.0, q=robot.q_nominal.copy())
+    sim = SimpleNamespace(state=lambda: state)
+    rec = WalkRecorder(sim, robot.model, lambda t: np.array([0.0, 10.0 * t, 0.0]), robot.right_hand_frame)
+    for k in range(4):
+        state.t_s = 0.01 * k
+        rec(k, None)
+    log = SimpleNamespace(t_s=np.arange(0.0, 0.05, 0.001), zmp_filtered=np.tile([0.02, np.nan], (50, 1)))
+    r = rec.recording(log)
+    assert r.q.shape == (4, robot.model.nq) and r.hand_force_n[3, 1] == pytest.approx(0.3)
+    assert np.all(r.zmp_m == [0.02, 0.0]) and abs(r.com_m[0, 2] - 0.47) < 0.05
+
+
+@pytest.mark.slow
+def test_replay_of_a_dart_walk(tmp_path: Path) -> None:
+    """A real walk (quick scenario, C3, about 15 s) recorded with WalkRecorder and replayed."""
+    import pinocchio as pin
+
+    from ocp_preview.control.controllers import controller
+    from ocp_preview.control.preview import PreviewSettings
+    from ocp_preview.replay import WalkRecorder
+    from ocp_preview.runs.walking import WalkingParams, WalkingRobot, run_walking
+    from ocp_preview.scenario.scenario import Scenario, hand_force
+    from ocp_preview.sim.dart import DartSimulator
+    from ocp_preview.solvers.registry import make_solver
+    from robots.icub import load_icub
+    from robots.icub.control import icub_wbc_config
+
+    r = load_icub()
+    robot = WalkingRobot(r.model, icub_wbc_config(r), r.right_sole_frame, r.left_sole_frame, r.root_frame,
+                         r.q_nominal)
+    z0 = float(pin.centerOfMass(r.model, r.model.createData(), r.q_nominal)[2])
+    sim = DartSimulator(r.urdf_xml, r.model, r.right_hand_frame)
+    sc = Scenario.quick()
+    rec = WalkRecorder(sim, r.model, lambda t: hand_force(sc, np.array([t]))[0], r.right_hand_frame)
+    log = run_walking(robot, sim, sc, controller("C3"), PreviewSettings(n_steps=150, mass_kg=r.mass_kg,
+                      com_height_m=z0), make_solver("ipopt"), WalkingParams(), on_update=rec)
+    npz = tmp_path / "walk.npz"
+    rec.recording(log).save(npz)
+    out = tmp_path / "walk.html"
+    assert cli_main(["replay", str(npz), "--html", str(out)]) == 0
+    (anim,) = [c for c in _commands(out.read_text()) if c["type"] == "set_animation"]
+    assert len(anim["animations"]) > 20
