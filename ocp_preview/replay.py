@@ -43,7 +43,8 @@ _ALIASES = {"hand_force_n": ("hand_force",), "com_m": ("com",), "zmp_m": ("zmp_f
 @dataclass(frozen=True)
 class Recording:
     """A recorded run (SI units, world frame): t_s (n,), q (n, nq) Pinocchio order,
-    hand_force_n (n, 3), com_m (n, 3), zmp_m (n, 2); hand_frame: the frame the force acts on."""
+    hand_force_n (n, 3), com_m (n, 3), zmp_m (n, 2; NaN where undefined, i.e. no contact);
+    hand_frame: the frame the force acts on."""
 
     t_s: np.ndarray
     q: np.ndarray
@@ -53,13 +54,25 @@ class Recording:
     hand_frame: str = "r_hand"
 
     def __post_init__(self) -> None:
-        q = np.asarray(self.q, dtype=float)
+        try:
+            q = np.asarray(self.q, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError("q", f"expected numbers of shape (n, nq): {exc}") from None
         if q.ndim != 2 or q.shape[0] < 1:
             raise InvalidInputError("q", f"expected shape (n, nq) with n >= 1, got {q.shape}")
         n = q.shape[0]
         object.__setattr__(self, "q", as_array("q", q, q.shape))
-        for name, shape in (("t_s", (n,)), ("hand_force_n", (n, 3)), ("com_m", (n, 3)), ("zmp_m", (n, 2))):
+        for name, shape in (("t_s", (n,)), ("hand_force_n", (n, 3)), ("com_m", (n, 3))):
             object.__setattr__(self, name, as_array(name, getattr(self, name), shape))
+        # the measured ZMP is undefined (NaN) without contact: kept as NaN, hidden in the replay
+        try:
+            zmp = np.array(self.zmp_m, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInputError("zmp_m", f"expected numbers of shape ({n}, 2): {exc}") from None
+        known = as_array("zmp_m", np.where(np.isnan(zmp), 0.0, zmp), (n, 2))
+        zmp = np.where(np.isnan(zmp), np.nan, known)
+        zmp.setflags(write=False)
+        object.__setattr__(self, "zmp_m", zmp)
         if n > 1 and np.any(np.diff(self.t_s) <= 0):
             raise InvalidInputError("t_s", "must be strictly increasing")
 
@@ -155,7 +168,7 @@ class WalkRecorder:
     """``on_update`` hook for the walking loop (``run_walking(..., on_update=WalkRecorder(sim, model,
     force))``): at every preview update it stores t, q, the hand force ``force_n(t)`` (N) and the
     CoM (Pinocchio, at q); ``recording(log)`` adds the measured ZMP of the walk log (``t_s``,
-    ``zmp_filtered``, sampled at the update times; NaN, i.e. no contact, shown at the origin)."""
+    ``zmp_filtered``, sampled at the update times)."""
 
     def __init__(self, simulator: Any, model: Any, force_n: Any, hand_frame: str = "r_hand") -> None:
         self.simulator = simulator
@@ -175,8 +188,7 @@ class WalkRecorder:
         r = self._rec.recording()
         t_log = np.asarray(log.t_s)
         idx = np.clip(np.searchsorted(t_log, r.t_s), 0, len(t_log) - 1)
-        zmp = np.nan_to_num(np.asarray(log.zmp_filtered)[idx])
-        return Recording(r.t_s, r.q, r.hand_force_n, r.com_m, zmp, r.hand_frame)
+        return Recording(r.t_s, r.q, r.hand_force_n, r.com_m, np.asarray(log.zmp_filtered)[idx], r.hand_frame)
 
 
 class StaticSceneWindow:
@@ -367,7 +379,9 @@ def replay_html(recording: Recording, model: Any, visual_model: Any | None, path
                     frame[node].set_transform(pose)
             frame["markers/com"].set_transform(_translation(rec.com_m[k]))
             frame["markers/com_ground"].set_transform(_translation(np.r_[rec.com_m[k, :2], 0.0]))
-            frame["markers/zmp"].set_transform(_translation(np.r_[rec.zmp_m[k], 0.001]) @ flat)
+            zmp_known = bool(np.all(np.isfinite(rec.zmp_m[k])))
+            frame["markers/zmp"].set_transform(_translation(np.r_[np.nan_to_num(rec.zmp_m[k]), 0.001]) @ flat)
+            frame["markers/zmp"].set_property("scale", "vector3", [1.0] * 3 if zmp_known else [1e-6] * 3)
             shaft, length = _arrow_pose(hand, f, FORCE_SCALE_M_PER_N)
             frame["markers/force"].set_transform(shaft)
             frame["markers/force"].set_property("scale", "vector3", length)

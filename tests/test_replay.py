@@ -123,7 +123,17 @@ def test_walk_recorder_with_a_stand_in_simulator(tmp_path: Path) -> None:
     log = SimpleNamespace(t_s=np.arange(0.0, 0.05, 0.001), zmp_filtered=np.tile([0.02, np.nan], (50, 1)))
     r = rec.recording(log)
     assert r.q.shape == (4, robot.model.nq) and r.hand_force_n[3, 1] == pytest.approx(0.3)
-    assert np.all(r.zmp_m == [0.02, 0.0]) and abs(r.com_m[0, 2] - 0.47) < 0.05
+    assert np.all(r.zmp_m[:, 0] == 0.02) and np.all(np.isnan(r.zmp_m[:, 1])) and abs(r.com_m[0, 2] - 0.47) < 0.05
+    with pytest.raises(ValueError, match="zmp_m"):
+        Recording(r.t_s, r.q, r.hand_force_n, r.com_m, np.full((4, 2), np.inf))
+    html = tmp_path / "w.html"
+    from ocp_preview.replay import replay_html
+
+    replay_html(r, robot.model, None, html)  # a NaN ZMP (no contact) is hidden, not an error
+    (anim,) = [c for c in _commands(html.read_text()) if c["type"] == "set_animation"]
+    zmp = {a["path"]: a["clip"] for a in anim["animations"]}["/meshcat/markers/zmp"]
+    scales = [k["value"] for tr in zmp["tracks"] if tr["name"] == ".scale" for k in tr["keys"]]
+    assert all(v[0] < 1e-3 for v in scales)
 
 
 @pytest.mark.slow
