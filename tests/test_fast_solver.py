@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from ocp_preview.errors import InvalidInputError, SolverError
+from ocp_preview.errors import InfeasibleModelError, InvalidInputError, SolverError
 from ocp_preview.problem.cost import evaluate_cost
 from ocp_preview.problem.examples import random_instance
 from ocp_preview.problem.instance import GainBounds
@@ -192,3 +192,19 @@ def test_non_finite_warm_start_is_ignored(fast: FastSolver) -> None:
     r = fast.solve(inst, bad)
     assert r.success and "ignored" in r.extra["warm_start_ignored"]
     assert _rel(r.cost, good.cost) < 1e-8
+
+
+def test_solution_across_the_pole_of_eq1_is_not_accepted() -> None:
+    """A vertical force near M g: the NLP's minimiser crosses M g - Fec_z = 0 (Eq. 1 undefined)."""
+    base = random_instance(np.random.default_rng(2), N)
+    mg = base.mass_kg * base.gravity_m_s2
+    f = base.f_n.copy()
+    f[:, 2] = 0.99 * mg
+    inst = base.with_changes(f_n=f, f0_n=f[0])
+    r = FastSolver().solve(inst)
+    assert not r.success and r.status.startswith("fallback:closed-form") and "M g - Fec_z" in r.status
+    # The fallback decision keeps Eq. 1 defined: the numpy cost evaluates and agrees.
+    assert _rel(evaluate_cost(inst, r.k_s2, r.c_s1, r.u_m_s3).total, r.cost) < 1e-10
+    f[:, 2] = 0.999 * mg
+    with pytest.raises(InfeasibleModelError, match="fallbacks"):
+        FastSolver().solve(base.with_changes(f_n=f, f0_n=f[0]))

@@ -36,11 +36,15 @@ Honest status. ``kkt_residual`` = max(|g|_inf (defects of the dynamics), |grad f
 lam_x|_inf / max(1, |grad f|_inf), complementarity / max(1, |grad f|_inf)) at the returned
 primal-dual point (for fatrop also the sign violation of lam_x at active bounds). Converged means
 kkt_residual <= tol (fatrop: its own scaled test at ``tol``). On failure (not converged, a
-non-finite iterate, gains outside the bounds) the documented fallback is returned with
+non-finite iterate, gains outside the bounds, or a solution across the pole of Eq. 1, i.e.
+M g - Fec_z <= 0 somewhere, which the rational NLP does not exclude) the documented fallback is
+returned with
 ``success=False``: "fallback:shifted (<why>)" = the warm start itself (the previous solution,
 shifted by the caller), or without a warm start "fallback:closed-form (<why>)" = Eq. 14 with
-constant Kbar, Cbar (the C2 closed form, ``ClosedFormSolver``). ``fallback=False`` raises
-``SolverError`` instead. Without a C compiler the library is not built: fatrop runs on the
+constant Kbar, Cbar (the C2 closed form, ``ClosedFormSolver``); a shifted solution that itself
+gives M g - Fec_z <= 0 is skipped for the closed form, and if that too leaves Eq. 1 undefined the
+instance is rejected with ``InfeasibleModelError``. ``fallback=False`` raises ``SolverError``
+instead. Without a C compiler the library is not built: fatrop runs on the
 interpreted SX problem (no Newton engine) and the status says so.
 """
 
@@ -52,7 +56,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ocp_preview.errors import InvalidInputError, SolverError
+from ocp_preview.errors import InfeasibleModelError, InvalidInputError, SolverError
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.cost import constant_gains
 from ocp_preview.problem.instance import GainBounds, PreviewInstance
@@ -121,6 +125,19 @@ class FastOptions:
             raise InvalidInputError("engine", f"expected 'newton' or 'fatrop', got {self.engine!r}")
 
 
+def _support_margin(instance: PreviewInstance, states: np.ndarray) -> float:
+    """min_i (M g - Fec_z,i) (N) along the states x_1..x_N (N x NX): Eq. 1 needs it > 0."""
+    mode = instance.fec_mode
+    f_z = instance.f_n[:, 2]
+    if mode is FecMode.NONE:
+        fec_z = np.zeros_like(f_z)
+    elif mode is FecMode.DIRECT:
+        fec_z = f_z
+    else:  # Eq. 9: Fec = F - Me edd
+        fec_z = f_z - states[:, 6:9] @ instance.me_kg[2]
+    return float(np.min(instance.mass_kg * instance.gravity_m_s2 - fec_z))
+
+
 class _Buffered:
     """Zero-copy calls of a CasADi Function on preallocated numpy arrays (``Function.buffer``).
 
@@ -173,6 +190,7 @@ class _Outcome:
     kkt: float
     status: str
     info: dict[str, Any] = field(default_factory=dict)
+    states: np.ndarray | None = None  # (N, NX) states of the returned decision if not x[:, NW:]
 
 
 class FastSolver:
@@ -375,16 +393,19 @@ class FastSolver:
         lam_x = np.zeros((n, NZ))
         lam_x[:, :2] = (zu - zl).reshape(n, 2)
         nf = prob.nlp_f_buffered
+        states = None
         if rti:  # the cost of the decision itself, on its re-simulated states
             ws.args[0][:] = x[:, :NW].ravel()
             ws()
             nf.args[0][:] = ws.res[0]
+            states = ws.res[0].reshape(n, NZ)[:, NW:].copy()
         else:
             nf.args[0][:] = v
         nf.args[1][:] = p
         nf()
         return _Outcome("newton", x, lam.reshape(n, NX).copy(), lam_x, float(nf.res[0][0]), converged, iters,
-                        kkt, status, {"newton_regularisations": retries, "mu_final": mu, "newton_history": history})
+                        kkt, status, {"newton_regularisations": retries, "mu_final": mu, "newton_history": history},
+                        states)
 
     def _projected_step(self, prob: _Problem, v: np.ndarray, lam: np.ndarray, zl: np.ndarray, zu: np.ndarray,
                         lb2: np.ndarray, ub2: np.ndarray, mu: float) -> float:
@@ -467,7 +488,10 @@ class FastSolver:
             and np.all(k <= b.k_max + _BOUND_ACTIVE * (1 + abs(b.k_max)))
             and np.all(c >= b.c_min - _BOUND_ACTIVE * (1 + abs(b.c_min)))
             and np.all(c <= b.c_max + _BOUND_ACTIVE * (1 + abs(b.c_max)))))
-        if finite and in_bounds and (out.converged or rti):
+        margin = _support_margin(instance, out.states if out.states is not None else out.x[:, NW:]) if finite \
+            else float("nan")
+        supported = bool(margin > 0.0)
+        if finite and in_bounds and supported and (out.converged or rti):
             cost = out.cost
             if b is not None:
                 # fatrop holds bounds through slacks: remove a marginal (<= 1e-6) excursion and
@@ -486,6 +510,8 @@ class FastSolver:
             reason += ", non-finite iterate"
         elif not in_bounds:
             reason += ", gains outside bounds"
+        elif not supported:
+            reason += f", M g - Fec_z = {margin:.3g} N <= 0 at the solution (Eq. 1 undefined)"
         if "newton_handed_over" in out.info:
             reason = f"{out.info['newton_handed_over']}; {reason}"
         if not o.fallback:
@@ -495,19 +521,31 @@ class FastSolver:
     def _fallback(self, instance: PreviewInstance, warm_start: SolveResult | None, prob: _Problem,
                   reason: str, out: _Outcome, elapsed_s: float, extra: dict[str, Any]) -> SolveResult:
         with Timer() as timer:
+            p = ca.DM(parameter_vector(instance))
+            kind = ""
             if warm_start is not None:
                 k, c, u = warm_start.k_s2.copy(), warm_start.c_s1.copy(), warm_start.u_m_s3.copy()
                 b = instance.bounds
                 if b is not None:
                     k, c = np.clip(k, b.k_min, b.k_max), np.clip(c, b.c_min, b.c_max)
-                kind = "shifted"
-            else:
-                cf = ClosedFormSolver().solve(instance)
+                v = prob.warm_start_x(ca.DM(np.vstack([k, c, u.T])), p)
+                if _support_margin(instance, np.asarray(v).reshape(-1, NZ)[:, NW:]) > 0.0:
+                    kind = "shifted"
+                else:
+                    reason += "; the shifted solution gives M g - Fec_z <= 0 too"
+            if not kind:
+                try:
+                    cf = ClosedFormSolver().solve(instance)
+                except InfeasibleModelError as exc:
+                    raise InfeasibleModelError(
+                        exc.field, f"the fast solver's solution and its fallbacks ({reason}) all leave the LIP model "
+                        f"undefined: {exc}") from exc
                 k, c, u = cf.k_s2, cf.c_s1, cf.u_m_s3
                 kind = "closed-form"
-            p = ca.DM(parameter_vector(instance))
-            cost = float(prob.nlp_f(prob.warm_start_x(ca.DM(np.vstack([k, c, u.T])), p), p))
-        extra = {key: val for key, val in extra.items() if not key.startswith("stagewise_")}
-        extra.update({"fallback": kind, "failed_kkt_residual": out.kkt, "failed_cost": out.cost})
+                v = prob.warm_start_x(ca.DM(np.vstack([k, c, u.T])), p)
+            cost = float(prob.nlp_f(v, p))
+        extra = {key: val for key, val in extra.items() if not key.startswith("stagewise_") and key != "lifted_x"}
+        extra.update({"fallback": kind, "failed_kkt_residual": out.kkt, "failed_cost": out.cost,
+                      "failed_lifted_x": out.x})
         return SolveResult(self.name, k, c, u, cost, f"fallback:{kind} ({reason})", False, out.iterations,
                            elapsed_s + timer.elapsed_s, 0, float("inf"), extra)

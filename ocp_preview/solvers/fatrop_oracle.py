@@ -1,4 +1,4 @@
-"""Compiled derivative oracle of the lifted preview NLP for CasADi's fatrop plugin.
+"""Compiled library of the lifted preview NLP: fatrop's derivative oracle and the Newton engine.
 
 The lifted NLP (``ocp_preview.problem.symbolic.lifted_nlp``) has variables w_1, x_1, ..., w_N, x_N
 and constraints g_i = x_i - f(x_{i-1}, w_i), i.e. fatrop's ordering x_0, u_0, x_1, u_1, ..., x_N
@@ -9,9 +9,12 @@ Instead of letting CasADi differentiate the whole problem, per-step SX functions
 own derivative blocks (dynamics Jacobians, cost gradient, Lagrangian Hessian blocks). They are
 mapped over the horizon inside MX functions carrying the names and signatures nlpsol asks its
 oracle for (``nlp``, ``nlp_f``, ``nlp_g``, ``nlp_grad_f``, ``nlp_jac_g``, ``nlp_hess_l``,
-``nlp_grad``), together with a warm-state rollout (``warm_start_x``). All of them are generated
-into one C file, compiled with gcc -O3 and cached in ``~/.cache/ocp-preview/`` (or
-``$OCP_PREVIEW_CACHE``) under the SHA-256 of the code, so a clean machine builds on first use.
+``nlp_grad``), together with a warm-state rollout (``warm_start_x``), KKT residuals
+(``kkt_stationarity``, ``kkt_point``) and the Newton engine of :mod:`ocp_preview.solvers.riccati`
+(``newton_step``, ``ipm_iteration``). All of them are generated into one C file, compiled with
+gcc -O3 -march=native (portable -O3 if that fails) and cached in ``~/.cache/ocp-preview/`` (or
+``$OCP_PREVIEW_CACHE``) under the SHA-256 of the code, the flags, the CasADi version and the CPU,
+so a clean machine builds on first use (about 7-8 s for any N, measured).
 Without a working C compiler :func:`oracle_library` reports why and the caller falls back to
 the interpreted SX problem.
 
