@@ -121,6 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {r['controller']}: scale in [{lo if lo is not None else 0:g}, {hi if hi is not None else 'inf'}] "
               f"-> peaks {peak_txt}  ({len(r['history'])} runs)")
     write_json_atomic(out / "results.json", {
+        "plant": args.plant,
         "study": "max-force", "quick": args.quick, "n_steps": args.horizon, "solver": args.solver, "tol": tol,
         "nominal_events": [{"t_center_s": e.t_center_s, "duration_s": e.duration_s,
                             "peak_n": [float(x) for x in e.peak_n]}

@@ -1,6 +1,7 @@
-"""What the robustness studies share: one reduced closed-loop case, its metrics, the CLI options.
+"""What the robustness studies share: one closed-loop case, its metrics, the CLI options.
 
-``reduced_case(params)`` runs one controller on the reduced plant (``ocp_preview.runs.reduced``)
+``closed_loop_case(params)`` runs one controller on the reduced plant (``reduced_case``,
+``ocp_preview.runs.reduced``) or on the iCub walking in DART (``dart_walk_case``, ``--plant dart``)
 and returns JSON metrics; it is the picklable case function the sweeps hand to an executor
 (``ocp_preview.sweeps``). Its parameters carry everything (scenario, robot terms, horizon, dt,
 solver, force estimate, weights), so a case runs on any worker and its parameters are its
@@ -49,6 +50,9 @@ def base_parser(prog: str, description: str, default_out: str) -> argparse.Argum
     p.add_argument("--solver", default=DEFAULT_SOLVER, choices=SOLVER_NAMES,
                    help=f"solver of C3/C4 (default {DEFAULT_SOLVER})")
     p.add_argument("--horizon", type=positive_int, default=N_DEFAULT, help="preview steps N (C4 needs N >= 150)")
+    p.add_argument("--plant", choices=("reduced", "dart"), default="reduced",
+                   help="reduced closed loop (default) or the iCub walking in DART (about 5 s of CPU per "
+                        "simulated second with the fast solver)")
     p.add_argument("--dask", metavar="ADDRESS", default=None,
                    help="run the cases on a Dask cluster (scheduler address, e.g. tcp://host:8786; needs "
                         "'pip install distributed' and ocp-preview on the workers)")
@@ -66,13 +70,26 @@ def robot_params() -> dict[str, Any]:
 
 def case_params(controller: str, scenario: Mapping[str, Any], robot: Mapping[str, Any], *, n_steps: int,
                 solver: str, force_scale: float = 1.0, force_shift_s: float = 0.0,
-                weights: Mapping[str, float] | None = None) -> dict[str, Any]:
-    """Parameters of one reduced closed-loop case (JSON)."""
+                weights: Mapping[str, float] | None = None, plant: str = "reduced") -> dict[str, Any]:
+    """Parameters of one closed-loop case (JSON); ``plant`` 'reduced' or 'dart'."""
     d: dict[str, Any] = {"controller": controller, "scenario": dict(scenario), **robot, "n_steps": n_steps,
                          "solver": solver, "force_scale": force_scale, "force_shift_s": force_shift_s}
     if weights is not None:
         d["weights"] = dict(weights)
+    if plant != "reduced":  # reduced cases keep their parameters (and their --resume files)
+        d["plant"] = plant
     return d
+
+
+def closed_loop_case(params: Mapping[str, Any]) -> dict[str, Any]:
+    """One case on its plant: ``params["plant"]`` 'reduced' (default) or 'dart' (the iCub walking
+    in DART, ``ocp_preview.runs.walking``)."""
+    plant = params.get("plant", "reduced")
+    if plant == "dart":
+        return dart_walk_case(params)
+    if plant != "reduced":
+        raise InvalidInputError("plant", f"expected 'reduced' or 'dart', got {plant!r}")
+    return reduced_case(params)
 
 
 def reduced_case(params: Mapping[str, Any]) -> dict[str, Any]:
@@ -102,21 +119,60 @@ def reduced_case(params: Mapping[str, Any]) -> dict[str, Any]:
     return run_metrics(log, sc, settings.kbar_s2)
 
 
+def dart_walk_case(params: Mapping[str, Any]) -> dict[str, Any]:
+    """The same case on the iCub walking in DART (preview every dt, whole-body QP at 1 kHz); the
+    ZMP is measured from the contact forces. Adds whether and why the robot fell (the run then
+    stops: its cumulated errors cover a shorter walk). Robot terms come from the model."""
+    import pinocchio as pin
+
+    from ocp_preview.control.controllers import controller
+    from ocp_preview.control.preview import PreviewSettings
+    from ocp_preview.problem.instance import GainBounds, Weights
+    from ocp_preview.runs.walking import WalkingParams, WalkingRobot, run_walking
+    from ocp_preview.scenario.scenario import Scenario
+    from ocp_preview.sim.dart import DartSimulator
+    from ocp_preview.solvers.registry import make_solver
+    from robots.icub import load_icub
+    from robots.icub.control import icub_wbc_config
+
+    sc = Scenario.from_dict(params["scenario"])
+    cfg = controller(params["controller"])
+    if "weights" in params:
+        cfg = replace(cfg, weights=Weights(**params["weights"]))
+    r = load_icub()
+    robot = WalkingRobot(r.model, icub_wbc_config(r), r.right_sole_frame, r.left_sole_frame, r.root_frame,
+                         r.q_nominal)
+    z0 = float(pin.centerOfMass(r.model, r.model.createData(), r.q_nominal)[2])
+    settings = PreviewSettings(
+        n_steps=int(params["n_steps"]), mass_kg=r.mass_kg, com_height_m=z0,
+        bounds=GainBounds(c_max=min(100.0, 1.0 / sc.dt_s)),
+        force_scale=params["force_scale"], force_shift_s=params["force_shift_s"],
+    )
+    log = run_walking(robot, DartSimulator(r.urdf_xml, r.model, r.right_hand_frame), sc, cfg, settings,
+                      make_solver(params["solver"]), WalkingParams())
+    out = run_metrics(log.control, sc, settings.kbar_s2)
+    out.update({"fell": bool(log.fell), "fall_reason": log.fall_reason,
+                "simulated_s": float(log.t_s[-1]) if len(log.t_s) else 0.0,
+                "zmp_left_support": bool(out["zmp_left_support"] or log.fell)})
+    return out
+
+
 def run_metrics(log: Any, sc: Any, kbar_s2: float) -> dict[str, Any]:
     """Cumulated errors, worst errors, the ZMP's support margin and the gains of one RunLog."""
     from ocp_preview.scenario.scenario import hand_force, support_margin, support_polygon
 
     dt = sc.dt_s
     t = log.t_s
-    margins = np.array([support_margin(support_polygon(sc, min(tk, sc.t_end_s)), p)
-                        for tk, p in zip(t, log.zmp_m, strict=True)])
+    # a measured ZMP is NaN without contact (DART): those samples are left out
+    margins = np.array([support_margin(support_polygon(sc, min(tk, sc.t_end_s)), p) if np.all(np.isfinite(p))
+                        else np.nan for tk, p in zip(t, log.zmp_m, strict=True)])
     force_on = np.linalg.norm(hand_force(sc, t[:-1]), axis=1) > 1e-3
-    worst = int(np.argmin(margins))
+    worst = int(np.nanargmin(margins)) if np.isfinite(margins).any() else 0
     return {
-        "hand_cumulated_m_s": float(np.sum(log.hand_error_m[1:]) * dt),
-        "balance_cumulated_m_s": float(np.sum(log.zmp_error_m[1:]) * dt),
-        "max_hand_error_m": float(log.hand_error_m.max()),
-        "max_zmp_error_m": float(log.zmp_error_m.max()),
+        "hand_cumulated_m_s": float(np.nansum(log.hand_error_m[1:]) * dt),
+        "balance_cumulated_m_s": float(np.nansum(log.zmp_error_m[1:]) * dt),
+        "max_hand_error_m": float(np.nanmax(log.hand_error_m)),
+        "max_zmp_error_m": float(np.nanmax(log.zmp_error_m)) if np.isfinite(log.zmp_error_m).any() else float("nan"),
         "min_support_margin_m": float(margins[worst]),
         "min_support_margin_t_s": float(t[worst]),
         "zmp_left_support": bool(margins[worst] < 0.0),
@@ -133,6 +189,8 @@ def sweep(cases: list[Case], args: argparse.Namespace, desc: str, executor: Any 
     """Run the cases through ``ocp_preview.sweeps.run_sweep`` with a progress bar; print failures."""
     from tqdm import tqdm
 
+    if getattr(args, "plant", "reduced") != "reduced":  # same cases on another plant (own --resume key)
+        cases = [Case(c.key, {**c.params, "plant": args.plant}) for c in cases]
     bar = tqdm(total=len(cases), desc=desc, disable=args.no_progress, file=sys.stderr)
 
     def done(o: CaseOutcome) -> None:
@@ -149,12 +207,18 @@ def sweep(cases: list[Case], args: argparse.Namespace, desc: str, executor: Any 
         client = Client(args.dask)
         executor = client.get_executor()
     try:
-        return run_sweep(cases, reduced_case, args.out, executor=executor, workers=args.workers,
+        return run_sweep(cases, closed_loop_case, args.out, executor=executor, workers=args.workers,
                          resume=args.resume, on_done=done)
     finally:
         bar.close()
         if client is not None:
             client.close()
+
+
+def fell(outcomes: Mapping[str, CaseOutcome], key: str) -> bool | None:
+    """Whether a DART case fell (None for the reduced plant or a failed case)."""
+    o = outcomes.get(key)
+    return None if o is None or o.result is None else o.result.get("fell")
 
 
 def metric(outcomes: Mapping[str, CaseOutcome], key: str, name: str) -> float:

@@ -21,7 +21,7 @@ from ocp_preview import plots
 from ocp_preview.problem.instance import write_json_atomic
 from ocp_preview.scenario.scenario import Scenario
 from ocp_preview.sweeps import Case
-from studies.robustness_common import base_parser, case_params, metric, robot_params, sweep
+from studies.robustness_common import base_parser, case_params, fell, metric, robot_params, sweep
 
 CONTROLLERS = ("C2", "C3", "C4")
 SCALES = (0.5, 0.75, 1.0, 1.25, 1.5)
@@ -68,7 +68,8 @@ def main(argv: list[str] | None = None) -> int:
                      "balance_normalised": metric(outcomes, k, "balance_cumulated_m_s") / ref_bal,
                      "min_support_margin_m": metric(outcomes, k, "min_support_margin_m"),
                      "max_zmp_error_m": metric(outcomes, k, "max_zmp_error_m"),
-                     "mean_K_under_force": metric(outcomes, k, "mean_K_under_force")})
+                     "mean_K_under_force": metric(outcomes, k, "mean_K_under_force"),
+                     "fell": fell(outcomes, k)})
     out = Path(args.out)
     figs = _figures(rows, scales, shifts, out)
     print(f"\nforce mis-estimate, N = {args.horizon}, solver {args.solver}, {len(cases)} cases, wall {wall:.1f} s")
@@ -78,6 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{r['controller']:<6} {r['force_scale']:6.2f} {r['force_shift_s']:+6.2f} {r['hand_normalised']:7.3f} "
               f"{r['balance_normalised']:8.3f} {r['min_support_margin_m'] * 1e3:7.1f}mm {r['status']:>7}")
     write_json_atomic(out / "results.json", {
+        "plant": args.plant,
         "study": "force-estimate", "quick": args.quick, "n_steps": args.horizon, "solver": args.solver,
         "reference": {"hand_cumulated_m_s": ref_hand, "balance_cumulated_m_s": ref_bal},
         "rows": [_finite(r) for r in rows], "figures": [str(f) for f in figs], "wall_time_s": wall,

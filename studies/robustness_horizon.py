@@ -22,7 +22,7 @@ import numpy as np
 from ocp_preview.problem.instance import write_json_atomic
 from ocp_preview.scenario.scenario import Scenario
 from ocp_preview.sweeps import Case
-from studies.robustness_common import base_parser, case_params, metric, robot_params, sweep
+from studies.robustness_common import base_parser, case_params, fell, metric, robot_params, sweep
 
 CONTROLLERS = ("C2", "C3", "C4")
 HORIZONS = (50, 100, 125, 150, 200)
@@ -73,7 +73,8 @@ def main(argv: list[str] | None = None) -> int:
                      "balance_normalised": metric(outcomes, k, "balance_cumulated_m_s") / ref_bal,
                      "max_zmp_error_m": metric(outcomes, k, "max_zmp_error_m"),
                      "min_support_margin_m": metric(outcomes, k, "min_support_margin_m"),
-                     "solve_time_median_s": metric(outcomes, k, "solve_time_median_s")})
+                     "solve_time_median_s": metric(outcomes, k, "solve_time_median_s"),
+                     "fell": fell(outcomes, k)})
     out = Path(args.out)
     figs = [_figure(rows, ctrls, horizons, periods, out / "horizon.png")]
     print(f"\nhorizon and period, solver {args.solver}, {len(cases)} cases, wall {wall:.1f} s")
@@ -83,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['balance_normalised']:9.3f} {r['max_zmp_error_m'] * 1e3:10.1f}mm "
               f"{r['solve_time_median_s'] * 1e3:6.1f}ms")
     write_json_atomic(out / "results.json", {
-        "study": "horizon", "quick": args.quick, "solver": args.solver,
+        "plant": args.plant, "study": "horizon", "quick": args.quick, "solver": args.solver,
         "reference": {"hand_cumulated_m_s": ref_hand, "balance_cumulated_m_s": ref_bal, "n_steps": 150, "dt_s": 0.01},
         "rows": [{k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in r.items()}
                  for r in rows],

@@ -22,7 +22,7 @@ import numpy as np
 from ocp_preview.problem.instance import write_json_atomic
 from ocp_preview.scenario.scenario import Scenario
 from ocp_preview.sweeps import Case
-from studies.robustness_common import base_parser, case_params, metric, robot_params, sweep
+from studies.robustness_common import base_parser, case_params, fell, metric, robot_params, sweep
 
 RATIOS = (100.0, 30.0, 10.0, 3.0, 1.0, 0.3, 0.1, 0.03, 0.01)
 QUICK_RATIOS = (10.0, 1.0, 0.1)
@@ -78,7 +78,8 @@ def main(argv: list[str] | None = None) -> int:
                      "hand_normalised": metric(outcomes, c.key, "hand_cumulated_m_s") / ref_hand,
                      "balance_normalised": metric(outcomes, c.key, "balance_cumulated_m_s") / ref_bal,
                      "min_support_margin_m": metric(outcomes, c.key, "min_support_margin_m"),
-                     "mean_K_under_force": metric(outcomes, c.key, "mean_K_under_force")})
+                     "mean_K_under_force": metric(outcomes, c.key, "mean_K_under_force"),
+                     "fell": fell(outcomes, c.key)})
     front = pareto_front([(r["balance_normalised"], r["hand_normalised"]) for r in rows])
     for i, r in enumerate(rows):
         r["pareto"] = i in front
@@ -90,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{r['label']:<14} {r['hand_normalised']:7.3f} {r['balance_normalised']:8.3f} "
               f"{r['mean_K_under_force']:10.1f} {r['min_support_margin_m'] * 1e3:7.1f}mm {'*' if r['pareto'] else ''}")
     write_json_atomic(out / "results.json", {
-        "study": "tradeoff", "quick": args.quick, "n_steps": args.horizon, "solver": args.solver,
+        "plant": args.plant, "study": "tradeoff", "quick": args.quick, "n_steps": args.horizon, "solver": args.solver,
         "weights_rule": "w_e = sqrt(1e13 r), w_p = sqrt(1e13 / r), w_eh = 10, w_ph = 1",
         "rows": [{k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in r.items()}
                  for r in rows],

@@ -90,3 +90,15 @@ def test_max_force_bad_tolerance(tmp_path: Path, capsys) -> None:
         cli_main(["study", "max-force", "--tol", "2", "--out", str(tmp_path / "out")])
     err = [x for x in capsys.readouterr().err.splitlines() if x.strip()]
     assert len(err) == 1 and "--tol" in err[0]
+
+
+@pytest.mark.slow
+def test_tradeoff_quick_on_the_dart_walk(tmp_path: Path) -> None:
+    """--plant dart: the same cases on the iCub walking in DART (about 40 s)."""
+    res = _run("tradeoff", tmp_path, "--plant", "dart")
+    assert res["plant"] == "dart" and not res["failed_cases"]
+    rows = {r["key"]: r for r in res["rows"]}
+    assert all(r["fell"] is False for r in rows.values())
+    assert rows["r=10"]["hand_normalised"] < rows["r=0.1"]["hand_normalised"] < 1.0
+    case = json.loads((tmp_path / "cases" / "r=10.json").read_text())
+    assert case["params"]["plant"] == "dart"
