@@ -78,6 +78,17 @@ def _cholesky_solve(m: ca.SX, rhs: ca.SX) -> tuple[ca.SX, ca.SX]:
     return sol, min_pivot
 
 
+def _symmetric_from_lower(m: ca.SX) -> ca.SX:
+    """The symmetric matrix whose lower triangle is that of m (no arithmetic on the upper one)."""
+    n = m.shape[0]
+    out = ca.SX(n, n)
+    for i in range(n):
+        for j in range(i + 1):
+            out[i, j] = m[i, j]
+            out[j, i] = m[i, j]
+    return out
+
+
 @lru_cache(maxsize=4)
 def riccati_steps(fec_mode: FecMode) -> tuple[ca.Function, ca.Function]:
     """(backward, forward) Riccati stage functions with A, B of the stage sparsity."""
@@ -101,7 +112,7 @@ def riccati_steps(fec_mode: FecMode) -> tuple[ca.Function, ca.Function]:
     pb = ca.mtimes(p_mat, b)
     pc = ca.mtimes(p_mat, c) + p_vec
     quu = r_mat + ca.mtimes(b.T, pb)
-    quu = 0.5 * (quu + quu.T)
+    quu = _symmetric_from_lower(quu)
     qux = s_mat + ca.mtimes(b.T, pa)
     qxx = q_mat + ca.mtimes(a.T, pa)
     qu = r_vec + ca.mtimes(b.T, pc)
@@ -109,8 +120,8 @@ def riccati_steps(fec_mode: FecMode) -> tuple[ca.Function, ca.Function]:
     sol, min_pivot = _cholesky_solve(quu, ca.horzcat(qux, qu))
     k_mat = -sol[:, :NX]
     k_vec = -sol[:, NX]
-    p_new = qxx + ca.mtimes(qux.T, k_mat)
-    p_new = 0.5 * (p_new + p_new.T)
+    # Only the lower triangle is computed (the SX graph drops the unused upper entries), then mirrored.
+    p_new = _symmetric_from_lower(qxx + ca.mtimes(qux.T, k_mat))
     backward = ca.Function(
         "riccati_backward",
         [p_mat, p_vec, a, b, c, h_ww, dhess, delta, s_mat, r_vec, h_xx_prev, h_xpxp, q_vec],
