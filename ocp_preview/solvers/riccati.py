@@ -30,7 +30,12 @@ NZ = NW + NX
 
 @lru_cache(maxsize=4)
 def newton_stage_function(fec_mode: FecMode) -> ca.Function:
-    """Per step: defect, A, B (sparse), cost gradient and Lagrangian Hessian blocks (lam given)."""
+    """Per step: defect, A, B, cost gradient and Lagrangian Hessian blocks (lam given).
+
+    A, B and the Hessian blocks keep their structural sparsity (measured for Eq. 13, coupled:
+    48 / 225, 12 / 60, h_ww 4 / 16, h_wxp 15 / 60, h_xpxp 0 / 225, h_xx 47 / 225 nonzeros), so
+    the generated Riccati code skips the zeros.
+    """
     dyn, cost = stage_functions(FecMode(fec_mode))
     xp = ca.SX.sym("x_prev", NX)
     w = ca.SX.sym("w", NW)
@@ -48,8 +53,8 @@ def newton_stage_function(fec_mode: FecMode) -> ca.Function:
     return ca.Function(
         "newton_stage", [xp, w, x, lam, ps, pg],
         [x - fx, ca.jacobian(fx, xp), ca.jacobian(fx, w), d(dl_dw), d(dl_dx),
-         d(ca.jacobian(dl_dw, w) - ca.jacobian(dlf_dw, w)), d(-ca.jacobian(dlf_dw, xp)),
-         d(-ca.jacobian(ca.gradient(lf, xp), xp)), d(ca.jacobian(dl_dx, x))],
+         ca.jacobian(dl_dw, w) - ca.jacobian(dlf_dw, w), -ca.jacobian(dlf_dw, xp),
+         -ca.jacobian(ca.gradient(lf, xp), xp), ca.jacobian(dl_dx, x)],
         ["x_prev", "w", "x", "lam", "p_stage", "p_global"],
         ["g", "a", "b", "gw", "gx", "h_ww", "h_wxp", "h_xpxp", "h_xx"])
 
@@ -98,13 +103,13 @@ def riccati_steps(fec_mode: FecMode) -> tuple[ca.Function, ca.Function]:
     p_mat = ca.SX.sym("P", NX, NX)
     p_vec = ca.SX.sym("p", NX)
     c = ca.SX.sym("c", NX)
-    h_ww = ca.SX.sym("h_ww", NW, NW)
+    h_ww = ca.SX.sym("h_ww", stage.sparsity_out(5))
     dhess = ca.SX.sym("dhess", NW)
     delta = ca.SX.sym("delta")
-    s_mat = ca.SX.sym("S", NW, NX)
+    s_mat = ca.SX.sym("S", stage.sparsity_out(6))
     r_vec = ca.SX.sym("r", NW)
-    h_xx_prev = ca.SX.sym("h_xx_prev", NX, NX)
-    h_xpxp = ca.SX.sym("h_xpxp", NX, NX)
+    h_xx_prev = ca.SX.sym("h_xx_prev", stage.sparsity_out(8))
+    h_xpxp = ca.SX.sym("h_xpxp", stage.sparsity_out(7))
     q_vec = ca.SX.sym("q", NX)
     r_mat = h_ww + ca.diag(dhess + delta)
     q_mat = h_xx_prev + h_xpxp + delta * ca.SX.eye(NX)
@@ -174,8 +179,7 @@ def newton_functions(n_steps: int, fec_mode: FecMode) -> list[ca.Function]:
     g, a, b, gw, gx, h_ww, h_wxp, h_xpxp, h_xx = stage.map(n)(xp, ws, xs, lam, ps, pg)
 
     # Step i (1..N) of the backward pass: R_i, S_i, r_i of w_i; Q, q of x_{i-1} (unused for i = 1).
-    zero_blk = ca.MX.zeros(NX, NX)
-    h_xx_prev = ca.horzcat(zero_blk, h_xx[:, : NX * (n - 1)])
+    h_xx_prev = ca.horzcat(ca.MX.zeros(stage.sparsity_out(8)), h_xx[:, : NX * (n - 1)])
     q_vecs = ca.horzcat(ca.MX.zeros(NX, 1), gx[:, : n - 1])
     p_n = h_xx[:, NX * (n - 1):] + delta * ca.MX.eye(NX)
     bw = backward.mapaccum("riccati_backward_pass", n, 2)
