@@ -90,3 +90,24 @@ def test_walk_log_replays_as_html(c1_walk, icub, tmp_path):
     rec = Recording.load(tmp_path / "walk.npz")
     assert rec.q.shape == (len(log.t_s), icub[0].model.nq)
     np.testing.assert_array_equal(rec.zmp_m, log.zmp_filtered)
+
+
+def test_icub_walk_study_quick(tmp_path, capsys):
+    """`ocp-preview study icub --quick`: four controllers walk the short scenario in DART."""
+    import json
+
+    from ocp_preview.cli import main as cli_main
+
+    out = tmp_path / "walk"
+    assert cli_main(["study", "icub", "--quick", "--out", str(out), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "paper's claims" in text and "acceptance" in text
+    res = json.loads((out / "results.json").read_text())
+    assert set(res["quality"]) == {"C1", "C2", "C3", "C4"}
+    for name, q in res["quality"].items():
+        assert not q["fell"], (name, q["fall_reason"])
+        assert q["max_stance_slip_m"] < 1e-3 and abs(q["com_height_min_m"]) < 0.01
+    for fig in ("fig2_cumulated_errors", "fig4_gains", "fig5_lateral_zmp"):
+        assert (out / f"{fig}.png").is_file()
+    assert cli_main(["study", "icub", "--quick", "--out", str(out), "--no-progress", "--resume"]) == 0
+    assert capsys.readouterr().out.count("resumed from") == 4
