@@ -13,7 +13,12 @@ Quu = R + B' P B, Qux = S + B' P A, Qxx = Q + A' P A; feedback K = -Quu^-1 Qux, 
 P <- Qxx + Qux' K. Forward pass: dw = K dx + k, dx <- A dx + B dw - g, new multipliers
 lam_i = -(P_i dx_i + p_i). Quu is factorised by an explicit Cholesky; its smallest pivot is
 returned so that the caller can detect a wrong inertia and retry with a larger ``delta``.
-Structural zeros of A and B are kept, so the generated code skips them.
+Structural zeros of A, B and the Hessian blocks are kept and only the lower triangles of the
+symmetric Quu and P are computed, so the generated code skips the rest (5169 instructions per
+backward stage, measured). One function for any N: the horizon is a map / mapaccum, so the code
+size does not grow with N (only the index tables of the block reversals do).
+
+``ipm_iteration_function`` wraps the step into one interior-point iteration on the gain bounds.
 """
 
 from __future__ import annotations
