@@ -208,3 +208,18 @@ def test_solution_across_the_pole_of_eq1_is_not_accepted() -> None:
     f[:, 2] = 0.999 * mg
     with pytest.raises(InfeasibleModelError, match="fallbacks"):
         FastSolver().solve(base.with_changes(f_n=f, f0_n=f[0]))
+
+
+def test_gains_fixed_by_equal_bounds(fast: FastSolver, ipopt: IpoptSolver) -> None:
+    k_fixed = GainBounds(k_min=50.0, k_max=50.0, c_min=0.0, c_max=100.0)
+    inst = random_instance(np.random.default_rng(4), 10, bounds=k_fixed)
+    r = fast.solve(inst)
+    assert r.success and r.extra["engine"] == "fatrop", r.status  # no interior for K: fatrop
+    assert _rel(r.cost, ipopt.solve(inst).cost) < 1e-8
+    np.testing.assert_allclose(r.k_s2, 50.0)
+    both = GainBounds(k_min=60.0, k_max=60.0, c_min=12.0, c_max=12.0)
+    inst = random_instance(np.random.default_rng(4), 10, bounds=both)
+    r = fast.solve(inst)
+    assert r.success and r.extra["engine"] == "closed-form"
+    assert _rel(r.cost, ipopt.solve(inst).cost) < 1e-8
+    assert _rel(evaluate_cost(inst, r.k_s2, r.c_s1, r.u_m_s3).total, r.cost) < 1e-10

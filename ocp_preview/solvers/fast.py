@@ -44,12 +44,15 @@ shifted by the caller), or without a warm start "fallback:closed-form (<why>)" =
 constant Kbar, Cbar (the C2 closed form, ``ClosedFormSolver``); a shifted solution that itself
 gives M g - Fec_z <= 0 is skipped for the closed form, and if that too leaves Eq. 1 undefined the
 instance is rejected with ``InfeasibleModelError``. ``fallback=False`` raises ``SolverError``
-instead. Without a C compiler the library is not built: fatrop runs on the
-interpreted SX problem (no Newton engine) and the status says so.
+instead. Gains fixed by equal bounds: one fixed gain leaves the Newton engine no interior, so
+fatrop solves; both fixed makes Eq. 14 (closed form with those gains) the exact solution. Without
+a C compiler the library is not built: fatrop runs on the interpreted SX problem (no Newton
+engine) and the status says so.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -62,7 +65,7 @@ from ocp_preview.problem.cost import constant_gains
 from ocp_preview.problem.instance import GainBounds, PreviewInstance
 from ocp_preview.problem.symbolic import NW, NX, lifted_nlp, parameter_vector
 from ocp_preview.solvers.base import SolveResult, Timer, check_warm_start
-from ocp_preview.solvers.closed_form import ClosedFormSolver
+from ocp_preview.solvers.closed_form import ClosedFormOptions, ClosedFormSolver
 from ocp_preview.solvers.fatrop_oracle import NZ, OracleLibrary, fatrop_structure, oracle_library
 
 _BOUND_ACTIVE = 1e-6  # relative distance below which a gain counts as sitting on its bound
@@ -262,6 +265,12 @@ class FastSolver:
             arrays += [v for key, v in warm_start.extra.items() if key.startswith("stagewise_")]
             if not all(np.all(np.isfinite(a)) for a in arrays):
                 ignored, warm_start = "non-finite warm start ignored (cold start)", None
+        b = instance.bounds
+        if b is not None and b.k_min == b.k_max and b.c_min == b.c_max:
+            # Both gains fixed: Eq. 14 is the exact minimiser over u (FORMULATION section 5).
+            r = ClosedFormSolver(ClosedFormOptions(b.k_min, b.c_min)).solve(instance)
+            return dataclasses.replace(r, solver=self.name, status="converged:closed-form (gains fixed by the bounds)",
+                                       extra={"engine": "closed-form", "warm": warm_start is not None})
         n = instance.n_steps
         o = self.options
         prob = self.problem(n, instance.fec_mode)
@@ -269,14 +278,17 @@ class FastSolver:
         with Timer() as timer:
             p_np = parameter_vector(instance)
             w0 = self._initial_decision(instance, warm_start)
-            use_newton = (prob.ipm_iteration is not None and o.engine == "newton"
+            b = instance.bounds
+            # A gain fixed by equal bounds has no interior: fatrop handles it.
+            open_box = b is None or (b.k_max > b.k_min and b.c_max > b.c_min)
+            use_newton = (prob.ipm_iteration is not None and o.engine == "newton" and open_box
                           and (warm_start is not None or o.newton_cold))
             rti = o.real_time_iteration and warm_start is not None and use_newton
             out = None
             handed_over = None
             if use_newton:
                 out = self._solve_newton(prob, p_np, w0, warm_start, instance.bounds, rti)
-                if not (out.converged or rti):
+                if not ((out.converged or rti) and np.all(np.isfinite(out.x))):
                     handed_over = (f"newton: {out.status}", out.info.get("newton_history"))
                     out = None
             if out is None:
