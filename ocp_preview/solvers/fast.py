@@ -34,7 +34,8 @@ real-time loop).
 
 Honest status. ``kkt_residual`` = max(|g|_inf (defects of the dynamics), |grad f + J' lam_g +
 lam_x|_inf / max(1, |grad f|_inf), complementarity / max(1, |grad f|_inf)) at the returned
-primal-dual point (for fatrop also the sign violation of lam_x at active bounds). Converged means
+primal-dual point (for fatrop: the sign and the complementarity |lam| distance of its bound
+multipliers in place of the complementarity term). Converged means
 kkt_residual <= tol (fatrop: its own scaled test at ``tol``). On failure (not converged, a
 non-finite iterate, gains outside the bounds, or a solution across the pole of Eq. 1, i.e.
 M g - Fec_z <= 0 somewhere, which the rational NLP does not exclude) the documented fallback is
@@ -126,6 +127,19 @@ class FastOptions:
             raise InvalidInputError("rti_step", f"expected 'projected' or 'interior', got {self.rti_step!r}")
         if self.engine not in ("newton", "fatrop"):
             raise InvalidInputError("engine", f"expected 'newton' or 'fatrop', got {self.engine!r}")
+
+
+def _bound_multiplier_violation(v: np.ndarray, lam: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> float:
+    """Largest violation of the bound multipliers' optimality conditions: sign (CasADi: lam <= 0
+    towards the lower bound, >= 0 towards the upper one) and complementarity |lam| times the
+    distance to the nearer bound (cost units)."""
+    with np.errstate(invalid="ignore"):
+        d_lo, d_up = v - lb, ub - v
+        lower = d_lo <= d_up
+        dist = np.where(lower, d_lo, d_up)
+        sign = np.where(lower, np.maximum(lam, 0.0), np.maximum(-lam, 0.0))
+        compl = np.where(np.isfinite(dist), np.abs(lam) * np.maximum(dist, 0.0), np.abs(lam))
+    return float(np.max(np.maximum(sign, compl))) if lam.size else 0.0
 
 
 def _support_margin(instance: PreviewInstance, states: np.ndarray) -> float:
@@ -474,13 +488,7 @@ class FastSolver:
         if not (np.all(np.isfinite(g)) and np.all(np.isfinite(lam_x)) and np.all(np.isfinite(x))):
             return float("inf"), float("inf")
         stat, grad_norm = prob.kkt_stationarity(sol["x"], p, sol["lam_g"], sol["lam_x"])
-        # lam_x < 0 at an active lower bound, > 0 at an active upper bound (CasADi's convention),
-        # 0 away from the bounds.
-        at_lb = x - lbx <= _BOUND_ACTIVE * (1 + np.abs(lbx))
-        at_ub = ubx - x <= _BOUND_ACTIVE * (1 + np.abs(ubx))
-        wrong = np.where(at_lb, np.maximum(lam_x, 0.0), 0.0) + np.where(at_ub, np.maximum(-lam_x, 0.0), 0.0)
-        wrong = np.where(at_lb | at_ub, wrong, np.abs(lam_x))
-        dual = max(float(np.max(np.abs(np.asarray(stat)))), float(np.max(wrong)))
+        dual = max(float(np.max(np.abs(np.asarray(stat)))), _bound_multiplier_violation(x, lam_x, lbx, ubx))
         return float(np.max(np.abs(g))), dual / max(1.0, float(grad_norm))
 
     def _finish(self, instance: PreviewInstance, warm_start: SolveResult | None, prob: _Problem,
