@@ -100,6 +100,8 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 b.fail = s if b.fail is None else min(b.fail, s)
             b.history.append({"scale": s, "withstood": ok, "status": o.status, "error": o.error,
+                              "fell": None if o.result is None else o.result.get("fell"),
+                              "solver_failures": None if o.result is None else o.result["solver_failures"],
                               "min_support_margin_m": None if o.result is None else o.result["min_support_margin_m"],
                               "min_margin_t_s": None if o.result is None else o.result["min_support_margin_t_s"]})
     wall = time.perf_counter() - t0

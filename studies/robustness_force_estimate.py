@@ -31,8 +31,10 @@ QUICK_SHIFTS_S = (-0.2, 0.0, 0.2)
 
 
 def build_parser():
-    return base_parser("ocp-preview study force-estimate", __doc__.splitlines()[0],
-                       "out/robustness_force_estimate")
+    p = base_parser("ocp-preview study force-estimate", __doc__.splitlines()[0], "out/robustness_force_estimate")
+    p.add_argument("--controllers", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS),
+                   help="controllers whose estimate is wrong (C1, blind to the force, is always the reference)")
+    return p
 
 
 def _key(ctrl: str, scale: float, shift: float) -> str:
@@ -48,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     cases = [Case("C1_reference", case_params("C1", common["scenario"], robot, n_steps=args.horizon,
                                                solver=args.solver))]
     grid: list[tuple[str, float, float]] = []
-    for ctrl in CONTROLLERS:
+    for ctrl in args.controllers:
         grid += [(ctrl, s, 0.0) for s in scales]
         grid += [(ctrl, 1.0, sh) for sh in shifts if sh != 0.0]
     for ctrl, s, sh in grid:
@@ -69,15 +71,18 @@ def main(argv: list[str] | None = None) -> int:
                      "min_support_margin_m": metric(outcomes, k, "min_support_margin_m"),
                      "max_zmp_error_m": metric(outcomes, k, "max_zmp_error_m"),
                      "mean_K_under_force": metric(outcomes, k, "mean_K_under_force"),
-                     "fell": fell(outcomes, k)})
+                     "fell": fell(outcomes, k),
+                     "solver_failures": metric(outcomes, k, "solver_failures")})
     out = Path(args.out)
-    figs = _figures(rows, scales, shifts, out)
+    figs = _figures(rows, scales, shifts, args.controllers, out)
     print(f"\nforce mis-estimate, N = {args.horizon}, solver {args.solver}, {len(cases)} cases, wall {wall:.1f} s")
     print(f"C1 reference: hand {ref_hand:.4f} m s, balance {ref_bal:.4f} m s (normalisation)")
-    print(f"{'controller':<6} {'scale':>6} {'shift':>6} {'hand':>7} {'balance':>8} {'margin':>9} {'status':>7}")
+    print(f"{'controller':<6} {'scale':>6} {'shift':>6} {'hand':>7} {'balance':>8} {'margin':>9} {'fails':>6} "
+          f"{'status':>7}")
     for r in rows:
         print(f"{r['controller']:<6} {r['force_scale']:6.2f} {r['force_shift_s']:+6.2f} {r['hand_normalised']:7.3f} "
-              f"{r['balance_normalised']:8.3f} {r['min_support_margin_m'] * 1e3:7.1f}mm {r['status']:>7}")
+              f"{r['balance_normalised']:8.3f} {r['min_support_margin_m'] * 1e3:7.1f}mm {r['solver_failures']:6.0f} "
+              f"{r['status']:>7}{' FELL' if r['fell'] else ''}")
     write_json_atomic(out / "results.json", {
         "plant": args.plant,
         "study": "force-estimate", "quick": args.quick, "n_steps": args.horizon, "solver": args.solver,
@@ -94,7 +99,7 @@ def _finite(row: dict) -> dict:
     return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in row.items()}
 
 
-def _figures(rows: list[dict], scales: tuple, shifts: tuple, out: Path) -> list[Path]:
+def _figures(rows: list[dict], scales: tuple, shifts: tuple, controllers: list[str], out: Path) -> list[Path]:
     figs = []
     for axis, values, label, fixed in (("force_scale", scales, "force estimate scale (true = 1)", "force_shift_s"),
                                        ("force_shift_s", shifts, "force estimate time shift (s)", "force_scale")):
@@ -102,7 +107,7 @@ def _figures(rows: list[dict], scales: tuple, shifts: tuple, out: Path) -> list[
         for metric_name, ylabel in (("balance_normalised", "normalised cumulated ZMP error (C1 = 1)"),
                                     ("hand_normalised", "normalised cumulated hand error (C1 = 1)")):
             series = {}
-            for ctrl in CONTROLLERS:
+            for ctrl in controllers:
                 by = {r[axis]: r[metric_name] for r in rows if r["controller"] == ctrl and r[fixed] == base}
                 series[ctrl] = np.array([by.get(v, np.nan) for v in values])
             name = f"force_{'scale' if axis == 'force_scale' else 'shift'}_{metric_name.split('_')[0]}.png"

@@ -74,7 +74,8 @@ def main(argv: list[str] | None = None) -> int:
                      "max_zmp_error_m": metric(outcomes, k, "max_zmp_error_m"),
                      "min_support_margin_m": metric(outcomes, k, "min_support_margin_m"),
                      "solve_time_median_s": metric(outcomes, k, "solve_time_median_s"),
-                     "fell": fell(outcomes, k)})
+                     "fell": fell(outcomes, k),
+                     "solver_failures": metric(outcomes, k, "solver_failures")})
     out = Path(args.out)
     figs = [_figure(rows, ctrls, horizons, periods, out / "horizon.png")]
     print(f"\nhorizon and period, solver {args.solver}, {len(cases)} cases, wall {wall:.1f} s")

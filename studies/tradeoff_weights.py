@@ -79,17 +79,22 @@ def main(argv: list[str] | None = None) -> int:
                      "balance_normalised": metric(outcomes, c.key, "balance_cumulated_m_s") / ref_bal,
                      "min_support_margin_m": metric(outcomes, c.key, "min_support_margin_m"),
                      "mean_K_under_force": metric(outcomes, c.key, "mean_K_under_force"),
-                     "fell": fell(outcomes, c.key)})
-    front = pareto_front([(r["balance_normalised"], r["hand_normalised"]) for r in rows])
+                     "fell": fell(outcomes, c.key),
+                     "solver_failures": metric(outcomes, c.key, "solver_failures")})
+    # a run that fell covers a shorter walk: not comparable, kept out of the front
+    front = pareto_front([(np.nan, np.nan) if r["fell"] else (r["balance_normalised"], r["hand_normalised"])
+                          for r in rows])
     for i, r in enumerate(rows):
         r["pareto"] = i in front
     out = Path(args.out)
     fig = _figure(rows, out / "tradeoff_pareto.png")
     print(f"\nweight trade-off, N = {args.horizon}, solver {args.solver}, {len(cases)} cases, wall {wall:.1f} s")
-    print(f"{'case':<14} {'hand':>7} {'balance':>8} {'mean K(F)':>10} {'margin':>9} pareto")
+    print(f"{'case':<14} {'hand':>7} {'balance':>8} {'mean K(F)':>10} {'margin':>9} {'fails':>6} pareto")
     for r in rows:
+        note = " FELL" if r["fell"] else ""
         print(f"{r['label']:<14} {r['hand_normalised']:7.3f} {r['balance_normalised']:8.3f} "
-              f"{r['mean_K_under_force']:10.1f} {r['min_support_margin_m'] * 1e3:7.1f}mm {'*' if r['pareto'] else ''}")
+              f"{r['mean_K_under_force']:10.1f} {r['min_support_margin_m'] * 1e3:7.1f}mm {r['solver_failures']:6.0f} "
+              f"{'*' if r['pareto'] else ''}{note}")
     write_json_atomic(out / "results.json", {
         "plant": args.plant, "study": "tradeoff", "quick": args.quick, "n_steps": args.horizon, "solver": args.solver,
         "weights_rule": "w_e = sqrt(1e13 r), w_p = sqrt(1e13 / r), w_eh = 10, w_ph = 1",
@@ -107,13 +112,20 @@ def _figure(rows: list[dict], path: Path) -> Path:
     from ocp_preview.plots import plt  # Agg backend set there
 
     fig, ax = plt.subplots(figsize=(7, 5))
-    sweep_rows = [r for r in rows if r["ratio_we_wp"] is not None]
+    fallen = [r for r in rows if r["fell"]]
+    if fallen:
+        ax.plot([r["balance_normalised"] for r in fallen], [r["hand_normalised"] for r in fallen], "kx", ms=10,
+                label="fell (shorter walk, not comparable)")
+    sweep_rows = [r for r in rows if r["ratio_we_wp"] is not None and not r["fell"]]
     x = np.array([r["balance_normalised"] for r in sweep_rows])
     y = np.array([r["hand_normalised"] for r in sweep_rows])
     ax.plot(x, y, "-o", color="tab:red", label="coupled preview, r = w_e / w_p")
     for r, xi, yi in zip(sweep_rows, x, y, strict=True):
         if np.isfinite(xi) and np.isfinite(yi):
             ax.annotate(r["label"], (xi, yi), textcoords="offset points", xytext=(5, 4), fontsize=8)
+    for r in fallen:
+        ax.annotate(r["label"], (r["balance_normalised"], r["hand_normalised"]), textcoords="offset points",
+                    xytext=(5, -10), fontsize=7, color="0.3")
     for r in rows:
         if r["ratio_we_wp"] is None and np.isfinite(r["balance_normalised"]):
             ax.plot(r["balance_normalised"], r["hand_normalised"], "s", label=r["label"])
