@@ -30,6 +30,7 @@ from ocp_preview.problem.instance import write_json_atomic
 from ocp_preview.runs.reduced import RunLog
 from ocp_preview.runs.walking import COM_FEEDBACK, WalkingParams, WalkingRobot, WalkLog, run_walking
 from ocp_preview.scenario.scenario import Scenario
+from ocp_preview.solvers.registry import make_solver
 from studies.common import json_safe, prepare_out_dir, same_config
 from studies.reduced_four_controllers import load_scenario, solver_for, summarise, write_figures
 
@@ -39,7 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="short walk (2 steps, 2.4 s) for smoke tests")
     p.add_argument("--out", default="out/icub_walk_four_controllers", help="output folder")
     p.add_argument("--horizon", type=int, default=150, help="preview steps N (C4 needs N >= 150)")
-    p.add_argument("--solver", default="ipopt", help="solver for C3, C4: ipopt, fast, nelder-mead")
+    p.add_argument("--solver", default="fast", help="solver for C3, C4: fast (default), ipopt, nelder-mead")
+    p.add_argument("--rescue", choices=("ipopt", "none"), default="ipopt",
+                   help="solver tried on the same instance when the main one fails (before the shifted fallback)")
     p.add_argument("--nm-budget", type=int, default=300, help="Nelder-Mead evaluations per solve")
     p.add_argument("--controllers", nargs="+", default=list(PAPER_CONTROLLERS))
     p.add_argument("--com-feedback", choices=COM_FEEDBACK, default="measured-pv",
@@ -76,6 +79,7 @@ def run_one(name: str, scenario: Scenario, args: argparse.Namespace, out_npz: Pa
         bar = tqdm(total=n, desc=name, disable=not progress, file=sys.stderr)
         log = run_walking(robot, sim, scenario, controller(name), settings, solver_for(args.solver, args.nm_budget),
                           WalkingParams(com_feedback=args.com_feedback), duration_s=args.duration,
+                          rescue=None if args.rescue == "none" or args.solver == "ipopt" else make_solver("ipopt"),
                           on_update=lambda _k, _d: bar.update())
         bar.close()
         log.save(out_npz)
@@ -102,6 +106,8 @@ def quality(log: WalkLog, scenario: Scenario, mass_kg: float, z0_m: float) -> di
         "landing_peak_max_mg": float(log.landing_peaks_n.max() / mg) if log.landing_peaks_n.size else float("nan"),
         "landings": int(log.landing_peaks_n.size),
         "max_tau_ratio": float(np.nanmax(log.tau_ratio)),
+        "preview_rescued": int(np.char.startswith(c.fallback.astype(str), "rescue").sum()),
+        "preview_shifted_or_closed_form": int(np.isin(c.fallback, ["shifted", "closed-form"]).sum()),
         "real_time_factor": log.real_time_factor,
         "preview_update_median_s": float(np.median(log.preview_solve_s)),
         "preview_update_p95_s": float(np.percentile(log.preview_solve_s, 95)),
@@ -124,6 +130,9 @@ def print_quality(rows: dict[str, dict]) -> None:
               f"{r['preview_update_median_s'] * 1e3:7.2f}ms {r['qp_step_median_s'] * 1e3:5.2f}ms "
               f"{r['sim_step_median_s'] * 1e3:5.2f}ms {r['consistency_zmp_first_step_rms_m'] * 1e3:5.1f}mm "
               f"{r['consistency_hand_first_step_rms_m'] * 1e3:5.2f}mm")
+        if r["preview_rescued"] or r["preview_shifted_or_closed_form"]:
+            print(f"      previews rescued by IPOPT: {r['preview_rescued']}, "
+                  f"shifted/closed-form fallbacks: {r['preview_shifted_or_closed_form']}")
         if r["fell"]:
             print(f"      fell: {r['fall_reason']}")
     print("acceptance: CoM z within +-10 mm, slip < 1 mm, ZMP rms < 15 mm, landing peaks < 2 mg; "
@@ -135,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     scenario = load_scenario(args)
     out = prepare_out_dir(args.out)
     runs_dir = out / "runs"
-    config = {"scenario": scenario.to_dict(), "horizon": args.horizon, "solver": args.solver,
+    config = {"scenario": scenario.to_dict(), "horizon": args.horizon, "solver": args.solver, "rescue": args.rescue,
               "nm_budget": args.nm_budget, "com_feedback": args.com_feedback, "duration": args.duration}
     for name in args.controllers:
         controller(name)  # unknown names fail before any run

@@ -119,3 +119,14 @@ def test_controller_table():
         controller("C5")
     with pytest.raises(InvalidInputError, match="n_steps"):
         PreviewSettings(n_steps=-5)
+
+
+def test_rescue_solver_is_tried_before_the_shifted_fallback():
+    sc = Scenario.quick()
+    settings = PreviewSettings(n_steps=20, mass_kg=MASS, com_height_m=sc.com_height_m)
+    ctrl = PreviewController(controller("C3"), sc, settings, _FailingSolver(), rescue=IpoptSolver())
+    s = ReducedPlant(sc, MASS, sc.com_height_m, ME, G0).reset()
+    d = ctrl.update(preview_state(s, ME, G0))
+    assert d.fallback == "rescue:ipopt" and d.result.success
+    ref = IpoptSolver().solve(d.instance)
+    assert d.k_s2 == pytest.approx(ref.k_s2[0], rel=1e-6)

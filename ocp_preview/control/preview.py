@@ -3,9 +3,12 @@
 Every dt the controller builds the preview instance from the measured state and the scenario's
 references over t_k + i dt, i = 1..N, solves it (warm-started with the previous solution shifted
 by one step), and returns the first step. Failure policy (documented, reported in the decision):
-if the solver does not report success, the previous solution shifted by one step is applied
+if the solver does not report success, the ``rescue`` solver (if given, e.g. IPOPT behind the
+fast solver) solves the same instance from the same warm start (``fallback='rescue:<name>'``);
+if that fails too or there is none, the previous solution shifted by one step is applied
 (``fallback='shifted'``); without a previous solution, Eq. 14 with K = Kbar, C = Cbar
-(``fallback='closed-form'``). A solver exception is never swallowed.
+(``fallback='closed-form'``). A real-time-iteration result (status ``"rti"``: one Newton step on
+purpose, not converged) is applied as is. A solver exception is never swallowed.
 """
 
 from __future__ import annotations
@@ -104,11 +107,12 @@ class PreviewController:
     """One controller (C1-C4) in the receding-horizon loop; holds only the warm start."""
 
     def __init__(self, config: ControllerConfig, scenario: Scenario, settings: PreviewSettings,
-                 solver: Solver) -> None:
+                 solver: Solver, rescue: Solver | None = None) -> None:
         self.config = config
         self.scenario = scenario
         self.settings = settings
         self.solver: Solver = solver if config.optimise_gains else ClosedFormSolver()
+        self.rescue = rescue if config.optimise_gains else None
         self._previous: SolveResult | None = None
 
     def instance(self, state: PreviewState) -> PreviewInstance:
@@ -120,7 +124,11 @@ class PreviewController:
         result = self.solver.solve(inst, warm_start=warm)
         fallback = None
         applied = result
-        if not result.success:
+        if not (result.success or result.status == "rti") and self.rescue is not None:
+            rescued = self.rescue.solve(inst, warm_start=warm)
+            if rescued.success:
+                fallback, applied, result = f"rescue:{self.rescue.name}", rescued, rescued
+        if not (result.success or result.status == "rti"):
             if warm is not None:
                 fallback, applied = "shifted", warm
             else:

@@ -59,7 +59,12 @@ class WalkingParams:
     tilt above); com_feedback: see COM_FEEDBACK; wbc: whole-body QP parameters. The CoM task
     weight is 100 here (10 in WbcParams' default): with the preview reading the measured CoM, the
     QP must realise the commanded CoM motion closely (measured on the default walk with C1:
-    ZMP error 19-22 mm rms with weight 10, 10 mm with 100, 11.7 mm with 1000)."""
+    ZMP error 19-22 mm rms with weight 10, 10 mm with 100, 11.7 mm with 1000). The hand task
+    weight is 10 (1 in WbcParams): the preview's hand model assumes the QP realises Eq. 4, and the
+    measured mismatch enters the instance as the offset b of Eq. 12. With C3 on the default walk
+    (fast solver): hand weight 1 gave |b| 3.6 m/s^2 median, 140 unsolved previews and a fall;
+    10 gave |b| 0.87, 20 unsolved (IPOPT solves them in 120-140 iterations), ZMP 10.2 mm rms;
+    100 gave |b| 0.23, none unsolved, ZMP 14.9 mm rms."""
 
     swing_clearance_m: float = 0.025
     landing_descent_m_s: float = 0.05
@@ -68,7 +73,7 @@ class WalkingParams:
     com_drop_m: float = 0.05
     base_tilt_rad: float = 0.3
     com_feedback: str = "measured-pv"
-    wbc: WbcParams = field(default_factory=lambda: WbcParams(com=TaskGains(100.0, 20.0, 100.0)))
+    wbc: WbcParams = field(default_factory=lambda: WbcParams(com=TaskGains(100.0, 20.0, 100.0), hand_weight=10.0))
 
     def __post_init__(self) -> None:
         if self.com_feedback not in COM_FEEDBACK:
@@ -163,6 +168,7 @@ def run_walking(
     params: WalkingParams | None = None,
     *,
     duration_s: float | None = None,
+    rescue: Solver | None = None,
     on_update: Callable[[int, PreviewDecision], None] | None = None,
 ) -> WalkLog:
     """Walk the scenario with the preview controller ``config`` in the loop (module docstring).
@@ -196,7 +202,7 @@ def run_walking(
             raise InvalidInputError("q0", f"{side} sole at {xy} m, the scenario plans it at {plan} m")
 
     wbc = WholeBodyQP(model, robot.wbc, p.wbc)
-    ctrl = PreviewController(config, scenario, settings, solver)
+    ctrl = PreviewController(config, scenario, settings, solver, rescue)
     zmp_avg = MovingAverage(max(1, int(round(p.zmp_filter_s / dt_sim))), 2)
     force_avg = MovingAverage(n_sub, 3)
     com_pv_filter = MovingAverage(n_sub, 4)  # horizontal CoM position and velocity
