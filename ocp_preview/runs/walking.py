@@ -207,6 +207,9 @@ def run_walking(
     force_avg = MovingAverage(n_sub, 3)
     com_pv_filter = MovingAverage(n_sub, 4)  # horizontal CoM position and velocity
     t_grid = dt_sim * np.arange(1, n_steps + 1)
+    t_start = t_grid - dt_sim  # time at the start of each simulator step
+    hand_ref_grid = hand_reference(scenario, t_start)  # the references and the force, once for the run
+    hand_force_grid = hand_force(scenario, t_start)
     feet = {side: foot_reference(scenario, side, t_grid, p.swing_clearance_m) for side in ("right", "left")}
     t_land = {side: [] for side in feet}  # nominal touch-down instants per foot
     for side, ref in feet.items():
@@ -236,6 +239,7 @@ def run_walking(
     u1 = np.zeros(2)
     fell, reason = False, ""
     meas = None  # contacts of the last simulator step
+    after = None  # state after the last simulator step
     f_ext_avg = np.zeros(3)  # sum of external forces on the robot averaged over a preview period (N)
     zmp_f = np.full(2, np.nan)
     com_pv_avg = np.full(4, np.nan)
@@ -243,7 +247,7 @@ def run_walking(
     t_wall0 = time.perf_counter()
     zero3 = np.zeros(3)
     for step in range(n_steps):
-        state = simulator.state()
+        state = after if after is not None else simulator.state()
         q, v, t = state.q, state.v, state.t_s
         vdot_meas = (v - v_prev) / dt_sim if step else np.zeros(model.nv)
         if step % n_sub == 0:  # ---------------------------------------------- preview update
@@ -265,7 +269,7 @@ def run_walking(
                     chat = np.vstack([com_pv_avg[:2], com_pv_avg[2:], chat_ref[2]])
             hand = hand_operational_space(model, data, q, v, hand_frame)
             edd = hand.J @ vdot_meas + hand.Jdot_v
-            f_now = hand_force(scenario, np.array([t]))[0]
+            f_now = hand_force_grid[step]
             pstate = PreviewState(t, chat, hand.position, hand.velocity, edd, f_now, k_now, c_now, hand.Me, hand.G)
             d = ctrl.update(pstate)
             u1, k_now, c_now = d.u_m_s3, d.k_s2, d.c_s1
@@ -284,7 +288,7 @@ def run_walking(
                 on_update(step // n_sub, d)
         # ------------------------------------------------------------------ 1 kHz whole-body step
         com_ref = _com_reference(chat_anchor, u1, t - t_anchor, com0[2])
-        e_ref, ed_ref, edd_ref = (x[0] for x in hand_reference(scenario, np.array([t])))
+        e_ref, ed_ref, edd_ref = (x[step] for x in hand_ref_grid)
         contacts, swing = [], {}
         for side, ref in feet.items():
             frame = robot.sole_frames[side]
@@ -318,7 +322,7 @@ def run_walking(
         except WbcSolveError as err:
             fell, reason = True, f"QP failure at t = {t:.3f} s: {err}"
             break
-        f_hand = hand_force(scenario, np.array([t]))[0]
+        f_hand = hand_force_grid[step]
         ts0 = time.perf_counter()
         simulator.step(res.tau, f_hand)
         ts1 = time.perf_counter()
