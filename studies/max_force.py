@@ -25,7 +25,7 @@ from ocp_preview import plots
 from ocp_preview.problem.instance import write_json_atomic
 from ocp_preview.scenario.scenario import ForceEvent, Scenario
 from ocp_preview.sweeps import Case, CaseOutcome
-from studies.robustness_common import base_parser, case_params, positive_int, robot_params, sweep
+from studies.robustness_common import base_parser, case_params, code_state, positive_int, robot_params, sweep
 
 CONTROLLERS = ("C1", "C2", "C3", "C4")
 
@@ -73,6 +73,7 @@ def build_parser():
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    code_start = code_state()
     if args.tol is not None and not 0.0 < args.tol < 1.0:
         parser.error(f"argument --tol: expected a relative width in (0, 1), got {args.tol}")
     tol = args.tol if args.tol is not None else (0.25 if args.quick else 0.05)
@@ -128,7 +129,8 @@ def main(argv: list[str] | None = None) -> int:
         "nominal_events": [{"t_center_s": e.t_center_s, "duration_s": e.duration_s,
                             "peak_n": [float(x) for x in e.peak_n]}
                            for e in sc.force_events],
-        "rows": rows, "figures": [str(fig)], "wall_time_s": wall, "cases_wall_time_s": cases_wall,
+        "rows": rows, "figures": [str(fig)], "wall_time_s": wall,
+        "code": {"start": code_start, "end": code_state()}, "cases_wall_time_s": cases_wall,
     })
     print(f"wrote {out / 'results.json'} and {fig.name}")
     return 0

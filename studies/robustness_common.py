@@ -215,6 +215,27 @@ def sweep(cases: list[Case], args: argparse.Namespace, desc: str, executor: Any 
             client.close()
 
 
+def code_state() -> dict[str, Any]:
+    """Git commit and modified tracked files of the source tree, or {} outside a git checkout.
+
+    Stored at the start and end of a study: DART results move with the walking code, so runs
+    made on different code must not be compared.
+    """
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return {}
+    if head.returncode != 0:
+        return {}
+    return {"commit": head.stdout.strip(), "modified": sorted(line[3:] for line in dirty.stdout.splitlines())}
+
+
 def fell(outcomes: Mapping[str, CaseOutcome], key: str) -> bool | None:
     """Whether a DART case fell (None for the reduced plant or a failed case)."""
     o = outcomes.get(key)

@@ -21,7 +21,7 @@ from ocp_preview import plots
 from ocp_preview.problem.instance import write_json_atomic
 from ocp_preview.scenario.scenario import Scenario
 from ocp_preview.sweeps import Case
-from studies.robustness_common import base_parser, case_params, fell, metric, robot_params, sweep
+from studies.robustness_common import base_parser, case_params, code_state, fell, metric, robot_params, sweep
 
 CONTROLLERS = ("C2", "C3", "C4")
 SCALES = (0.5, 0.75, 1.0, 1.25, 1.5)
@@ -43,6 +43,7 @@ def _key(ctrl: str, scale: float, shift: float) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    code_start = code_state()
     sc = Scenario.quick() if args.quick else Scenario()
     scales, shifts = (QUICK_SCALES, QUICK_SHIFTS_S) if args.quick else (SCALES, SHIFTS_S)
     robot = robot_params()
@@ -88,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         "study": "force-estimate", "quick": args.quick, "n_steps": args.horizon, "solver": args.solver,
         "reference": {"hand_cumulated_m_s": ref_hand, "balance_cumulated_m_s": ref_bal},
         "rows": [_finite(r) for r in rows], "figures": [str(f) for f in figs], "wall_time_s": wall,
+        "code": {"start": code_start, "end": code_state()},
         "cases_wall_time_s": sum(o.wall_time_s for o in outcomes.values()),
         "failed_cases": [k for k, o in outcomes.items() if not o.ok],
     })

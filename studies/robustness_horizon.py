@@ -22,7 +22,7 @@ import numpy as np
 from ocp_preview.problem.instance import write_json_atomic
 from ocp_preview.scenario.scenario import Scenario
 from ocp_preview.sweeps import Case
-from studies.robustness_common import base_parser, case_params, fell, metric, robot_params, sweep
+from studies.robustness_common import base_parser, case_params, code_state, fell, metric, robot_params, sweep
 
 CONTROLLERS = ("C2", "C3", "C4")
 HORIZONS = (50, 100, 125, 150, 200)
@@ -45,6 +45,7 @@ def _key(ctrl: str, n: int, dt: float) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    code_start = code_state()
     if args.solver is None:
         args.solver = "ipopt" if args.quick else "fast"
     base = Scenario.quick() if args.quick else Scenario()
@@ -90,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         "rows": [{k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in r.items()}
                  for r in rows],
         "figures": [str(f) for f in figs], "wall_time_s": wall,
+        "code": {"start": code_start, "end": code_state()},
         "cases_wall_time_s": sum(o.wall_time_s for o in outcomes.values()),
         "failed_cases": [k for k, o in outcomes.items() if not o.ok],
     })

@@ -22,7 +22,7 @@ import numpy as np
 from ocp_preview.problem.instance import write_json_atomic
 from ocp_preview.scenario.scenario import Scenario
 from ocp_preview.sweeps import Case
-from studies.robustness_common import base_parser, case_params, fell, metric, robot_params, sweep
+from studies.robustness_common import base_parser, case_params, code_state, fell, metric, robot_params, sweep
 
 RATIOS = (100.0, 30.0, 10.0, 3.0, 1.0, 0.3, 0.1, 0.03, 0.01)
 QUICK_RATIOS = (10.0, 1.0, 0.1)
@@ -56,6 +56,7 @@ def build_parser():
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    code_start = code_state()
     sc = Scenario.quick() if args.quick else Scenario()
     ratios = QUICK_RATIOS if args.quick else RATIOS
     baselines = QUICK_BASELINES if args.quick else BASELINES
@@ -101,6 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         "rows": [{k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in r.items()}
                  for r in rows],
         "pareto": [rows[i]["key"] for i in front], "figures": [str(fig)], "wall_time_s": wall,
+        "code": {"start": code_start, "end": code_state()},
         "cases_wall_time_s": sum(o.wall_time_s for o in outcomes.values()),
         "failed_cases": [k for k, o in outcomes.items() if not o.ok],
     })
