@@ -21,7 +21,8 @@ def _style(name: str) -> dict:
     return {"color": color, "linestyle": ls, "marker": marker, "markevery": 40, "markersize": 5}
 
 
-def _save(fig: plt.Figure, path: str | os.PathLike) -> Path:
+def save_figure(fig: plt.Figure, path: str | os.PathLike) -> Path:
+    """Lay out, write (120 dpi, folders created) and close a figure; returns the path."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
@@ -46,7 +47,7 @@ def fig2_cumulated_errors(t_s: np.ndarray, hand_path: Mapping[str, np.ndarray], 
         a.set(xlabel="t (s)", ylabel="normalised cumulated error", title=title)
         a.grid(alpha=0.3)
     ax[2].legend()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def fig3_hand_force(t_s: np.ndarray, force_n: np.ndarray, path: str | os.PathLike) -> Path:
@@ -57,7 +58,7 @@ def fig3_hand_force(t_s: np.ndarray, force_n: np.ndarray, path: str | os.PathLik
     ax.set(xlabel="t (s)", ylabel="force (N)", title="external force on the right hand")
     ax.grid(alpha=0.3)
     ax.legend()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def fig4_gains(t_s: np.ndarray, k_s2: Mapping[str, np.ndarray], c_s1: Mapping[str, np.ndarray],
@@ -73,7 +74,7 @@ def fig4_gains(t_s: np.ndarray, k_s2: Mapping[str, np.ndarray], c_s1: Mapping[st
     for a in ax:
         a.grid(alpha=0.3)
     ax[0].legend(ncol=3)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def fig5_lateral_zmp(t_s: np.ndarray, zmp_y: Mapping[str, np.ndarray], zmp_ref_y: np.ndarray,
@@ -90,7 +91,7 @@ def fig5_lateral_zmp(t_s: np.ndarray, zmp_y: Mapping[str, np.ndarray], zmp_ref_y
     ax.set(xlabel="t (s)", ylabel="lateral ZMP y (m)", title="lateral ZMP")
     ax.grid(alpha=0.3)
     ax.legend(ncol=4, fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def line_plot(x: np.ndarray, series: Mapping[str, np.ndarray], xlabel: str, ylabel: str, title: str,
@@ -102,4 +103,4 @@ def line_plot(x: np.ndarray, series: Mapping[str, np.ndarray], xlabel: str, ylab
     ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
     ax.grid(alpha=0.3)
     ax.legend()
-    return _save(fig, path)
+    return save_figure(fig, path)

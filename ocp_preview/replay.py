@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from ocp_preview.errors import InvalidInputError
+from ocp_preview.io import save_npz_atomic
 from ocp_preview.problem.validation import as_array
 
 #: Length of the force arrow per newton (m / N).
@@ -78,11 +79,7 @@ class Recording:
 
     def save(self, path: str | os.PathLike) -> None:
         """npz, atomically (temporary file, then rename)."""
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        tmp = p.with_name(f".{p.name}.tmp.npz")
-        np.savez_compressed(tmp, **{f.name: np.asarray(getattr(self, f.name)) for f in fields(self)})
-        os.replace(tmp, p)
+        save_npz_atomic(path, {f.name: getattr(self, f.name) for f in fields(self)})
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Recording:

@@ -24,6 +24,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
+from ocp_preview import plots
 from ocp_preview.control.controllers import PAPER_CONTROLLERS, controller
 from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.problem.instance import write_json_atomic
@@ -229,11 +230,7 @@ def _compare_with_reduced(summary: dict, reduced_dir: Path, out: Path) -> Path:
         a.set(title=f"normalised cumulated {title} error at T_end")
         a.grid(alpha=0.3, axis="y")
     ax[0].legend()
-    path = out / "fig2_reduced_vs_dart.png"
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return plots.save_figure(fig, out / "fig2_reduced_vs_dart.png")
 
 
 if __name__ == "__main__":

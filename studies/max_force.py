@@ -150,7 +150,7 @@ def _figure(rows: list[dict], path: Path, peaks: np.ndarray) -> Path:
     ax.set(ylabel=f"force scale s (nominal peaks {norms})", title="largest hand force: ZMP inside the support polygon")
     ax.grid(alpha=0.3, axis="y")
     ax.legend(fontsize=8)
-    return plots._save(fig, path)
+    return plots.save_figure(fig, path)
 
 
 if __name__ == "__main__":

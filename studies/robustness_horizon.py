@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _figure(rows: list[dict], ctrls: tuple, horizons: tuple, periods: tuple, path: Path) -> Path:
     """Balance (log scale: a diverging loop reaches 1e9) and hand errors against N and dt."""
-    from ocp_preview.plots import _save, _style, plt
+    from ocp_preview.plots import _style, plt, save_figure
 
     fig, ax = plt.subplots(2, 2, figsize=(11, 7), sharex="col")
     for col, (axis, fixed, values, label) in enumerate((
@@ -121,7 +121,7 @@ def _figure(rows: list[dict], ctrls: tuple, horizons: tuple, periods: tuple, pat
         for a in ax[:, col]:
             a.grid(alpha=0.3, which="both")
     ax[0, 0].legend()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 if __name__ == "__main__":

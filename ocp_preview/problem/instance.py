@@ -6,17 +6,15 @@ edits. Preview step i = 1..N is row i-1 of every N-row array.
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ocp_preview.errors import InfeasibleModelError, InvalidInputError
+from ocp_preview.io import read_json, write_json_atomic
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.validation import as_array, as_float, as_int
 
@@ -243,43 +241,6 @@ class PreviewInstance:
         kwargs["weights"] = Weights.from_dict(d["weights"])
         kwargs["bounds"] = GainBounds.from_dict(d["bounds"])
         return cls(**kwargs)
-
-
-def read_json(path: str | os.PathLike, what: str) -> Any:
-    """Read a JSON file with errors that name the file."""
-    p = Path(path)
-    if p.is_dir():
-        raise InvalidInputError(str(p), f"is a directory, expected the {what} file")
-    if not p.is_file():
-        raise InvalidInputError(str(p), f"{what} file not found")
-    try:
-        return json.loads(p.read_text())
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InvalidInputError(str(p), f"cannot read {what} file: {exc}") from None
-    except json.JSONDecodeError as exc:
-        raise InvalidInputError(str(p), f"not valid JSON ({exc})") from None
-
-
-def write_json_atomic(path: str | os.PathLike, data: Any) -> None:
-    """Write JSON to a temporary file in the same folder, then rename (no partial file)."""
-    p = Path(path)
-    if p.is_dir():
-        raise InvalidInputError(str(p), "output path is a directory, expected a file name")
-    try:
-        p.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    except OSError as exc:
-        raise InvalidInputError(str(p), f"cannot write output file: {exc.strerror or exc}") from None
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, indent=1, allow_nan=False)
-        os.replace(tmp, p)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
-        raise InvalidInputError(str(p), f"cannot write output file: {exc.strerror or exc}") from None
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def load_instance(path: str | os.PathLike) -> PreviewInstance:

@@ -9,12 +9,12 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
-from pathlib import Path
 
 import numpy as np
 
 from ocp_preview.control.controllers import ControllerConfig
 from ocp_preview.control.preview import PreviewController, PreviewSettings, PreviewState
+from ocp_preview.io import save_npz_atomic
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.scenario.scenario import Scenario, hand_reference, zmp_reference
 from ocp_preview.sim.reduced import ReducedPlant, ReducedState
@@ -56,11 +56,7 @@ class RunLog:
 
     def save(self, path: str | os.PathLike) -> None:
         """Write as .npz atomically (temporary file, then rename)."""
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        tmp = p.with_name(f".{p.name}.tmp.npz")
-        np.savez_compressed(tmp, **{f.name: np.asarray(getattr(self, f.name)) for f in fields(self)})
-        os.replace(tmp, p)
+        save_npz_atomic(path, {f.name: getattr(self, f.name) for f in fields(self)})
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> RunLog:

@@ -24,7 +24,6 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -32,6 +31,7 @@ import pinocchio as pin
 from ocp_preview.control.controllers import ControllerConfig
 from ocp_preview.control.preview import PreviewController, PreviewDecision, PreviewSettings, PreviewState
 from ocp_preview.errors import InvalidInputError
+from ocp_preview.io import save_npz_atomic
 from ocp_preview.models.balance import com_step
 from ocp_preview.runs.reduced import RunLog, _predicted_first_zmp
 from ocp_preview.scenario.scenario import Scenario, hand_force, hand_reference, zmp_reference
@@ -131,13 +131,9 @@ class WalkLog:
 
     def save(self, path: str | os.PathLike) -> None:
         """npz (atomic): the control log under ``control_*`` keys, the rest as is."""
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        arrays = {f"control_{f.name}": np.asarray(getattr(self.control, f.name)) for f in fields(RunLog)}
-        arrays.update({f.name: np.asarray(getattr(self, f.name)) for f in fields(self) if f.name != "control"})
-        tmp = p.with_name(f".{p.name}.tmp.npz")
-        np.savez_compressed(tmp, **arrays)
-        os.replace(tmp, p)
+        arrays = {f"control_{f.name}": getattr(self.control, f.name) for f in fields(RunLog)}
+        arrays.update({f.name: getattr(self, f.name) for f in fields(self) if f.name != "control"})
+        save_npz_atomic(path, arrays)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> WalkLog:
