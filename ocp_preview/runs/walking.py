@@ -123,7 +123,7 @@ class WalkLog:
     preview_solve_s: np.ndarray  # (K,) wall time of each preview update (build + solve)
     fell: bool
     fall_reason: str
-    wall_time_s: float
+    wall_time_s: float  # wall time of the loop after the first preview update (solver builds excluded)
 
     @property
     def real_time_factor(self) -> float:
@@ -282,6 +282,8 @@ def run_walking(
             chat_anchor, t_anchor = chat.copy(), t
             if on_update is not None:
                 on_update(step // n_sub, d)
+            if step == 0:  # the first update builds or loads the solvers: not part of the loop's timing
+                t_wall0 = time.perf_counter()
         # ------------------------------------------------------------------ 1 kHz whole-body step
         com_ref = _com_reference(chat_anchor, u1, t - t_anchor, com0[2])
         e_ref, ed_ref, edd_ref = (x[step] for x in hand_ref_grid)
