@@ -30,7 +30,7 @@ from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.problem.instance import write_json_atomic
 from ocp_preview.runs.reduced import RunLog
 from ocp_preview.runs.walking import COM_FEEDBACK, WalkingParams, WalkingRobot, WalkLog, run_walking
-from ocp_preview.scenario.scenario import Scenario
+from ocp_preview.scenario.scenario import Scenario, check_vertical_force
 from ocp_preview.solvers.registry import make_solver
 from studies.common import json_safe, prepare_out_dir, same_config
 from studies.reduced_four_controllers import load_scenario, solver_for, summarise, write_figures
@@ -143,6 +143,9 @@ def print_quality(rows: dict[str, dict]) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     scenario = load_scenario(args)
+    from robots.icub import load_icub
+
+    check_vertical_force(scenario, load_icub().mass_kg, horizon_s=args.horizon * scenario.dt_s)
     out = prepare_out_dir(args.out)
     runs_dir = out / "runs"
     config = {"scenario": scenario.to_dict(), "horizon": args.horizon, "solver": args.solver, "rescue": args.rescue,

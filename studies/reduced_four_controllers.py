@@ -26,7 +26,8 @@ from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.metrics import check_claims, cumulated_error, normalised
 from ocp_preview.problem.instance import write_json_atomic
 from ocp_preview.runs.reduced import RunLog, run_reduced
-from ocp_preview.scenario.scenario import Scenario, hand_force, support_y_limits
+from ocp_preview.scenario.scenario import Scenario, check_vertical_force, hand_force, support_y_limits
+from ocp_preview.scenario.scenario import load_scenario as read_scenario
 from ocp_preview.solvers.ipopt import IpoptOptions
 from ocp_preview.solvers.nelder_mead import NelderMeadOptions
 from ocp_preview.solvers.registry import make_solver
@@ -58,10 +59,9 @@ def solver_for(name: str, nm_budget: int):
 
 
 def load_scenario(args: argparse.Namespace) -> Scenario:
-    from ocp_preview.problem.instance import read_json
-
+    """--scenario FILE, else the quick or the default scenario."""
     if args.scenario is not None:
-        return Scenario.from_dict(read_json(args.scenario, "scenario"))
+        return read_scenario(args.scenario)
     return Scenario.quick() if args.quick else Scenario()
 
 
@@ -135,9 +135,10 @@ def write_figures(logs: dict[str, RunLog], summary: dict, scenario: Scenario, kb
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     scenario = load_scenario(args)
-    out = prepare_out_dir(args.out)
     terms = icub_reduced_terms()
     settings = PreviewSettings(n_steps=args.horizon, mass_kg=terms.mass_kg, com_height_m=scenario.com_height_m)
+    check_vertical_force(scenario, terms.mass_kg, horizon_s=settings.n_steps * scenario.dt_s)
+    out = prepare_out_dir(args.out)
     names = list(PAPER_CONTROLLERS) + (["C1-wp1e7", "C2-wp1e7"] if args.baselines else [])
     solver = solver_for(args.solver, args.nm_budget)
     config = {"scenario": scenario.to_dict(), "settings": {k: v for k, v in asdict(settings).items()},

@@ -53,3 +53,13 @@ def test_cli_bench_quick(tmp_path):
     ipopt = [r for r in rows if r["solver"].startswith("ipopt")]
     assert all(r["successes"] == r["samples"] for r in ipopt)
     assert all(abs(r["max_cost_gap"]) < 1e-8 for r in ipopt)
+
+
+def test_study_rejects_a_lifting_scenario_force_by_event(tmp_path, capsys):
+    scenario = tmp_path / "lift.json"
+    scenario.write_text(json.dumps({"force_events": [{"t_center_s": 1.0, "duration_s": 0.5,
+                                                      "peak_n": [0.0, 0.0, 500.0]}]}))
+    out = tmp_path / "never"
+    assert cli_main(["study", "reduced", "--scenario", str(scenario), "--out", str(out)]) == 2
+    assert "force_events[0].peak_n[2]" in capsys.readouterr().err
+    assert not out.exists()
