@@ -15,6 +15,8 @@ import numpy as np
 from ocp_preview.control.controllers import ControllerConfig
 from ocp_preview.control.preview import PreviewController, PreviewSettings, PreviewState
 from ocp_preview.io import save_npz_atomic
+from ocp_preview.models.balance import com_step, zmp
+from ocp_preview.problem.cost import preview_hand_for
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.scenario.scenario import Scenario, hand_reference, zmp_reference
 from ocp_preview.sim.reduced import ReducedPlant, ReducedState
@@ -106,7 +108,7 @@ def run_reduced(
         d = ctrl.update(preview_state(state, me_kg, g_s1))
         state = plant.step(state, d.u_m_s3, d.k_s2, d.c_s1)
         states.append(state)
-        p1 = _predicted_first_zmp(d.instance, d.k_s2, d.c_s1, d.u_m_s3)
+        p1, _ = predicted_first_step(d.instance, d.k_s2, d.c_s1, d.u_m_s3)
         r = d.result
         rows.append((d.k_s2, d.c_s1, d.u_m_s3, p1, r.cost, r.solve_time_s, r.iterations, r.success,
                      d.fallback or "", r.status))
@@ -130,11 +132,11 @@ def run_reduced(
     return log, captured
 
 
-def _predicted_first_zmp(inst: PreviewInstance, k_s2: float, c_s1: float, u_m_s3: np.ndarray) -> np.ndarray:
-    """p_1 of Eq. 1 as the preview model predicts it for the applied first step."""
-    from ocp_preview.models.balance import com_step, zmp
-    from ocp_preview.problem.cost import preview_hand_for
-
+def predicted_first_step(inst: PreviewInstance, k_s2: float, c_s1: float, u_m_s3: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """(p_1 of Eq. 1, e_1 of Eq. 10): the ZMP (2,) and hand position (3,) that the preview model
+    predicts one step ahead for the applied decision (K_1, C_1, u_1)."""
     hp = preview_hand_for(inst.truncated(1), np.array([k_s2]), np.array([c_s1]))
     chat = com_step(inst.chat0, u_m_s3, inst.dt_s)
-    return zmp(chat[0], chat[2], hp.fec_n[0], inst.mass_kg, inst.com_height_m, inst.gravity_m_s2)
+    p1 = zmp(chat[0], chat[2], hp.fec_n[0], inst.mass_kg, inst.com_height_m, inst.gravity_m_s2)
+    return p1, hp.e_m[0]

@@ -33,7 +33,7 @@ from ocp_preview.control.preview import PreviewController, PreviewDecision, Prev
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.io import save_npz_atomic
 from ocp_preview.models.balance import com_step
-from ocp_preview.runs.reduced import RunLog, _predicted_first_zmp
+from ocp_preview.runs.reduced import RunLog, predicted_first_step
 from ocp_preview.scenario.scenario import Scenario, hand_force, hand_reference, zmp_reference
 from ocp_preview.scenario.swing import foot_reference
 from ocp_preview.sim.base import Simulator
@@ -271,10 +271,8 @@ def run_walking(
             u1, k_now, c_now = d.u_m_s3, d.k_s2, d.c_s1
             preview_times.append(time.perf_counter() - tp0)
             r = d.result
-            pred = _predicted_first_zmp(d.instance, d.k_s2, d.c_s1, d.u_m_s3)
-            from ocp_preview.problem.cost import preview_hand_for  # local: keeps the import graph flat
-
-            pred_hand.append(preview_hand_for(d.instance.truncated(1), np.array([k_now]), np.array([c_now])).e_m[0])
+            pred, pred_e1 = predicted_first_step(d.instance, d.k_s2, d.c_s1, d.u_m_s3)
+            pred_hand.append(pred_e1)
             ctl_rows.append((k_now, c_now, u1.copy(), pred, r.cost, r.solve_time_s, r.iterations, r.success,
                              d.fallback or "", r.status))
             ctl_states.append((t, chat.copy(), hand.position.copy(), f_now,
