@@ -16,7 +16,8 @@ from typing import NoReturn
 from threadpoolctl import threadpool_limits
 
 from ocp_preview.errors import OcpPreviewError
-from ocp_preview.problem.instance import load_instance, save_instance, write_json_atomic
+from ocp_preview.io import write_json_atomic
+from ocp_preview.problem.instance import load_instance, save_instance
 from ocp_preview.solvers.base import SolveResult
 from ocp_preview.solvers.nelder_mead import NelderMeadOptions
 from ocp_preview.solvers.registry import SOLVER_NAMES, make_solver

@@ -29,6 +29,15 @@ def read_json(path: str | os.PathLike, what: str) -> Any:
         raise InvalidInputError(str(p), f"not valid JSON ({exc})") from None
 
 
+def read_json_object(path: str | os.PathLike, what: str) -> dict:
+    """Read a JSON file that must hold one object (the fields of an instance, a scenario, ...)."""
+    data = read_json(path, what)
+    if not isinstance(data, dict):
+        raise InvalidInputError(str(path), f"expected a JSON object with the {what} fields, got "
+                                f"{type(data).__name__}")
+    return data
+
+
 def write_json_atomic(path: str | os.PathLike, data: Any) -> None:
     """Write JSON to a temporary file in the same folder, then rename (no partial file)."""
     p = Path(path)

@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from ocp_preview.errors import InvalidInputError
-from ocp_preview.problem.instance import write_json_atomic
+from ocp_preview.io import write_json_atomic
 
 _SAFE = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.=+")
 

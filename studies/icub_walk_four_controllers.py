@@ -27,7 +27,7 @@ from tqdm import tqdm
 from ocp_preview import plots
 from ocp_preview.control.controllers import PAPER_CONTROLLERS, controller
 from ocp_preview.control.preview import PreviewSettings
-from ocp_preview.problem.instance import write_json_atomic
+from ocp_preview.io import write_json_atomic
 from ocp_preview.runs.reduced import RunLog
 from ocp_preview.runs.walking import COM_FEEDBACK, WalkingParams, WalkingRobot, WalkLog, run_walking
 from ocp_preview.scenario.scenario import Scenario, check_vertical_force

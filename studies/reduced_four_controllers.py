@@ -23,8 +23,8 @@ from tqdm import tqdm
 from ocp_preview import plots
 from ocp_preview.control.controllers import PAPER_CONTROLLERS, controller
 from ocp_preview.control.preview import PreviewSettings
+from ocp_preview.io import write_json_atomic
 from ocp_preview.metrics import check_claims, cumulated_error, normalised
-from ocp_preview.problem.instance import write_json_atomic
 from ocp_preview.runs.reduced import RunLog, run_reduced
 from ocp_preview.scenario.scenario import Scenario, check_vertical_force, hand_force, support_y_limits
 from ocp_preview.scenario.scenario import load_scenario as read_scenario

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ocp_preview import plots
-from ocp_preview.problem.instance import write_json_atomic
+from ocp_preview.io import write_json_atomic
 from ocp_preview.scenario.scenario import Scenario
 from ocp_preview.sweeps import Case
 from studies.robustness_common import base_parser, case_params, code_state, fell, metric, robot_params, sweep

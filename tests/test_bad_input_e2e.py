@@ -75,7 +75,7 @@ def test_subprocess_exit_status_and_single_line(tmp_path: Path) -> None:
 
 def test_interrupted_write_leaves_no_partial_file(tmp_path: Path) -> None:
     """A failure while writing (here: a value JSON cannot hold) leaves neither the file nor a temporary."""
-    from ocp_preview.problem.instance import write_json_atomic
+    from ocp_preview.io import write_json_atomic
 
     with pytest.raises(ValueError):
         write_json_atomic(tmp_path / "x.json", {"a": [1.0, math.inf]})

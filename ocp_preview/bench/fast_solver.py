@@ -30,7 +30,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ocp_preview.problem.instance import PreviewInstance, write_json_atomic
+from ocp_preview.io import write_json_atomic
+from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.solvers.base import SolveResult, shift_solution
 from ocp_preview.solvers.fast import FastOptions, FastSolver
 from ocp_preview.solvers.ipopt import IpoptSolver

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ocp_preview.errors import InfeasibleModelError, InvalidInputError
-from ocp_preview.io import read_json, write_json_atomic
+from ocp_preview.io import read_json_object, write_json_atomic
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.validation import as_array, as_float, as_int
 
@@ -245,11 +245,7 @@ class PreviewInstance:
 
 def load_instance(path: str | os.PathLike) -> PreviewInstance:
     """Read and validate an instance file (FORMULATION section 8)."""
-    data = read_json(path, "instance")
-    if not isinstance(data, dict):
-        raise InvalidInputError(str(path), f"expected a JSON object with the instance fields, got "
-                                f"{type(data).__name__}")
-    return PreviewInstance.from_dict(data)
+    return PreviewInstance.from_dict(read_json_object(path, "instance"))
 
 
 def save_instance(instance: PreviewInstance, path: str | os.PathLike) -> None:

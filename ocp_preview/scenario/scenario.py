@@ -301,13 +301,9 @@ def hand_reference(sc: Scenario, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 def load_scenario(path: str | os.PathLike) -> Scenario:
     """Read and validate a scenario file; errors name the file or the field."""
-    from ocp_preview.problem.instance import read_json
+    from ocp_preview.io import read_json_object
 
-    data = read_json(path, "scenario")
-    if not isinstance(data, dict):
-        raise InvalidInputError(str(path), f"expected a JSON object with the scenario fields, got "
-                                f"{type(data).__name__}")
-    return Scenario.from_dict(data)
+    return Scenario.from_dict(read_json_object(path, "scenario"))
 
 
 def check_vertical_force(sc: Scenario, mass_kg: float, gravity_m_s2: float = 9.81, horizon_s: float = 0.0,
