@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
+
+from ocp_preview.control.controllers import PAPER_CONTROLLERS
+from ocp_preview.runs.reduced import RunLog
+from ocp_preview.scenario.scenario import Scenario, hand_force
 
 
 def cumulated_error(error: np.ndarray, dt_s: float) -> np.ndarray:
@@ -74,3 +78,42 @@ def check_claims(hand: Mapping[str, float], balance: Mapping[str, float],
                               f"C1 lateral ZMP error near events / elsewhere = "
                               f"{c1_zmp_error_near_events_ratio:.2f}"))
     return out
+
+
+def summarise(logs: dict[str, RunLog], scenario: Scenario, kbar_s2: float) -> dict:
+    """Normalised cumulated errors (C1 = 1), per-run maxima and solver statistics, and the paper's
+    claims, of a set of closed-loop runs of one scenario (keys: controller names, C1 required)."""
+    dt = scenario.dt_s
+    hand_cum = {k: cumulated_error(v.hand_error_m[1:], dt) for k, v in logs.items()}
+    bal_cum = {k: cumulated_error(v.zmp_error_m[1:], dt) for k, v in logs.items()}
+    hand_n = normalised(hand_cum)
+    bal_n = normalised(bal_cum)
+    t = logs["C1"].t_s
+    force_on = np.linalg.norm(hand_force(scenario, t[:-1]), axis=1) > 1e-3
+    mean_k = {k: float(np.mean(v.k_s2[force_on])) if force_on.any() else float("nan")
+              for k, v in logs.items()}
+    near = np.zeros(t.size - 1, dtype=bool)
+    for ev in scenario.force_events:
+        near |= np.abs(t[1:] - ev.t_center_s) <= ev.duration_s
+    walking = t[1:] >= scenario.t_first_s
+    c1 = logs["C1"]
+    lat_err = np.abs(c1.zmp_m[1:, 1] - c1.zmp_ref_m[1:, 1])
+    ratio = (float(lat_err[near & walking].mean() / lat_err[~near & walking].mean())
+             if (near & walking).any() and (~near & walking).any() else None)
+    rows = {}
+    for k, v in logs.items():
+        rows[k] = {
+            "hand_normalised": float(hand_n[k][-1]), "balance_normalised": float(bal_n[k][-1]),
+            "hand_cumulated_m_s": float(hand_cum[k][-1]), "balance_cumulated_m_s": float(bal_cum[k][-1]),
+            "max_hand_error_m": float(np.nanmax(v.hand_error_m)),
+            "max_zmp_error_m": float(np.nanmax(v.zmp_error_m)),
+            "mean_K_under_force": mean_k[k], "K_range": [float(v.k_s2.min()), float(v.k_s2.max())],
+            "solve_time_median_s": float(np.median(v.solve_time_s)),
+            "solve_time_p95_s": float(np.percentile(v.solve_time_s, 95)),
+            "solver_failures": int((~v.success).sum()), "fallbacks": int((v.fallback != "").sum()),
+        }
+    claims = []
+    if all(c in logs for c in PAPER_CONTROLLERS):
+        claims = check_claims({k: r["hand_normalised"] for k, r in rows.items()},
+                              {k: r["balance_normalised"] for k, r in rows.items()}, mean_k, kbar_s2, ratio)
+    return {"rows": rows, "claims": [asdict(c) for c in claims], "hand_norm": hand_n, "balance_norm": bal_n}

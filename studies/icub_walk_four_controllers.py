@@ -28,12 +28,13 @@ from ocp_preview import plots
 from ocp_preview.control.controllers import PAPER_CONTROLLERS, controller
 from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.io import write_json_atomic
+from ocp_preview.metrics import summarise
 from ocp_preview.runs.reduced import RunLog
 from ocp_preview.runs.walking import COM_FEEDBACK, WalkingParams, WalkingRobot, WalkLog, run_walking
 from ocp_preview.scenario.scenario import Scenario, check_vertical_force
 from ocp_preview.solvers.registry import make_solver
 from studies.common import json_safe, prepare_out_dir, same_config
-from studies.reduced_four_controllers import load_scenario, solver_for, summarise, write_figures
+from studies.reduced_four_controllers import load_scenario, solver_for, write_figures
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -16,7 +16,6 @@ import time
 from dataclasses import asdict
 from pathlib import Path
 
-import numpy as np
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
@@ -24,9 +23,9 @@ from ocp_preview import plots
 from ocp_preview.control.controllers import PAPER_CONTROLLERS, controller
 from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.io import write_json_atomic
-from ocp_preview.metrics import check_claims, cumulated_error, normalised
+from ocp_preview.metrics import summarise
 from ocp_preview.runs.reduced import RunLog, run_reduced
-from ocp_preview.scenario.scenario import Scenario, check_vertical_force, hand_force, support_y_limits
+from ocp_preview.scenario.scenario import Scenario, check_vertical_force, support_y_limits
 from ocp_preview.scenario.scenario import load_scenario as read_scenario
 from ocp_preview.solvers.ipopt import IpoptOptions
 from ocp_preview.solvers.nelder_mead import NelderMeadOptions
@@ -63,44 +62,6 @@ def load_scenario(args: argparse.Namespace) -> Scenario:
     if args.scenario is not None:
         return read_scenario(args.scenario)
     return Scenario.quick() if args.quick else Scenario()
-
-
-def summarise(logs: dict[str, RunLog], scenario: Scenario, kbar_s2: float) -> dict:
-    """Normalised errors, claims, timing: what the study prints and writes."""
-    dt = scenario.dt_s
-    hand_cum = {k: cumulated_error(v.hand_error_m[1:], dt) for k, v in logs.items()}
-    bal_cum = {k: cumulated_error(v.zmp_error_m[1:], dt) for k, v in logs.items()}
-    hand_n = normalised(hand_cum)
-    bal_n = normalised(bal_cum)
-    t = logs["C1"].t_s
-    force_on = np.linalg.norm(hand_force(scenario, t[:-1]), axis=1) > 1e-3
-    mean_k = {k: float(np.mean(v.k_s2[force_on])) if force_on.any() else float("nan")
-              for k, v in logs.items()}
-    near = np.zeros(t.size - 1, dtype=bool)
-    for ev in scenario.force_events:
-        near |= np.abs(t[1:] - ev.t_center_s) <= ev.duration_s
-    walking = t[1:] >= scenario.t_first_s
-    c1 = logs["C1"]
-    lat_err = np.abs(c1.zmp_m[1:, 1] - c1.zmp_ref_m[1:, 1])
-    ratio = (float(lat_err[near & walking].mean() / lat_err[~near & walking].mean())
-             if (near & walking).any() and (~near & walking).any() else None)
-    rows = {}
-    for k, v in logs.items():
-        rows[k] = {
-            "hand_normalised": float(hand_n[k][-1]), "balance_normalised": float(bal_n[k][-1]),
-            "hand_cumulated_m_s": float(hand_cum[k][-1]), "balance_cumulated_m_s": float(bal_cum[k][-1]),
-            "max_hand_error_m": float(np.nanmax(v.hand_error_m)),
-            "max_zmp_error_m": float(np.nanmax(v.zmp_error_m)),
-            "mean_K_under_force": mean_k[k], "K_range": [float(v.k_s2.min()), float(v.k_s2.max())],
-            "solve_time_median_s": float(np.median(v.solve_time_s)),
-            "solve_time_p95_s": float(np.percentile(v.solve_time_s, 95)),
-            "solver_failures": int((~v.success).sum()), "fallbacks": int((v.fallback != "").sum()),
-        }
-    claims = []
-    if all(c in logs for c in PAPER_CONTROLLERS):
-        claims = check_claims({k: r["hand_normalised"] for k, r in rows.items()},
-                              {k: r["balance_normalised"] for k, r in rows.items()}, mean_k, kbar_s2, ratio)
-    return {"rows": rows, "claims": [asdict(c) for c in claims], "hand_norm": hand_n, "balance_norm": bal_n}
 
 
 def print_table(summary: dict) -> None:

@@ -130,3 +130,26 @@ def test_rescue_solver_is_tried_before_the_shifted_fallback():
     assert d.fallback == "rescue:ipopt" and d.result.success
     ref = IpoptSolver().solve(d.instance)
     assert d.k_s2 == pytest.approx(ref.k_s2[0], rel=1e-6)
+
+
+class _RtiSolver:
+    """A solver returning a deliberate, unconverged real-time iteration (the fast solver's RTI)."""
+
+    name = "rti-double"
+
+    def solve(self, instance, warm_start=None):
+        n = instance.n_steps
+        return SolveResult(self.name, np.full(n, 60.0), np.full(n, 12.0), np.zeros((n, 2)), 1.0,
+                           "rti:newton:max_iter", False, 1, 0.0)
+
+
+def test_real_time_iteration_is_applied_not_replaced_by_a_fallback():
+    sc = Scenario.quick()
+    settings = PreviewSettings(n_steps=20, mass_kg=MASS, com_height_m=sc.com_height_m)
+    ctrl = PreviewController(controller("C3"), sc, settings, _RtiSolver(), rescue=_FailingSolver())
+    plant = ReducedPlant(sc, MASS, sc.com_height_m, ME, G0)
+    s = plant.reset()
+    d = ctrl.update(preview_state(s, ME, G0))
+    assert d.fallback is None and d.k_s2 == 60.0
+    d2 = ctrl.update(preview_state(plant.step(s, d.u_m_s3, d.k_s2, d.c_s1), ME, G0))
+    assert d2.fallback is None and d2.c_s1 == 12.0

@@ -22,7 +22,6 @@ normalised cumulated errors (target: fast vs IPOPT within 1 %). The RTI iterate 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import platform
 import time
 from dataclasses import asdict, dataclass
@@ -30,6 +29,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from ocp_preview.bench.solvers import instance_chain
 from ocp_preview.io import write_json_atomic
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.solvers.base import SolveResult, shift_solution
@@ -56,22 +56,13 @@ class FastBenchRow:
     engines: str  # how many solves each engine finished (fast solver variants), e.g. "newton:15"
 
 
-def receding_chain(n_steps: int, length: int, t_start_s: float = 2.3, quick: bool = False
-                   ) -> list[PreviewInstance]:
-    """``length`` consecutive instances C3 faces in the reduced closed loop (horizon ``n_steps``)."""
-    from ocp_preview.control.controllers import controller
-    from ocp_preview.control.preview import PreviewSettings
-    from ocp_preview.runs.reduced import run_reduced
+def receding_chain(me_kg: np.ndarray, g_s1: np.ndarray, mass_kg: float, n_steps: int, length: int,
+                   t_start_s: float = 2.3, quick: bool = False) -> list[PreviewInstance]:
+    """``length`` consecutive instances C3 (fast solver) faces in the reduced closed loop."""
     from ocp_preview.scenario.scenario import Scenario
-    from studies.common import icub_reduced_terms
 
-    terms = icub_reduced_terms()
-    sc = Scenario.quick() if quick else Scenario()
-    settings = PreviewSettings(n_steps=n_steps, mass_kg=terms.mass_kg, com_height_m=sc.com_height_m)
-    times = [t_start_s + k * sc.dt_s for k in range(length)]
-    _, chain = run_reduced(controller("C3"), sc, settings, FastSolver(), terms.me_kg, terms.g_s1,
-                           capture_times_s=times)
-    return chain
+    return instance_chain(n_steps, me_kg, g_s1, mass_kg, t_start_s, length,
+                          Scenario.quick() if quick else Scenario(), solver=FastSolver())
 
 
 def measure(chain: list[PreviewInstance]) -> dict[str, list[SolveResult]]:
@@ -145,43 +136,27 @@ def format_row(r: FastBenchRow) -> str:
 
 
 # ---------------------------------------------------------------------- closed loop
-class _AcceptRti:
-    """Wraps the RTI solver so that the preview controller applies the RTI iterate (status 'rti:...')."""
-
-    def __init__(self, solver: FastSolver) -> None:
-        self.solver = solver
-        self.name = "fast-rti"
-
-    def solve(self, instance: PreviewInstance, warm_start: SolveResult | None = None) -> SolveResult:
-        r = self.solver.solve(instance, warm_start)
-        if r.status.startswith("rti:"):
-            return dataclasses.replace(r, success=True)
-        return r
-
-
-def closed_loop(quick: bool, horizon: int = 150) -> dict:
+def closed_loop(me_kg: np.ndarray, g_s1: np.ndarray, mass_kg: float, quick: bool, horizon: int = 150) -> dict:
     """Normalised errors of C1-C4 with IPOPT, fast and fast-RTI for C3, C4 (C1, C2 need no solver)."""
     from ocp_preview.control.controllers import PAPER_CONTROLLERS, controller
     from ocp_preview.control.preview import PreviewSettings
+    from ocp_preview.metrics import summarise
     from ocp_preview.runs.reduced import run_reduced
     from ocp_preview.scenario.scenario import Scenario
-    from studies.common import icub_reduced_terms
-    from studies.reduced_four_controllers import summarise
 
-    terms = icub_reduced_terms()
     sc = Scenario.quick() if quick else Scenario()
-    settings = PreviewSettings(n_steps=horizon, mass_kg=terms.mass_kg, com_height_m=sc.com_height_m)
+    settings = PreviewSettings(n_steps=horizon, mass_kg=mass_kg, com_height_m=sc.com_height_m)
     solvers = {"ipopt": IpoptSolver(), "fast": FastSolver(),
-               "fast-rti": _AcceptRti(FastSolver(FastOptions(real_time_iteration=True)))}
+               "fast-rti": FastSolver(FastOptions(real_time_iteration=True))}
     base = {}
     for name in ("C1", "C2"):
-        base[name], _ = run_reduced(controller(name), sc, settings, solvers["ipopt"], terms.me_kg, terms.g_s1)
+        base[name], _ = run_reduced(controller(name), sc, settings, solvers["ipopt"], me_kg, g_s1)
     out: dict = {"horizon": horizon, "quick": quick, "solvers": {}}
     for sname, solver in solvers.items():
         logs = dict(base)
         wall = time.perf_counter()
         for name in PAPER_CONTROLLERS[2:]:
-            logs[name], _ = run_reduced(controller(name), sc, settings, solver, terms.me_kg, terms.g_s1)
+            logs[name], _ = run_reduced(controller(name), sc, settings, solver, me_kg, g_s1)
         wall = time.perf_counter() - wall
         summary = summarise(logs, sc, settings.kbar_s2)
         out["solvers"][sname] = {
@@ -232,8 +207,11 @@ def main(argv: list[str] | None = None) -> int:
     length = 5 if args.quick else args.chain
     t_start = 1.0 if args.quick else args.t_start
     rows: list[FastBenchRow] = []
+    from studies.common import icub_reduced_terms  # the entry point picks the robot, as the CLI does
+
+    terms = icub_reduced_terms()
     with threadpool_limits(1):
-        full = receding_chain(max(horizons), length, t_start, args.quick)
+        full = receding_chain(terms.me_kg, terms.g_s1, terms.mass_kg, max(horizons), length, t_start, args.quick)
         print(format_header(), flush=True)
         for n in horizons:
             res = measure([inst.truncated(n) for inst in full])
@@ -248,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
         print("IPOPT warm / fast warm: " + ", ".join(f"N={n}: {s:.0f}x" for n, s in speedup.items()))
         cl = None
         if args.closed_loop:
-            cl = closed_loop(args.quick)
+            cl = closed_loop(terms.me_kg, terms.g_s1, terms.mass_kg, args.quick)
             print_closed_loop(cl)
     write_json_atomic(args.output, {
         "rows": [asdict(r) for r in rows], "exponents": exponents,

@@ -21,7 +21,7 @@ from ocp_preview.io import write_json_atomic
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.runs.reduced import run_reduced
 from ocp_preview.scenario.scenario import Scenario
-from ocp_preview.solvers.base import SolveResult, shift_solution
+from ocp_preview.solvers.base import Solver, SolveResult, shift_solution
 from ocp_preview.solvers.ipopt import IpoptSolver
 from ocp_preview.solvers.nelder_mead import NelderMeadOptions, NelderMeadSolver
 
@@ -43,8 +43,10 @@ class BenchRow:
 
 
 def instance_chain(n_steps: int, me_kg: np.ndarray, g_s1: np.ndarray, mass_kg: float,
-                   t_start_s: float, length: int, scenario: Scenario | None = None) -> list[PreviewInstance]:
-    """``length`` consecutive instances that C3 (IPOPT, horizon ``n_steps``) faces from ``t_start_s``.
+                   t_start_s: float, length: int, scenario: Scenario | None = None,
+                   solver: Solver | None = None) -> list[PreviewInstance]:
+    """``length`` consecutive instances that C3 (``solver``, default IPOPT, horizon ``n_steps``)
+    faces from ``t_start_s``.
 
     Truncate them (``PreviewInstance.truncated``) for shorter horizons at the same states: the
     closed loop itself needs N >= 150 to be stable, so short-horizon loops would give other states.
@@ -52,7 +54,8 @@ def instance_chain(n_steps: int, me_kg: np.ndarray, g_s1: np.ndarray, mass_kg: f
     sc = scenario or Scenario()
     settings = PreviewSettings(n_steps=n_steps, mass_kg=mass_kg, com_height_m=sc.com_height_m)
     times = [t_start_s + k * sc.dt_s for k in range(length)]
-    _, chain = run_reduced(controller("C3"), sc, settings, IpoptSolver(), me_kg, g_s1, capture_times_s=times)
+    _, chain = run_reduced(controller("C3"), sc, settings, solver or IpoptSolver(), me_kg, g_s1,
+                           capture_times_s=times)
     return chain
 
 

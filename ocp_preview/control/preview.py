@@ -7,8 +7,8 @@ if the solver does not report success, the ``rescue`` solver (if given, e.g. IPO
 fast solver) solves the same instance from the same warm start (``fallback='rescue:<name>'``);
 if that fails too or there is none, the previous solution shifted by one step is applied
 (``fallback='shifted'``); without a previous solution, Eq. 14 with K = Kbar, C = Cbar
-(``fallback='closed-form'``). A real-time-iteration result (status ``"rti"``: one Newton step on
-purpose, not converged) is applied as is. A solver exception is never swallowed.
+(``fallback='closed-form'``). A real-time-iteration result (status ``"rti:..."``: one Newton step
+on purpose, not converged) is applied as is and becomes the next warm start. A solver exception is never swallowed.
 """
 
 from __future__ import annotations
@@ -103,6 +103,11 @@ def build_instance(scenario: Scenario, config: ControllerConfig, settings: Previ
     )
 
 
+def _applicable(result: SolveResult) -> bool:
+    """A converged solution, or a deliberate real-time iteration (status "rti:...")."""
+    return result.success or result.status.startswith("rti:")
+
+
 class PreviewController:
     """One controller (C1-C4) in the receding-horizon loop; holds only the warm start."""
 
@@ -124,11 +129,11 @@ class PreviewController:
         result = self.solver.solve(inst, warm_start=warm)
         fallback = None
         applied = result
-        if not (result.success or result.status == "rti") and self.rescue is not None:
+        if not _applicable(result) and self.rescue is not None:
             rescued = self.rescue.solve(inst, warm_start=warm)
             if rescued.success:
                 fallback, applied, result = f"rescue:{self.rescue.name}", rescued, rescued
-        if not (result.success or result.status == "rti"):
+        if not _applicable(result):
             if warm is not None:
                 fallback, applied = "shifted", warm
             else:
