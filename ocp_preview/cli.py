@@ -2,8 +2,8 @@
 
 Errors in user input print one line naming the field and exit with status 2; no output file is
 written on error (files are written to a temporary name, then renamed). Robot-specific commands
-(export-instance, study, bench) load the iCub model through the ``studies`` layer, so the
-library itself stays robot-agnostic.
+(export-instance, study, bench) reach the robot models through ``ocp_preview.studies`` and
+``ocp_preview.bench``, so the library itself stays robot-agnostic.
 """
 
 from __future__ import annotations
@@ -11,10 +11,10 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import NoReturn
 
 from threadpoolctl import threadpool_limits
 
+from ocp_preview.argparsing import EXIT_INPUT_ERROR, EXIT_SOLVER_FAILED, OneLineParser
 from ocp_preview.errors import OcpPreviewError
 from ocp_preview.io import write_json_atomic
 from ocp_preview.problem.instance import load_instance, save_instance
@@ -22,26 +22,16 @@ from ocp_preview.solvers.base import SolveResult
 from ocp_preview.solvers.nelder_mead import NelderMeadOptions
 from ocp_preview.solvers.registry import SOLVER_NAMES, make_solver
 
-EXIT_INPUT_ERROR = 2
-EXIT_SOLVER_FAILED = 3
-#: Robustness studies (issue 6): study name -> module with ``main(argv)``.
-ROBUSTNESS_STUDIES = {"force-estimate": "studies.robustness_force_estimate", "horizon": "studies.robustness_horizon",
-                      "tradeoff": "studies.tradeoff_weights", "max-force": "studies.max_force"}
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """argparse with one-line usage errors (``error: <prog>: <message> (see <prog> --help)``, status 2).
-
-    Sub-parsers inherit the class; studies use it for their own options too. Abbreviated long
-    options are refused (``--out`` must not silently mean ``--output``).
-    """
-
-    def __init__(self, *args, **kwargs) -> None:
-        kwargs.setdefault("allow_abbrev", False)
-        super().__init__(*args, **kwargs)
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_INPUT_ERROR, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
+#: Studies: name -> module with ``main(argv)`` (each parses its own options).
+STUDIES = {
+    "reduced": "ocp_preview.studies.reduced_four_controllers",
+    "icub": "ocp_preview.studies.icub_walk_four_controllers",
+    "icub-standing": "ocp_preview.studies.icub_standing_push",
+    "force-estimate": "ocp_preview.studies.robustness_force_estimate",
+    "horizon": "ocp_preview.studies.robustness_horizon",
+    "tradeoff": "ocp_preview.studies.tradeoff_weights",
+    "max-force": "ocp_preview.studies.max_force",
+}
 
 
 def _solver(name: str, nm_budget: int):
@@ -81,7 +71,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from studies.export_instance import export_instance
+    from ocp_preview.studies.export_instance import export_instance
 
     inst = export_instance(args.controller, args.time, args.horizon, args.solver, quick=args.quick)
     save_instance(inst, args.output)
@@ -90,19 +80,9 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_study(args: argparse.Namespace, rest: list[str]) -> int:
-    if args.name == "reduced":
-        from studies.reduced_four_controllers import main as study_main
-    elif args.name == "icub-standing":
-        from studies.icub_standing_push import main as study_main
-    elif args.name == "icub":
-        from studies.icub_walk_four_controllers import main as study_main
-    elif args.name in ROBUSTNESS_STUDIES:
-        import importlib
+    import importlib
 
-        study_main = importlib.import_module(ROBUSTNESS_STUDIES[args.name]).main
-    else:  # argparse choices guard this
-        raise AssertionError(args.name)
-    return study_main(rest)
+    return importlib.import_module(STUDIES[args.name]).main(rest)
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
@@ -111,7 +91,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     rec = Recording.load(args.run)
     urdf, packages = args.urdf, list(args.package_dir)
     if urdf is None:  # the iCub of example-robot-data, with its meshes
-        from robots.icub.urdf import example_robot_data_dir, icub_urdf_path
+        from ocp_preview.robots.icub.urdf import example_robot_data_dir, icub_urdf_path
 
         urdf, packages = icub_urdf_path(), [str(example_robot_data_dir().parent), *packages]
     model, visual = load_urdf_models(urdf, packages, visuals=not args.stick)
@@ -126,13 +106,13 @@ def cmd_bench_other(args: argparse.Namespace, rest: list[str]) -> int:
     if args.command == "bench-fast":
         from ocp_preview.bench.fast_solver import main as bench_main
     else:
-        from benchmarks.wbc_bench import main as bench_main
+        from ocp_preview.bench.wbc import main as bench_main
     return bench_main(rest)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from ocp_preview.bench import solvers as bench
-    from studies.common import icub_reduced_terms
+    from ocp_preview.robots.icub import icub_reduced_terms
 
     terms = icub_reduced_terms()
     horizons = (25, 50) if args.quick else tuple(args.horizons)
@@ -171,7 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("-o", "--output", type=Path, required=True)
 
     st = sub.add_parser("study", help="run a study (further arguments go to the study; see --help there)")
-    st.add_argument("name", choices=("reduced", "icub-standing", "icub", *ROBUSTNESS_STUDIES))
+    st.add_argument("name", choices=tuple(STUDIES))
 
     r = sub.add_parser("replay", help="3D replay of a recorded DART run (npz with q) as a self-contained HTML file")
     r.add_argument("run", type=Path, help="recorded run (.npz: t_s, q, hand_force, com, zmp; see ocp_preview.replay)")

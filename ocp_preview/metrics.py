@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ocp_preview.control.controllers import PAPER_CONTROLLERS
-from ocp_preview.runs.reduced import RunLog
+from ocp_preview.runs.reduced_loop import RunLog
 from ocp_preview.scenario.scenario import Scenario, hand_force
 
 

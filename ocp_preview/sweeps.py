@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import json
-import math
 import multiprocessing
 import os
 import time
@@ -40,7 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from ocp_preview.errors import InvalidInputError
-from ocp_preview.io import write_json_atomic
+from ocp_preview.io import json_safe, write_json_atomic
 
 _SAFE = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.=+")
 
@@ -103,17 +102,6 @@ def load_finished(out_dir: str | os.PathLike, case: Case) -> CaseOutcome | None:
     if d.get("status") != "ok" or d.get("params") != _normalised(case.params):
         return None
     return CaseOutcome(case.key, case.params, "resumed", d.get("result"), None, float(d.get("wall_time_s") or 0.0))
-
-
-def json_safe(x: Any) -> Any:
-    """``x`` with every non-finite float replaced by None (JSON has no NaN / inf)."""
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    if isinstance(x, Mapping):
-        return {k: json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [json_safe(v) for v in x]
-    return x
 
 
 def _write(out_dir: Path, outcome: CaseOutcome) -> None:

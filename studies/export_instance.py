@@ -6,10 +6,10 @@ from ocp_preview.control.controllers import controller
 from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.problem.instance import PreviewInstance
-from ocp_preview.runs.reduced import run_reduced
+from ocp_preview.robots.icub import icub_reduced_terms
+from ocp_preview.runs.reduced_loop import run_reduced
 from ocp_preview.scenario.scenario import Scenario
 from ocp_preview.solvers.registry import make_solver
-from studies.common import icub_reduced_terms
 
 
 def export_instance(name: str, t_s: float, n_steps: int = 150, solver: str = "ipopt",

@@ -28,6 +28,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from ocp_preview.robots.icub import IcubRobot, load_icub
+from ocp_preview.robots.icub.control import icub_wbc_config
 from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.standing import (
@@ -37,8 +39,6 @@ from ocp_preview.sim.standing import (
     default_force_events,
     run_standing,
 )
-from robots.icub import IcubRobot, load_icub
-from robots.icub.control import icub_wbc_config
 
 
 def build_parser() -> argparse.ArgumentParser:

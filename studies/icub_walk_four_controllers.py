@@ -9,7 +9,7 @@ as soon as it ends (``runs/<name>.npz``; a fall ends a run cleanly and keeps its
 peaks, real-time factor, preview solve time), the paper's claims, and the consistency of the
 reduced models with the simulation (Eq. 1's first-step ZMP and the previewed hand vs measured).
 
-    python -m studies.icub_walk_four_controllers --quick --out out/icub_walk
+    python -m ocp_preview.studies.icub_walk_four_controllers --quick --out out/icub_walk
 """
 
 from __future__ import annotations
@@ -27,14 +27,14 @@ from tqdm import tqdm
 from ocp_preview import plots
 from ocp_preview.control.controllers import PAPER_CONTROLLERS, controller
 from ocp_preview.control.preview import PreviewSettings
-from ocp_preview.io import write_json_atomic
+from ocp_preview.io import json_safe, write_json_atomic
 from ocp_preview.metrics import summarise
-from ocp_preview.runs.reduced import RunLog
+from ocp_preview.runs.reduced_loop import RunLog
 from ocp_preview.runs.walking import COM_FEEDBACK, WalkingParams, WalkingRobot, WalkLog, run_walking
 from ocp_preview.scenario.scenario import Scenario, check_vertical_force
 from ocp_preview.solvers.registry import make_solver
-from studies.common import json_safe, prepare_out_dir, same_config
-from studies.reduced_four_controllers import load_scenario, solver_for, write_figures
+from ocp_preview.studies.common import prepare_out_dir, same_config
+from ocp_preview.studies.reduced_four_controllers import load_scenario, solver_for, write_figures
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -61,9 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
 def _icub_setup():
     import pinocchio as pin
 
+    from ocp_preview.robots.icub import load_icub
+    from ocp_preview.robots.icub.control import icub_wbc_config
     from ocp_preview.sim.dart import DartSimulator
-    from robots.icub import load_icub
-    from robots.icub.control import icub_wbc_config
 
     r = load_icub()
     robot = WalkingRobot(r.model, icub_wbc_config(r), r.right_sole_frame, r.left_sole_frame, r.root_frame,
@@ -144,7 +144,7 @@ def print_quality(rows: dict[str, dict]) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     scenario = load_scenario(args)
-    from robots.icub import load_icub
+    from ocp_preview.robots.icub import load_icub
 
     check_vertical_force(scenario, load_icub().mass_kg, horizon_s=args.horizon * scenario.dt_s)
     out = prepare_out_dir(args.out)
@@ -184,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     summary = None
     if "C1" in control:
         summary = summarise(control, scenario, 50.0)
-        from studies.reduced_four_controllers import print_table
+        from ocp_preview.studies.reduced_four_controllers import print_table
 
         print_table(summary)
     print_quality(rows)

@@ -24,8 +24,15 @@ import numpy as np
 from ocp_preview import plots
 from ocp_preview.io import write_json_atomic
 from ocp_preview.scenario.scenario import ForceEvent, Scenario
+from ocp_preview.studies.robustness_common import (
+    base_parser,
+    case_params,
+    code_state,
+    positive_int,
+    robot_params,
+    sweep,
+)
 from ocp_preview.sweeps import Case, CaseOutcome
-from studies.robustness_common import base_parser, case_params, code_state, positive_int, robot_params, sweep
 
 CONTROLLERS = ("C1", "C2", "C3", "C4")
 

@@ -5,7 +5,7 @@ run as it finishes (``runs/<name>.npz``; ``--resume`` skips finished runs with t
 prints the table of normalised cumulated errors (FORMULATION section 7) and the check of each of
 the paper's claims (section 6), and writes results.json and Figs. 2-5 as PNG files.
 
-    python -m studies.reduced_four_controllers --quick --out out/reduced
+    python -m ocp_preview.studies.reduced_four_controllers --quick --out out/reduced
 """
 
 from __future__ import annotations
@@ -22,15 +22,16 @@ from tqdm import tqdm
 from ocp_preview import plots
 from ocp_preview.control.controllers import PAPER_CONTROLLERS, controller
 from ocp_preview.control.preview import PreviewSettings
-from ocp_preview.io import write_json_atomic
+from ocp_preview.io import json_safe, write_json_atomic
 from ocp_preview.metrics import summarise
-from ocp_preview.runs.reduced import RunLog, run_reduced
+from ocp_preview.robots.icub import icub_reduced_terms
+from ocp_preview.runs.reduced_loop import RunLog, run_reduced
 from ocp_preview.scenario.scenario import Scenario, check_vertical_force, support_y_limits
 from ocp_preview.scenario.scenario import load_scenario as read_scenario
 from ocp_preview.solvers.ipopt import IpoptOptions
 from ocp_preview.solvers.nelder_mead import NelderMeadOptions
 from ocp_preview.solvers.registry import make_solver
-from studies.common import icub_reduced_terms, json_safe, prepare_out_dir, same_config
+from ocp_preview.studies.common import prepare_out_dir, same_config
 
 
 def build_parser() -> argparse.ArgumentParser:

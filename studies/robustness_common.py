@@ -1,7 +1,7 @@
 """What the robustness studies share: one closed-loop case, its metrics, the CLI options.
 
 ``closed_loop_case(params)`` runs one controller on the reduced plant (``reduced_case``,
-``ocp_preview.runs.reduced``) or on the iCub walking in DART (``dart_walk_case``, ``--plant dart``)
+``ocp_preview.runs.reduced_loop``) or on the iCub walking in DART (``dart_walk_case``, ``--plant dart``)
 and returns JSON metrics; it is the picklable case function the sweeps hand to an executor
 (``ocp_preview.sweeps``). Its parameters carry everything (scenario, robot terms, horizon, dt,
 solver, force estimate, weights), so a case runs on any worker and its parameters are its
@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ocp_preview.cli import OneLineParser
+from ocp_preview.argparsing import OneLineParser
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.solvers.registry import SOLVER_NAMES
 from ocp_preview.sweeps import Case, CaseOutcome, run_sweep
@@ -62,7 +62,7 @@ def base_parser(prog: str, description: str, default_out: str) -> argparse.Argum
 
 def robot_params() -> dict[str, Any]:
     """The iCub's reduced terms as JSON (mass, Me, G at the nominal posture)."""
-    from studies.common import icub_reduced_terms
+    from ocp_preview.robots.icub import icub_reduced_terms
 
     t = icub_reduced_terms()
     return {"mass_kg": float(t.mass_kg), "me_kg": t.me_kg.tolist(), "g_s1": t.g_s1.tolist()}
@@ -97,7 +97,7 @@ def reduced_case(params: Mapping[str, Any]) -> dict[str, Any]:
     from ocp_preview.control.controllers import controller
     from ocp_preview.control.preview import PreviewSettings
     from ocp_preview.problem.instance import GainBounds, Weights
-    from ocp_preview.runs.reduced import run_reduced
+    from ocp_preview.runs.reduced_loop import run_reduced
     from ocp_preview.scenario.scenario import Scenario, check_vertical_force
     from ocp_preview.solvers.registry import make_solver
 
@@ -128,12 +128,12 @@ def dart_walk_case(params: Mapping[str, Any]) -> dict[str, Any]:
     from ocp_preview.control.controllers import controller
     from ocp_preview.control.preview import PreviewSettings
     from ocp_preview.problem.instance import GainBounds, Weights
+    from ocp_preview.robots.icub import load_icub
+    from ocp_preview.robots.icub.control import icub_wbc_config
     from ocp_preview.runs.walking import WalkingParams, WalkingRobot, run_walking
     from ocp_preview.scenario.scenario import Scenario
     from ocp_preview.sim.dart import DartSimulator
     from ocp_preview.solvers.registry import make_solver
-    from robots.icub import load_icub
-    from robots.icub.control import icub_wbc_config
 
     sc = Scenario.from_dict(params["scenario"])
     cfg = controller(params["controller"])

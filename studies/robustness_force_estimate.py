@@ -20,8 +20,16 @@ import numpy as np
 from ocp_preview import plots
 from ocp_preview.io import write_json_atomic
 from ocp_preview.scenario.scenario import Scenario
+from ocp_preview.studies.robustness_common import (
+    base_parser,
+    case_params,
+    code_state,
+    fell,
+    metric,
+    robot_params,
+    sweep,
+)
 from ocp_preview.sweeps import Case
-from studies.robustness_common import base_parser, case_params, code_state, fell, metric, robot_params, sweep
 
 CONTROLLERS = ("C2", "C3", "C4")
 SCALES = (0.5, 0.75, 1.0, 1.25, 1.5)

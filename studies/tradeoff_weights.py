@@ -21,8 +21,16 @@ import numpy as np
 
 from ocp_preview.io import write_json_atomic
 from ocp_preview.scenario.scenario import Scenario
+from ocp_preview.studies.robustness_common import (
+    base_parser,
+    case_params,
+    code_state,
+    fell,
+    metric,
+    robot_params,
+    sweep,
+)
 from ocp_preview.sweeps import Case
-from studies.robustness_common import base_parser, case_params, code_state, fell, metric, robot_params, sweep
 
 RATIOS = (100.0, 30.0, 10.0, 3.0, 1.0, 0.3, 0.1, 0.03, 0.01)
 QUICK_RATIOS = (10.0, 1.0, 0.1)

@@ -1,4 +1,4 @@
-"""Bad input end to end: every case of ``studies.bad_input_catalog`` through the CLI.
+"""Bad input end to end: every case of ``ocp_preview.cli_catalog`` through the CLI.
 
 Each must exit non-zero with exactly one stderr line that starts with ``error:`` and names the
 field, print no traceback, and leave no output file (nor a temporary one) behind.
@@ -16,9 +16,9 @@ from pathlib import Path
 import pytest
 
 from ocp_preview.cli import main as cli_main
+from ocp_preview.cli_catalog import cases, good_instance_dict, run_case
 from ocp_preview.errors import InfeasibleModelError, InvalidInputError
 from ocp_preview.scenario.scenario import Scenario, check_vertical_force, load_scenario
-from studies.bad_input_catalog import cases, good_instance_dict, run_case
 
 REPO = Path(__file__).resolve().parents[1]
 

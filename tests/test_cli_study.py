@@ -7,7 +7,7 @@ import numpy as np
 from ocp_preview.cli import main as cli_main
 from ocp_preview.problem.examples import random_instance
 from ocp_preview.problem.instance import save_instance
-from studies.reduced_four_controllers import main as study_main
+from ocp_preview.studies.reduced_four_controllers import main as study_main
 
 
 def test_reduced_study_quick_and_resume(tmp_path, capsys):

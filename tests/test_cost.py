@@ -8,7 +8,7 @@ import pytest
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.cost import constant_gains, evaluate_cost
 from ocp_preview.problem.examples import random_instance
-from ocp_preview.problem.reduced import optimal_jerks, preview_hand_for, reduced_cost, zmp_preview
+from ocp_preview.problem.optimal_jerks import optimal_jerks, preview_hand_for, reduced_cost, zmp_preview
 from ocp_preview.problem.symbolic import (
     condensed_functions,
     lifted_nlp,

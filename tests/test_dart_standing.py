@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
+from ocp_preview.robots.icub import load_icub
+from ocp_preview.robots.icub.control import icub_wbc_config
 from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.standing import StandingRunConfig, run_standing
 from ocp_preview.sim.zmp import lip_zmp, static_zmp_with_hand_force
-from robots.icub import load_icub
-from robots.icub.control import icub_wbc_config
 
 
 @pytest.fixture(scope="module")

@@ -4,9 +4,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from ocp_preview.robots.icub import load_icub
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.dart_state import dart_to_pin, pin_to_dart
-from robots.icub import load_icub
 
 SEEDS = list(range(6))
 

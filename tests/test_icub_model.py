@@ -6,8 +6,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from robots.icub import load_icub
-from robots.icub.urdf import MIN_INERTIA_KGM2, MIN_MASS_KG, icub_urdf_path, sanitised_icub_urdf
+from ocp_preview.robots.icub import load_icub
+from ocp_preview.robots.icub.urdf import MIN_INERTIA_KGM2, MIN_MASS_KG, icub_urdf_path, sanitised_icub_urdf
 
 
 @pytest.fixture(scope="module")

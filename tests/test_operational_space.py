@@ -4,8 +4,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from ocp_preview.robots.icub import load_icub
 from ocp_preview.wbc.operational_space import hand_operational_space
-from robots.icub import load_icub
 
 
 @pytest.fixture(scope="module")

@@ -11,9 +11,9 @@ from ocp_preview.control.preview import PreviewController, PreviewSettings
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.problem.examples import random_spd
 from ocp_preview.problem.instance import PreviewInstance, load_instance, save_instance
-from ocp_preview.runs.reduced import preview_state, run_reduced
+from ocp_preview.runs.reduced_loop import preview_state, run_reduced
 from ocp_preview.scenario import ForceEvent, Scenario
-from ocp_preview.sim.reduced import ReducedPlant
+from ocp_preview.sim.reduced_plant import ReducedPlant
 from ocp_preview.solvers.base import SolveResult
 from ocp_preview.solvers.ipopt import IpoptSolver
 

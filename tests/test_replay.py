@@ -29,11 +29,11 @@ def _commands(html: str) -> list[dict]:
 def dart_recording(tmp_path_factory) -> Path:
     """0.15 s of the iCub standing in DART under a lateral hand force, q recorded every step."""
     from ocp_preview.replay import QRecorder
+    from ocp_preview.robots.icub import load_icub
+    from ocp_preview.robots.icub.control import icub_wbc_config
     from ocp_preview.scenario.scenario import ForceEvent
     from ocp_preview.sim.dart import DartSimulator
     from ocp_preview.sim.standing import StandingRunConfig, run_standing
-    from robots.icub import load_icub
-    from robots.icub.control import icub_wbc_config
 
     robot = load_icub()
     sim = DartSimulator(robot.urdf_xml, robot.model, robot.right_hand_frame)
@@ -71,7 +71,7 @@ def test_replay_dart_run_with_meshes(dart_recording: Path, tmp_path: Path) -> No
 
 
 def test_replay_stick_figure_and_recorder(tmp_path: Path) -> None:
-    from robots.icub import load_icub
+    from ocp_preview.robots.icub import load_icub
 
     robot = load_icub()
     r = Recorder(robot.right_hand_frame)
@@ -100,7 +100,7 @@ def test_recording_without_q_is_one_clear_error(tmp_path: Path, capsys) -> None:
     assert not out.exists()
     with pytest.raises(ValueError, match="nq"):
         from ocp_preview.replay import replay_html
-        from robots.icub import load_icub
+        from ocp_preview.robots.icub import load_icub
 
         bad = Recording(np.arange(2.0), np.zeros((2, 5)), np.zeros((2, 3)), np.zeros((2, 3)), np.zeros((2, 2)))
         replay_html(bad, load_icub().model, None, tmp_path / "y.html")
@@ -111,7 +111,7 @@ def test_walk_recorder_with_a_stand_in_simulator(tmp_path: Path) -> None:
     from types import SimpleNamespace
 
     from ocp_preview.replay import WalkRecorder
-    from robots.icub import load_icub
+    from ocp_preview.robots.icub import load_icub
 
     robot = load_icub()
     state = SimpleNamespace(t_s=0.0, q=robot.q_nominal.copy())
@@ -144,12 +144,12 @@ def test_replay_of_a_dart_walk(tmp_path: Path) -> None:
     from ocp_preview.control.controllers import controller
     from ocp_preview.control.preview import PreviewSettings
     from ocp_preview.replay import WalkRecorder
+    from ocp_preview.robots.icub import load_icub
+    from ocp_preview.robots.icub.control import icub_wbc_config
     from ocp_preview.runs.walking import WalkingParams, WalkingRobot, run_walking
     from ocp_preview.scenario.scenario import Scenario, hand_force
     from ocp_preview.sim.dart import DartSimulator
     from ocp_preview.solvers.registry import make_solver
-    from robots.icub import load_icub
-    from robots.icub.control import icub_wbc_config
 
     r = load_icub()
     robot = WalkingRobot(r.model, icub_wbc_config(r), r.right_sole_frame, r.left_sole_frame, r.root_frame,

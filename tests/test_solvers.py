@@ -8,7 +8,7 @@ from ocp_preview.errors import InvalidInputError
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.examples import random_instance
 from ocp_preview.problem.instance import GainBounds
-from ocp_preview.problem.reduced import reduced_cost
+from ocp_preview.problem.optimal_jerks import reduced_cost
 from ocp_preview.problem.symbolic import condensed_functions, pack_chi, parameter_vector
 from ocp_preview.solvers import make_solver, shift_solution, solve
 from ocp_preview.solvers.ipopt import IpoptSolver

@@ -111,7 +111,7 @@ class _Counting(_FailingForC4):
 @pytest.mark.parametrize("error", [RuntimeError, KeyboardInterrupt], ids=["crash", "ctrl-c"])
 def test_reduced_study_crash_in_one_controller_then_resume(error, tmp_path: Path, monkeypatch, capsys) -> None:
     """Item 3: a crash (or Ctrl-C) in C4 keeps C1-C3; --resume recomputes only C4."""
-    import studies.reduced_four_controllers as study
+    import ocp_preview.studies.reduced_four_controllers as study
 
     real = study.solver_for
     calls: list = []

@@ -8,12 +8,12 @@ import pytest
 from ocp_preview.control.controllers import controller
 from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.problem.instance import load_instance, save_instance
+from ocp_preview.robots.icub import load_icub
+from ocp_preview.robots.icub.control import icub_wbc_config
 from ocp_preview.runs.walking import WalkingRobot, WalkLog, run_walking
 from ocp_preview.scenario import Scenario
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.solvers.ipopt import IpoptSolver
-from robots.icub import load_icub
-from robots.icub.control import icub_wbc_config
 
 
 @pytest.fixture(scope="module")

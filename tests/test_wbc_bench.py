@@ -1,8 +1,5 @@
-"""The whole-body benchmark runs (quick form) and writes its table and JSON.
-
-``benchmarks`` is not an installed package (pyproject lists ocp_preview, robots, studies), so the
-benchmark runs as ``python -m benchmarks.wbc_bench`` from the repository root.
-"""
+"""The whole-body benchmark runs (quick form, ``python -m ocp_preview.bench.wbc``) and writes its
+table and JSON."""
 
 import json
 import subprocess
@@ -15,7 +12,7 @@ REPO = Path(__file__).resolve().parents[1]
 def test_bench_quick(tmp_path):
     out = tmp_path / "bench.json"
     proc = subprocess.run(
-        [sys.executable, "-m", "benchmarks.wbc_bench", "--quick", "--out", str(out)],
+        [sys.executable, "-m", "ocp_preview.bench.wbc", "--quick", "--out", str(out)],
         cwd=REPO, capture_output=True, text=True, timeout=300, check=False,
     )
     assert proc.returncode == 0, proc.stderr

@@ -6,9 +6,9 @@ import pinocchio as pin
 import pytest
 
 from ocp_preview.errors import InvalidInputError
+from ocp_preview.robots.icub import load_icub
 from ocp_preview.wbc.qp import WbcInput, WbcParams, WbcRobotConfig, WbcSolveError, WholeBodyQP
 from ocp_preview.wbc.tasks import ComReference, FrameReference, HandReference
-from robots.icub import load_icub
 
 
 @pytest.fixture(scope="module")

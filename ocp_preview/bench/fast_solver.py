@@ -141,7 +141,7 @@ def closed_loop(me_kg: np.ndarray, g_s1: np.ndarray, mass_kg: float, quick: bool
     from ocp_preview.control.controllers import PAPER_CONTROLLERS, controller
     from ocp_preview.control.preview import PreviewSettings
     from ocp_preview.metrics import summarise
-    from ocp_preview.runs.reduced import run_reduced
+    from ocp_preview.runs.reduced_loop import run_reduced
     from ocp_preview.scenario.scenario import Scenario
 
     sc = Scenario.quick() if quick else Scenario()
@@ -207,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     length = 5 if args.quick else args.chain
     t_start = 1.0 if args.quick else args.t_start
     rows: list[FastBenchRow] = []
-    from studies.common import icub_reduced_terms  # the entry point picks the robot, as the CLI does
+    from ocp_preview.robots.icub import icub_reduced_terms  # the entry point picks the robot, as the CLI does
 
     terms = icub_reduced_terms()
     with threadpool_limits(1):

@@ -19,7 +19,7 @@ from ocp_preview.control.controllers import controller
 from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.io import write_json_atomic
 from ocp_preview.problem.instance import PreviewInstance
-from ocp_preview.runs.reduced import run_reduced
+from ocp_preview.runs.reduced_loop import run_reduced
 from ocp_preview.scenario.scenario import Scenario
 from ocp_preview.solvers.base import Solver, SolveResult, shift_solution
 from ocp_preview.solvers.ipopt import IpoptSolver

@@ -33,7 +33,7 @@ from ocp_preview.control.preview import PreviewController, PreviewDecision, Prev
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.io import save_npz_atomic
 from ocp_preview.models.balance import com_step
-from ocp_preview.runs.reduced import RunLog, predicted_first_step
+from ocp_preview.runs.reduced_loop import RunLog, predicted_first_step
 from ocp_preview.scenario.scenario import Scenario, hand_force, hand_reference, zmp_reference
 from ocp_preview.scenario.swing import foot_reference
 from ocp_preview.sim.base import Simulator

@@ -15,7 +15,7 @@ import scipy.optimize
 from ocp_preview.errors import InfeasibleModelError, InvalidInputError
 from ocp_preview.problem.cost import constant_gains
 from ocp_preview.problem.instance import PreviewInstance
-from ocp_preview.problem.reduced import reduced_cost
+from ocp_preview.problem.optimal_jerks import reduced_cost
 from ocp_preview.solvers.base import SolveResult, Timer, check_warm_start
 
 

@@ -97,3 +97,24 @@ def hand_operational_space(
         Me=Me, J=J, Jdot_v=Jdot_v, G=G, position=position, velocity=velocity,
         fixed_base=fixed_base,
     )
+
+
+@dataclass(frozen=True)
+class ReducedRobotTerms:
+    """Robot data the reduced models need: mass (kg), hand Me (kg) and G = Jd J+ (1/s) at a
+    standing posture (at rest, so G = 0), the CoM (m) and hand position (m) there."""
+
+    mass_kg: float
+    me_kg: np.ndarray
+    g_s1: np.ndarray
+    com_m: np.ndarray
+    hand_m: np.ndarray
+
+
+def reduced_terms(model: pin.Model, q: np.ndarray, hand_frame: str) -> ReducedRobotTerms:
+    """Me, G of ``hand_frame`` at rest in configuration ``q`` (fixed-base reduction), mass and CoM."""
+    data = model.createData()
+    h = hand_operational_space(model, data, q, np.zeros(model.nv), hand_frame)
+    com = pin.centerOfMass(model, data, q).copy()
+    mass = float(sum(inertia.mass for inertia in model.inertias))
+    return ReducedRobotTerms(mass, h.Me.copy(), h.G.copy(), com, h.position.copy())

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+from ocp_preview.robots.icub.model import IcubRobot
 from ocp_preview.wbc.qp import WbcRobotConfig
 from ocp_preview.wbc.tasks import TaskGains
-from robots.icub.model import IcubRobot
 
 #: Frames whose world orientation the QP holds (pelvis and chest, SIM_NOTES.md).
 TRUNK_FRAMES = ("root_link", "chest")

@@ -1,7 +1,7 @@
 """iCub robot description for the whole-body controller and the simulator.
 
 :func:`load_icub` builds the Pinocchio model (free flyer, nq 39, nv 38) from the ONE sanitised
-URDF of :mod:`robots.icub.urdf`; the simulator loads ``IcubRobot.urdf_xml`` (the same text), so
+URDF of :mod:`ocp_preview.robots.icub.urdf`; the simulator loads ``IcubRobot.urdf_xml`` (the same text), so
 the two libraries simulate the same rigid bodies by construction.
 """
 
@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from robots.icub.posture import NOMINAL_BASE_POSE, NOMINAL_JOINTS_RAD
-from robots.icub.urdf import CONTACT_SPHERE_RADIUS_M, sanitised_icub_urdf, sole_corners_local
+from ocp_preview.robots.icub.posture import NOMINAL_BASE_POSE, NOMINAL_JOINTS_RAD
+from ocp_preview.robots.icub.urdf import CONTACT_SPHERE_RADIUS_M, sanitised_icub_urdf, sole_corners_local
 
 
 @dataclass(frozen=True)

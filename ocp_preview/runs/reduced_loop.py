@@ -19,7 +19,7 @@ from ocp_preview.models.balance import com_step, zmp
 from ocp_preview.problem.cost import preview_hand_for
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.scenario.scenario import Scenario, hand_reference, zmp_reference
-from ocp_preview.sim.reduced import ReducedPlant, ReducedState
+from ocp_preview.sim.reduced_plant import ReducedPlant, ReducedState
 from ocp_preview.solvers.base import Solver
 
 

@@ -21,13 +21,13 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from ocp_preview.robots.icub import load_icub
+from ocp_preview.robots.icub.control import icub_wbc_config
 from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.standing import StandingRunConfig, run_standing
 from ocp_preview.wbc.qp import WbcInput, WholeBodyQP
 from ocp_preview.wbc.tasks import ComReference, HandReference
-from robots.icub import load_icub
-from robots.icub.control import icub_wbc_config
 
 
 def build_parser() -> argparse.ArgumentParser:

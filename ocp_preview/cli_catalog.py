@@ -1,11 +1,11 @@
-"""Catalog of bad inputs and the CLI's answer to each (issue 6 item 2).
+"""Catalog of bad inputs and the CLI's answer to each.
 
 Every case writes a bad instance or scenario file (or passes a bad name) into a scratch folder,
 runs ``ocp_preview.cli.main`` on it and records the exit status, the stderr lines and the files
 the command left behind. ``tests/test_bad_input_e2e.py`` checks every case (non-zero exit, one
 line naming the field, no output file); this script prints the table as markdown.
 
-    python -m studies.bad_input_catalog --out out/bad_input_catalog.md
+    python -m ocp_preview.cli_catalog --out out/bad_input_catalog.md
 """
 
 from __future__ import annotations
@@ -275,7 +275,7 @@ def run_case(case: BadInput, folder: Path) -> Answer:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m studies.bad_input_catalog", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m ocp_preview.cli_catalog", description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("out/bad_input_catalog.md"), help="markdown table")
     args = p.parse_args(argv)
     rows = ["| case | input | exit | message (one line) |", "|---|---|---|---|"]
