@@ -32,7 +32,7 @@ def test_cli_solve_compare_export(tmp_path, capsys):
     sol = tmp_path / "sol.json"
     assert cli_main(["solve", str(inst), "--solver", "ipopt", "-o", str(sol)]) == 0
     d = json.loads(sol.read_text())
-    assert d["solver"] == "ipopt" and len(d["K"]) == 6 and d["status"] == "Solve_Succeeded"
+    assert d["solver"] == "ipopt" and len(d["K"]) == 6 and d["status"] == "converged"
     assert cli_main(["compare", str(inst), "--nm-budget", "300"]) == 0
     table = capsys.readouterr().out
     assert "nelder-mead" in table and "closed-form" in table

@@ -1,23 +1,31 @@
-"""The fast solver (fatrop + compiled oracle) against IPOPT, the numpy cost, bounds and fallbacks."""
+"""The fast solver (compiled Newton, fatrop where Newton cannot run) against IPOPT, the numpy cost,
+bounds, statuses, work limits and Ctrl-C."""
 
 from __future__ import annotations
 
 import dataclasses
+import os
+import signal
+import threading
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from ocp_preview.errors import InfeasibleModelError, InvalidInputError, SolverError
+from ocp_preview.errors import InvalidInputError
+from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.cost import evaluate_cost
 from ocp_preview.problem.examples import random_instance
-from ocp_preview.problem.instance import GainBounds
+from ocp_preview.problem.instance import GainBounds, load_instance
 from ocp_preview.solvers import fatrop_oracle
-from ocp_preview.solvers.base import shift_solution
+from ocp_preview.solvers.base import SolveStatus, shift_solution
 from ocp_preview.solvers.fast import FastOptions, FastSolver
 from ocp_preview.solvers.ipopt import IpoptSolver
 from ocp_preview.solvers.registry import SOLVER_NAMES, make_solver
 
 N = 20
+C3_T25 = Path(__file__).parent / "data" / "c3_t2.5.json"  # ocp-preview export-instance --controller C3 --time 2.5
 
 
 @pytest.fixture(scope="module")
@@ -101,24 +109,73 @@ def test_bounds_respected_when_active(fast: FastSolver, ipopt: IpoptSolver) -> N
     assert r.kkt_residual < 1e-8
 
 
-def test_fallback_reported(ipopt: IpoptSolver) -> None:
+def test_failure_is_reported_not_replaced(ipopt: IpoptSolver) -> None:
+    """No internal fallback: a starved Newton solve reports MAX_ITERATIONS with its own iterate
+    (the controller owns the fallback policy) and is not handed to fatrop."""
     inst = random_instance(np.random.default_rng(5), N)
     starved = FastSolver(FastOptions(max_iter=1, newton_max_iter=1, tol=1e-14))
     r = starved.solve(inst)
-    assert not r.success
-    assert r.status.startswith("fallback:closed-form (newton: max_iter; fatrop: ")
-    assert r.extra["fallback"] == "closed-form"
-    assert r.respects_bounds(inst)
-    np.testing.assert_allclose(r.k_s2, inst.kbar_s2)
-    assert _rel(evaluate_cost(inst, r.k_s2, r.c_s1, r.u_m_s3).total, r.cost) < 1e-10
-
+    assert not r.success and r.status is SolveStatus.MAX_ITERATIONS
+    assert r.extra["engine"] == "newton" and r.detail.startswith("newton: newton_max_iter = 1")
+    assert r.iterations == 1 and not np.allclose(r.k_s2, inst.kbar_s2)  # its iterate, not the closed form
     ws = shift_solution(ipopt.solve(inst))
     r = starved.solve(inst, ws)
-    assert not r.success and r.status.startswith("fallback:shifted (newton: max_iter; fatrop: ")
-    np.testing.assert_array_equal(r.k_s2, ws.k_s2)
+    assert not r.success and r.status is SolveStatus.MAX_ITERATIONS and r.extra["engine"] == "newton"
 
-    with pytest.raises(SolverError):
-        FastSolver(FastOptions(max_iter=1, newton_max_iter=1, tol=1e-14, fallback=False)).solve(inst)
+
+def test_wall_time_limit() -> None:
+    inst = random_instance(np.random.default_rng(5), N)
+    r = FastSolver(FastOptions(max_wall_time_s=1e-9)).solve(inst)
+    assert r.status is SolveStatus.TIME_LIMIT and not r.success and r.iterations == 0
+    assert r.extra["build_time_s"] <= r.solve_time_s
+    with pytest.raises(InvalidInputError, match="max_wall_time_s"):
+        FastOptions(max_wall_time_s=-1.0)
+
+
+@pytest.mark.parametrize("engine", ["newton", "fatrop"])
+def test_formerly_hanging_instance_returns(engine: str) -> None:
+    """C3 at t = 2.5 s with dt = 1 s and no bounds: fatrop looped forever from its non-finite
+    start; both engines now return a NUMERICAL_FAILURE status at once."""
+    inst = load_instance(C3_T25).with_changes(dt_s=1.0, bounds=None)
+    r = FastSolver(FastOptions(engine=engine)).solve(inst)
+    assert r.status is SolveStatus.NUMERICAL_FAILURE and not r.success, r.detail
+    assert r.extra["engine"] == engine
+
+
+class _BlockingSolver:
+    """Stands in for a fatrop run that never returns (sleeps, releasing the GIL as CasADi does)."""
+
+    def __call__(self, **kwargs):
+        time.sleep(60.0)
+
+    def stats(self):
+        return {}
+
+
+def _with_blocking_fatrop(solver: FastSolver, n: int) -> None:
+    prob = solver.problem(n, FecMode.COUPLED)
+    solver._problems[(n, FecMode.COUPLED)] = dataclasses.replace(
+        prob, fatrop_cold=_BlockingSolver(), fatrop_warm=_BlockingSolver())
+
+
+def test_fatrop_is_bounded_and_interruptible() -> None:
+    inst = random_instance(np.random.default_rng(0), N)
+    solver = FastSolver(FastOptions(engine="fatrop", max_wall_time_s=0.3))
+    _with_blocking_fatrop(solver, N)
+    r = solver.solve(inst)
+    assert r.status is SolveStatus.TIME_LIMIT and "abandoned" in r.detail
+    assert (N, FecMode.COUPLED) not in solver._problems  # the busy problem is dropped, rebuilt next time
+    assert solver.solve(inst).success
+    _with_blocking_fatrop(solver, N)
+    solver = FastSolver(FastOptions(engine="fatrop"))  # default limit (300 s): Ctrl-C must stop it
+    _with_blocking_fatrop(solver, N)
+    timer = threading.Timer(0.3, lambda: os.kill(os.getpid(), signal.SIGINT))
+    timer.start()
+    t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        solver.solve(inst)
+    timer.join()
+    assert time.perf_counter() - t0 < 30.0  # not a timing claim: it did not wait for the 60 s sleep
 
 
 @pytest.mark.parametrize("step", ["projected", "interior"])
@@ -127,7 +184,8 @@ def test_real_time_iteration(fast: FastSolver, step: str) -> None:
     conv = fast.solve(inst)
     rti = FastSolver(FastOptions(real_time_iteration=True, rti_step=step))
     r = rti.solve(inst, shift_solution(conv))
-    assert r.status.startswith("rti:newton") and r.iterations == 1
+    assert r.status is SolveStatus.REAL_TIME_ITERATION and not r.success and r.iterations == 1
+    assert r.extra["engine"] == "newton"
     assert r.respects_bounds(inst, tol=0.0)
     assert np.isfinite(r.kkt_residual)
     assert _rel(evaluate_cost(inst, r.k_s2, r.c_s1, r.u_m_s3).total, r.cost) < 1e-10
@@ -138,7 +196,7 @@ def test_interpreted_oracle_when_no_compiler(monkeypatch: pytest.MonkeyPatch) ->
     monkeypatch.setattr(fatrop_oracle, "_compiler", lambda: None)
     inst = random_instance(np.random.default_rng(8), 9)
     r = FastSolver().solve(inst)
-    assert "no C compiler" in r.extra["oracle"] and "no C compiler" in r.status
+    assert "no C compiler" in r.extra["oracle"] and "no C compiler" in r.detail
     assert r.success and r.extra["engine"] == "fatrop"
     ref = FastSolver(FastOptions(compile_oracle=False)).solve(inst)
     assert _rel(r.cost, ref.cost) < 1e-10
@@ -202,12 +260,12 @@ def test_solution_across_the_pole_of_eq1_is_not_accepted() -> None:
     f[:, 2] = 0.99 * mg
     inst = base.with_changes(f_n=f, f0_n=f[0])
     r = FastSolver().solve(inst)
-    assert not r.success and r.status.startswith("fallback:closed-form") and "M g - Fec_z" in r.status
-    # The fallback decision keeps Eq. 1 defined: the numpy cost evaluates and agrees.
-    assert _rel(evaluate_cost(inst, r.k_s2, r.c_s1, r.u_m_s3).total, r.cost) < 1e-10
+    assert not r.success and not r.status.applicable, r.detail  # Newton: wrong inertia
+    r = FastSolver(FastOptions(engine="fatrop")).solve(inst)  # converges across the pole: not accepted
+    assert not r.success and r.status is SolveStatus.INFEASIBLE and "M g - Fec_z" in r.detail, r.detail
     f[:, 2] = 0.999 * mg
-    with pytest.raises(InfeasibleModelError, match="fallbacks"):
-        FastSolver().solve(base.with_changes(f_n=f, f0_n=f[0]))
+    r = FastSolver().solve(base.with_changes(f_n=f, f0_n=f[0]))  # a status, not an exception
+    assert not r.success and not r.status.applicable
 
 
 def test_gains_fixed_by_equal_bounds(fast: FastSolver, ipopt: IpoptSolver) -> None:

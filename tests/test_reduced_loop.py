@@ -14,7 +14,7 @@ from ocp_preview.problem.instance import PreviewInstance, load_instance, save_in
 from ocp_preview.runs.reduced_loop import preview_state, run_reduced
 from ocp_preview.scenario import ForceEvent, Scenario
 from ocp_preview.sim.reduced_plant import ReducedPlant
-from ocp_preview.solvers.base import SolveResult
+from ocp_preview.solvers.base import SolveResult, SolveStatus
 from ocp_preview.solvers.ipopt import IpoptSolver
 
 ME = np.diag([0.31, 0.32, 1.44])
@@ -75,7 +75,7 @@ class _FailingSolver:
     def solve(self, instance, warm_start=None):
         n = instance.n_steps
         return SolveResult(self.name, np.full(n, 400.0), np.full(n, 5.0), np.ones((n, 2)), float("nan"),
-                           "Maximum_Iterations_Exceeded", False, 1, 0.0)
+                           SolveStatus.MAX_ITERATIONS, False, 1, 0.25, detail="Maximum_Iterations_Exceeded")
 
 
 def test_fallback_policy_is_reported():
@@ -86,7 +86,7 @@ def test_fallback_policy_is_reported():
     s = plant.reset()
     d = ctrl.update(preview_state(s, ME, G0))
     assert d.fallback == "closed-form" and d.k_s2 == pytest.approx(settings.kbar_s2)
-    assert d.result.status == "Maximum_Iterations_Exceeded"
+    assert d.result.status is SolveStatus.MAX_ITERATIONS and d.applied.status is SolveStatus.NOT_OPTIMISED
     # with a previous success, the fallback is that solution shifted
     ok = IpoptSolver().solve(d.instance)
     ctrl._previous = ok
@@ -127,7 +127,10 @@ def test_rescue_solver_is_tried_before_the_shifted_fallback():
     ctrl = PreviewController(controller("C3"), sc, settings, _FailingSolver(), rescue=IpoptSolver())
     s = ReducedPlant(sc, MASS, sc.com_height_m, ME, G0).reset()
     d = ctrl.update(preview_state(s, ME, G0))
-    assert d.fallback == "rescue:ipopt" and d.result.success
+    assert d.fallback == "rescue" and d.rescue_result.success and d.applied is d.rescue_result
+    # the primary's failure and time stay in the decision
+    assert d.result.status is SolveStatus.MAX_ITERATIONS and d.rescue_status == "converged"
+    assert d.solve_time_s == pytest.approx(0.25 + d.rescue_result.solve_time_s)
     ref = IpoptSolver().solve(d.instance)
     assert d.k_s2 == pytest.approx(ref.k_s2[0], rel=1e-6)
 
@@ -140,7 +143,7 @@ class _RtiSolver:
     def solve(self, instance, warm_start=None):
         n = instance.n_steps
         return SolveResult(self.name, np.full(n, 60.0), np.full(n, 12.0), np.zeros((n, 2)), 1.0,
-                           "rti:newton:max_iter", False, 1, 0.0)
+                           SolveStatus.REAL_TIME_ITERATION, False, 1, 0.0)
 
 
 def test_real_time_iteration_is_applied_not_replaced_by_a_fallback():
@@ -153,3 +156,73 @@ def test_real_time_iteration_is_applied_not_replaced_by_a_fallback():
     assert d.fallback is None and d.k_s2 == 60.0
     d2 = ctrl.update(preview_state(plant.step(s, d.u_m_s3, d.k_s2, d.c_s1), ME, G0))
     assert d2.fallback is None and d2.c_s1 == 12.0
+
+
+class _FailsAfter:
+    """Converges (IPOPT) on the first call, then fails ``failures`` times in a row, then converges."""
+
+    name = "flaky"
+
+    def __init__(self, failures: int) -> None:
+        self.failures, self.calls, self.ipopt = failures, 0, IpoptSolver()
+
+    def solve(self, instance, warm_start=None):
+        self.calls += 1
+        if 2 <= self.calls <= 1 + self.failures:
+            return _FailingSolver().solve(instance, warm_start)
+        return self.ipopt.solve(instance, warm_start)
+
+
+@pytest.mark.parametrize("failures", [1, 3, 22])
+def test_failures_in_a_row_apply_successive_steps_of_the_last_plan(failures):
+    """k failures in a row apply steps 2..k+1 of the last solved plan; once its N steps are used
+    up (N = 20 here, 22 failures) the closed form takes over, and the solver starts cold again."""
+    n = 20
+    sc = Scenario.quick()
+    settings = PreviewSettings(n_steps=n, mass_kg=MASS, com_height_m=sc.com_height_m)
+    ctrl = PreviewController(controller("C3"), sc, settings, _FailsAfter(failures))
+    plant = ReducedPlant(sc, MASS, sc.com_height_m, ME, G0)
+    s = plant.reset()
+    d = ctrl.update(preview_state(s, ME, G0))
+    plan = d.applied
+    assert d.fallback is None and d.result.success
+    for k in range(1, failures + 2):
+        s = plant.step(s, d.u_m_s3, d.k_s2, d.c_s1)
+        d = ctrl.update(preview_state(s, ME, G0))
+        if k > failures:  # the solver is back
+            assert d.fallback is None and d.result.success
+            assert d.result.extra.get("stagewise_lam_x") is not None
+        elif k < n:
+            assert d.fallback == "shifted" and not d.result.success
+            assert d.k_s2 == plan.k_s2[k] and d.c_s1 == plan.c_s1[k]
+            np.testing.assert_array_equal(d.u_m_s3, plan.u_m_s3[k])
+        else:
+            assert d.fallback == "closed-form" and d.k_s2 == pytest.approx(settings.kbar_s2)
+
+
+def test_rescue_failing_too_falls_back_to_the_shifted_plan_and_records_both():
+    sc = Scenario.quick()
+    settings = PreviewSettings(n_steps=20, mass_kg=MASS, com_height_m=sc.com_height_m)
+    ctrl = PreviewController(controller("C3"), sc, settings, _FailsAfter(2), rescue=_FailingSolver())
+    plant = ReducedPlant(sc, MASS, sc.com_height_m, ME, G0)
+    s = plant.reset()
+    d0 = ctrl.update(preview_state(s, ME, G0))
+    assert d0.rescue_result is None and d0.rescue_status == ""
+    d = d0
+    for k in (1, 2):
+        s = plant.step(s, d.u_m_s3, d.k_s2, d.c_s1)
+        d = ctrl.update(preview_state(s, ME, G0))
+        assert d.fallback == "shifted" and d.k_s2 == d0.applied.k_s2[k]
+        assert d.result.status is SolveStatus.MAX_ITERATIONS and d.rescue_status == "max_iterations"
+        assert d.solve_time_s == pytest.approx(0.5)
+
+
+def test_run_log_counts_primary_failures_and_total_time():
+    sc = Scenario.quick()
+    settings = PreviewSettings(n_steps=20, mass_kg=MASS, com_height_m=sc.com_height_m)
+    log, _ = run_reduced(controller("C3"), sc, settings, _FailsAfter(2), ME, G0, n_control_steps=4)
+    assert log.success.tolist() == [True, False, False, True]
+    assert log.status.tolist()[1:3] == ["max_iterations", "max_iterations"]
+    assert log.fallback.tolist() == ["", "shifted", "shifted", ""]
+    assert log.rescue_status.tolist() == ["", "", "", ""]
+    assert log.solve_time_s[1] == pytest.approx(0.25)

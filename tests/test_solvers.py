@@ -1,18 +1,28 @@
 """Solvers: IPOPT vs the paper's Nelder-Mead scheme on the same instance, optimality conditions,
 bounds, warm start, and the closed form."""
 
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.examples import random_instance
-from ocp_preview.problem.instance import GainBounds
+from ocp_preview.problem.instance import GainBounds, load_instance
 from ocp_preview.problem.optimal_jerks import reduced_cost
 from ocp_preview.problem.symbolic import condensed_functions, pack_chi, parameter_vector
+from ocp_preview.solvers import ipopt as ipopt_module
 from ocp_preview.solvers import make_solver, shift_solution, solve
-from ocp_preview.solvers.ipopt import IpoptSolver
+from ocp_preview.solvers.base import SolveResult, SolveStatus
+from ocp_preview.solvers.ipopt import IpoptOptions, IpoptSolver
 from ocp_preview.solvers.nelder_mead import NelderMeadOptions, NelderMeadSolver
+
+C3_T25 = Path(__file__).parent / "data" / "c3_t2.5.json"  # ocp-preview export-instance --controller C3 --time 2.5
 
 
 def projected_gradient(inst, res):
@@ -48,7 +58,8 @@ def small_case():
 
 def test_ipopt_kkt_and_cost(small_case):
     inst, ip = small_case
-    assert ip.success and ip.status == "Solve_Succeeded"
+    assert ip.success and ip.status is SolveStatus.CONVERGED and ip.detail == "Solve_Succeeded"
+    # the reported cost is IPOPT's own objective; the independent numpy cost agrees
     assert ip.cost == pytest.approx(ip.recomputed_cost(inst), rel=1e-12)
     assert np.abs(projected_gradient(inst, ip)).max() < 1e-7 * gradient_scale(inst)
     assert ip.respects_bounds(inst)
@@ -106,7 +117,8 @@ def test_closed_form_uses_reference_gains(small_case):
 def test_solution_file_fields(small_case):
     _, ip = small_case
     d = ip.to_dict()
-    assert {"K", "C", "u", "cost", "solver", "status", "solve_time"} <= set(d)
+    assert {"K", "C", "u", "cost", "solver", "status", "detail", "success", "solve_time"} <= set(d)
+    assert d["status"] == "converged" and d["success"] is True
     assert np.asarray(d["u"]).shape == (5, 2)
 
 
@@ -118,3 +130,77 @@ def test_registry_errors(small_case):
         make_solver("ipopt", NelderMeadOptions())
     with pytest.raises(InvalidInputError, match="warm_start"):
         IpoptSolver().solve(inst, warm_start=shift_solution(IpoptSolver().solve(inst), n_steps=4))
+
+
+def test_status_is_typed_and_checked():
+    assert [s.value for s in SolveStatus][:3] == ["converged", "real_time_iteration", "not_optimised"]
+    assert SolveStatus.REAL_TIME_ITERATION.applicable and not SolveStatus.SHIFTED.applicable
+    with pytest.raises(InvalidInputError, match="status"):
+        SolveResult("x", np.zeros(1), np.zeros(1), np.zeros((1, 2)), 0.0, "Solve_Succeeded", True, 0, 0.0)
+
+
+def test_ipopt_reports_its_own_objective(small_case, monkeypatch):
+    """No numpy evaluation inside the IPOPT wrapper: the cost is IPOPT's f, checked against numpy here."""
+    inst, _ = small_case
+    monkeypatch.setattr(ipopt_module, "evaluate_cost", lambda *a: pytest.fail("numpy cost used"), raising=False)
+    ip = IpoptSolver().solve(inst)
+    assert ip.cost == pytest.approx(ip.recomputed_cost(inst), rel=1e-10)
+    assert ip.extra["build_time_s"] > 0.0 and ip.solve_time_s >= ip.extra["build_time_s"]
+
+
+def test_ipopt_point_across_the_pole_is_a_status_not_bad_input():
+    """A valid instance (F_z just below M g at one step) on which IPOPT's final point has
+    M g - Fec_z <= 0: reported INFEASIBLE, while the closed form solves it."""
+    base = load_instance(C3_T25)
+    f = base.f_n.copy()
+    f[37, 2] = base.mass_kg * base.gravity_m_s2 - 1e-9
+    inst = base.with_changes(f_n=f)
+    assert solve(inst, "closed-form").success
+    ip = IpoptSolver().solve(inst)
+    assert not ip.success
+    assert ip.status is SolveStatus.INFEASIBLE and "M g - Fec_z" in ip.detail, ip.detail
+
+
+def test_closed_form_reports_gains_not_optimised(small_case):
+    inst, ip = small_case
+    cf = solve(inst, "closed-form")
+    assert cf.status is SolveStatus.NOT_OPTIMISED and cf.success
+    assert cf.kkt_residual > 1.0 and cf.cost > ip.cost  # the gains are not at a stationary point
+    assert np.abs(projected_gradient(inst, cf))[: 2 * inst.n_steps].max() == pytest.approx(cf.kkt_residual, rel=1e-6)
+    excluding = inst.with_changes(bounds=GainBounds(60.0, 400.0, 0.0, 50.0))
+    out = solve(excluding, "closed-form")
+    assert not out.success and "outside the bounds" in out.detail
+
+
+def test_time_limits():
+    inst = random_instance(np.random.default_rng(3), 30, FecMode.COUPLED, force_scale_n=8.0)
+    nm = NelderMeadSolver(NelderMeadOptions(max_evaluations=10**7, xatol=0.0, fatol=0.0,
+                                            max_wall_time_s=0.2)).solve(inst)
+    assert nm.status is SolveStatus.TIME_LIMIT and not nm.success and np.isfinite(nm.cost)
+    assert nm.cost <= solve(inst, "closed-form").cost  # the best vertex, not the last one
+    solver = IpoptSolver(IpoptOptions(max_wall_time_s=1e-6))
+    r = solver.solve(inst)
+    assert r.status is SolveStatus.TIME_LIMIT and r.detail == "Maximum_WallTime_Exceeded" and not r.success
+    with pytest.raises(InvalidInputError, match="max_wall_time_s"):
+        IpoptOptions(max_wall_time_s=0.0)
+
+
+def _interrupt_after(seconds: float) -> threading.Timer:
+    t = threading.Timer(seconds, lambda: os.kill(os.getpid(), signal.SIGINT))
+    t.start()
+    return t
+
+
+def test_ctrl_c_reaches_the_caller_through_ipopt():
+    """CasADi's IPOPT turns Ctrl-C into the status NonIpopt_Exception_Thrown; the caller gets
+    KeyboardInterrupt, promptly."""
+    inst = random_instance(np.random.default_rng(0), 600, FecMode.COUPLED)
+    solver = IpoptSolver(IpoptOptions(max_iter=100000, tol=1e-300))  # would run long
+    solver._solver(inst.n_steps, inst.fec_mode, False)  # build outside the interrupted call
+    timer = _interrupt_after(0.3)
+    t0 = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        solver.solve(inst)
+    timer.join()
+    assert time.perf_counter() - t0 < 30.0  # generous: only "it stopped", not a timing claim
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

@@ -109,13 +109,12 @@ def rows_for(n: int, results: dict[str, list[SolveResult]], skip_first: bool = T
             n, name, float(np.median(t)), float(np.percentile(t, 95)),
             float(np.median([res[i].iterations for i in idx])), float(np.median(gaps)),
             float(np.max(np.abs(gaps))), float(max(res[i].kkt_residual for i in idx)),
-            sum(res[i].success for i in idx), len(idx), _engines([res[i] for i in idx])))
+            sum(res[i].status.applicable for i in idx), len(idx), _engines([res[i] for i in idx])))
     return rows
 
 
 def _engines(results: list[SolveResult]) -> str:
-    names = [str(r.extra.get("engine", "-")) if not r.status.startswith("fallback") else "fallback"
-             for r in results]
+    names = [str(r.extra.get("engine", "-")) if r.status.applicable else str(r.status) for r in results]
     return " ".join(f"{e}:{names.count(e)}" for e in sorted(set(names)))
 
 

@@ -2,13 +2,23 @@
 
 Every dt the controller builds the preview instance from the measured state and the scenario's
 references over t_k + i dt, i = 1..N, solves it (warm-started with the previous solution shifted
-by one step), and returns the first step. Failure policy (documented, reported in the decision):
-if the solver does not report success, the ``rescue`` solver (if given, e.g. IPOPT behind the
-fast solver) solves the same instance from the same warm start (``fallback='rescue:<name>'``);
-if that fails too or there is none, the previous solution shifted by one step is applied
-(``fallback='shifted'``); without a previous solution, Eq. 14 with K = Kbar, C = Cbar
-(``fallback='closed-form'``). A real-time-iteration result (status ``"rti:..."``: one Newton step
-on purpose, not converged) is applied as is and becomes the next warm start. A solver exception is never swallowed.
+by one step), and returns the first step.
+
+Failure policy, the only one in the package (solvers report, the controller decides; every
+decision records what happened):
+
+1. the primary solver; its result is applied if its status is applicable (converged, a
+   real-time iteration, or the closed form of C1/C2);
+2. otherwise the ``rescue`` solver if given (e.g. IPOPT behind the fast solver), on the same
+   instance and warm start; applied if applicable (``fallback="rescue"``);
+3. otherwise the last applied plan advanced by one more step (``fallback="shifted"``): k failures
+   in a row apply steps 2, ..., k+1 of that plan, which becomes the next warm start;
+4. without a plan, or once its N steps are used up (N failures in a row), Eq. 14 with
+   K = Kbar, C = Cbar on the current instance (``fallback="closed-form"``); the next solve then
+   starts cold.
+
+The decision keeps the primary result and the rescue result (both statuses and times):
+``solve_time_s`` is their sum. A solver exception is never swallowed.
 """
 
 from __future__ import annotations
@@ -73,7 +83,12 @@ class PreviewSettings:
 
 @dataclass(frozen=True)
 class PreviewDecision:
-    """First step of the solved preview: CoM jerk u_1 (2,), gains K_1, C_1, and the full result."""
+    """First step of the applied plan: CoM jerk u_1 (2,), gains K_1, C_1.
+
+    result: the primary solver's result (also when it failed); rescue_result: the rescue
+    solver's result when it was tried; applied: the plan applied (one of them, the shifted plan
+    or the closed form); fallback: None, "rescue", "shifted" or "closed-form".
+    """
 
     u_m_s3: np.ndarray
     k_s2: float
@@ -81,6 +96,18 @@ class PreviewDecision:
     result: SolveResult
     instance: PreviewInstance
     fallback: str | None
+    rescue_result: SolveResult | None = None
+    applied: SolveResult | None = None
+
+    @property
+    def solve_time_s(self) -> float:
+        """Time of the primary solve plus the rescue's (s)."""
+        return self.result.solve_time_s + (0.0 if self.rescue_result is None else self.rescue_result.solve_time_s)
+
+    @property
+    def rescue_status(self) -> str:
+        """The rescue's status, '' when no rescue was tried."""
+        return "" if self.rescue_result is None else self.rescue_result.status.value
 
 
 def build_instance(scenario: Scenario, config: ControllerConfig, settings: PreviewSettings,
@@ -103,13 +130,8 @@ def build_instance(scenario: Scenario, config: ControllerConfig, settings: Previ
     )
 
 
-def _applicable(result: SolveResult) -> bool:
-    """A converged solution, or a deliberate real-time iteration (status "rti:...")."""
-    return result.success or result.status.startswith("rti:")
-
-
 class PreviewController:
-    """One controller (C1-C4) in the receding-horizon loop; holds only the warm start."""
+    """One controller (C1-C4) in the receding-horizon loop; holds the last applied plan."""
 
     def __init__(self, config: ControllerConfig, scenario: Scenario, settings: PreviewSettings,
                  solver: Solver, rescue: Solver | None = None) -> None:
@@ -118,7 +140,8 @@ class PreviewController:
         self.settings = settings
         self.solver: Solver = solver if config.optimise_gains else ClosedFormSolver()
         self.rescue = rescue if config.optimise_gains else None
-        self._previous: SolveResult | None = None
+        self._previous: SolveResult | None = None  # the last applied plan (shifted on every update)
+        self._shifts = 0  # failures in a row since the last solved plan
 
     def instance(self, state: PreviewState) -> PreviewInstance:
         return build_instance(self.scenario, self.config, self.settings, state)
@@ -127,18 +150,20 @@ class PreviewController:
         inst = self.instance(state)
         warm = shift_solution(self._previous) if self._previous is not None else None
         result = self.solver.solve(inst, warm_start=warm)
+        rescued = None
         fallback = None
         applied = result
-        if not _applicable(result) and self.rescue is not None:
+        if not result.status.applicable and self.rescue is not None:
             rescued = self.rescue.solve(inst, warm_start=warm)
-            if rescued.success:
-                fallback, applied, result = f"rescue:{self.rescue.name}", rescued, rescued
-        if not _applicable(result):
-            if warm is not None:
-                fallback, applied = "shifted", warm
-            else:
-                fallback, applied = "closed-form", ClosedFormSolver().solve(inst)
+            applied, fallback = rescued, "rescue"
+        if applied.status.applicable:
+            self._previous, self._shifts = applied, 0
+        elif warm is not None and self._shifts + 1 < inst.n_steps:
+            # step k+1 of the last solved plan after k failures in a row
+            applied, fallback = warm, "shifted"
+            self._previous, self._shifts = warm, self._shifts + 1
         else:
-            self._previous = result
+            applied, fallback = ClosedFormSolver().solve(inst), "closed-form"
+            self._previous, self._shifts = None, 0
         return PreviewDecision(applied.u_m_s3[0].copy(), float(applied.k_s2[0]), float(applied.c_s1[0]),
-                               result, inst, fallback)
+                               result, inst, fallback, rescued, applied)

@@ -66,6 +66,12 @@ class GainBounds:
     def __post_init__(self) -> None:
         for name in ("k_min", "k_max", "c_min", "c_max"):
             object.__setattr__(self, name, as_float(f"bounds.{_BOUND_KEYS[name]}", getattr(self, name)))
+        # A negative stiffness or damping is not an impedance a controller applies (FORMULATION
+        # section 5); bounds=None is the paper's unconstrained problem.
+        for name in ("k_min", "c_min"):
+            if getattr(self, name) < 0.0:
+                raise InvalidInputError(f"bounds.{_BOUND_KEYS[name]}",
+                                        f"must be >= 0 (a negative gain is no impedance), got {getattr(self, name)}")
         if self.k_min > self.k_max:
             raise InvalidInputError("bounds.K_min", f"must be <= K_max = {self.k_max}, got {self.k_min}")
         if self.c_min > self.c_max:

@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ocp_preview.control.controllers import ControllerConfig
-from ocp_preview.control.preview import PreviewController, PreviewSettings, PreviewState
+from ocp_preview.control.preview import PreviewController, PreviewDecision, PreviewSettings, PreviewState
 from ocp_preview.io import save_npz_atomic
 from ocp_preview.models.balance import com_step, zmp
 from ocp_preview.problem.cost import preview_hand_for
@@ -41,12 +41,21 @@ class RunLog:
     c_s1: np.ndarray  # (K,) applied C_1
     u_m_s3: np.ndarray  # (K, 2) applied u_1
     predicted_zmp_m: np.ndarray  # (K, 2) the preview's p_1 for the applied decision
-    cost: np.ndarray  # (K,)
-    solve_time_s: np.ndarray  # (K,)
-    iterations: np.ndarray  # (K,)
-    success: np.ndarray  # (K,) bool
-    fallback: np.ndarray  # (K,) str ('' when none)
-    status: np.ndarray  # (K,) str
+    cost: np.ndarray  # (K,) the primary solver's cost
+    solve_time_s: np.ndarray  # (K,) primary + rescue solve time
+    iterations: np.ndarray  # (K,) the primary solver's iterations
+    success: np.ndarray  # (K,) bool: the primary solver's answer was applicable (SolveStatus.applicable)
+    fallback: np.ndarray  # (K,) str ('' when none; "rescue", "shifted", "closed-form")
+    status: np.ndarray  # (K,) str: the primary solver's SolveStatus value
+    rescue_status: np.ndarray | None = None  # (K,) str: the rescue's SolveStatus value ('' when not tried)
+    rescue_time_s: np.ndarray | None = None  # (K,) the rescue's solve time (0 when not tried)
+
+    def __post_init__(self) -> None:
+        # logs written before the rescue columns existed: no rescue recorded
+        if self.rescue_status is None:
+            object.__setattr__(self, "rescue_status", np.full(len(self.status), "", dtype=str))
+        if self.rescue_time_s is None:
+            object.__setattr__(self, "rescue_time_s", np.zeros(len(self.status)))
 
     @property
     def hand_error_m(self) -> np.ndarray:
@@ -63,7 +72,7 @@ class RunLog:
     @classmethod
     def load(cls, path: str | os.PathLike) -> RunLog:
         with np.load(path, allow_pickle=False) as d:
-            kw = {f.name: d[f.name] for f in fields(cls)}
+            kw = {f.name: d[f.name] for f in fields(cls) if f.name in d}
         kw["controller"] = str(kw["controller"])
         return cls(**kw)
 
@@ -109,14 +118,12 @@ def run_reduced(
         state = plant.step(state, d.u_m_s3, d.k_s2, d.c_s1)
         states.append(state)
         p1, _ = predicted_first_step(d.instance, d.k_s2, d.c_s1, d.u_m_s3)
-        r = d.result
-        rows.append((d.k_s2, d.c_s1, d.u_m_s3, p1, r.cost, r.solve_time_s, r.iterations, r.success,
-                     d.fallback or "", r.status))
+        rows.append(decision_row(d, p1))
         if on_step is not None:
             on_step(k)
     t = np.array([s.t_s for s in states])
     eref = hand_reference(scenario, t)[0]
-    cols = list(zip(*rows, strict=True)) if rows else [()] * 10
+    cols = list(zip(*rows, strict=True)) if rows else [()] * 12
     log = RunLog(
         controller=config.name, t_s=t, com=np.array([s.chat for s in states]),
         hand_m=np.array([s.e_m for s in states]), hand_ref_m=eref,
@@ -128,8 +135,19 @@ def run_reduced(
         cost=np.array(cols[4], dtype=float), solve_time_s=np.array(cols[5], dtype=float),
         iterations=np.array(cols[6], dtype=int), success=np.array(cols[7], dtype=bool),
         fallback=np.array(cols[8], dtype=str), status=np.array(cols[9], dtype=str),
+        rescue_status=np.array(cols[10], dtype=str), rescue_time_s=np.array(cols[11], dtype=float),
     )
     return log, captured
+
+
+def decision_row(d: PreviewDecision, predicted_zmp_m: np.ndarray) -> tuple:
+    """One control step's log row: applied K_1, C_1, u_1, predicted p_1, then the primary solver's
+    cost, total time (primary + rescue), iterations, applicability, fallback, status, and the
+    rescue's status and time."""
+    r = d.result
+    rescue_time = 0.0 if d.rescue_result is None else d.rescue_result.solve_time_s
+    return (d.k_s2, d.c_s1, d.u_m_s3, predicted_zmp_m, r.cost, d.solve_time_s, r.iterations,
+            r.status.applicable, d.fallback or "", r.status.value, d.rescue_status, rescue_time)
 
 
 def predicted_first_step(inst: PreviewInstance, k_s2: float, c_s1: float, u_m_s3: np.ndarray

@@ -33,7 +33,7 @@ from ocp_preview.control.preview import PreviewController, PreviewDecision, Prev
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.io import save_npz_atomic
 from ocp_preview.models.balance import com_step
-from ocp_preview.runs.reduced_loop import RunLog, predicted_first_step
+from ocp_preview.runs.reduced_loop import RunLog, decision_row, predicted_first_step
 from ocp_preview.scenario.scenario import Scenario, hand_force, hand_reference, zmp_reference
 from ocp_preview.scenario.swing import foot_reference
 from ocp_preview.sim.base import Simulator
@@ -138,7 +138,7 @@ class WalkLog:
     @classmethod
     def load(cls, path: str | os.PathLike) -> WalkLog:
         with np.load(path, allow_pickle=False) as d:
-            ctrl = {f.name: d[f"control_{f.name}"] for f in fields(RunLog)}
+            ctrl = {f.name: d[f"control_{f.name}"] for f in fields(RunLog) if f"control_{f.name}" in d}
             ctrl["controller"] = str(ctrl["controller"])
             rest = {f.name: d[f.name] for f in fields(cls) if f.name != "control"}
         rest["fell"] = bool(rest["fell"])
@@ -270,11 +270,9 @@ def run_walking(
             d = ctrl.update(pstate)
             u1, k_now, c_now = d.u_m_s3, d.k_s2, d.c_s1
             preview_times.append(time.perf_counter() - tp0)
-            r = d.result
             pred, pred_e1 = predicted_first_step(d.instance, d.k_s2, d.c_s1, d.u_m_s3)
             pred_hand.append(pred_e1)
-            ctl_rows.append((k_now, c_now, u1.copy(), pred, r.cost, r.solve_time_s, r.iterations, r.success,
-                             d.fallback or "", r.status))
+            ctl_rows.append(decision_row(d, pred))
             ctl_states.append((t, chat.copy(), hand.position.copy(), f_now,
                                f_now - hand.Me @ edd, zmp_f.copy()))
             chat_anchor, t_anchor = chat.copy(), t
@@ -361,7 +359,7 @@ def run_walking(
     ts = np.array([s[0] for s in ctl_states])
     zmp_ctl = np.array([s[5] for s in ctl_states]).reshape(-1, 2)
     # the ZMP "after" update k is the filtered ZMP measured at the next update
-    cols = list(zip(*ctl_rows, strict=True)) if ctl_rows else [()] * 10
+    cols = list(zip(*ctl_rows, strict=True)) if ctl_rows else [()] * 12
     control = RunLog(
         controller=config.name, t_s=ts, com=np.array([s[1] for s in ctl_states]).reshape(-1, 3, 2),
         hand_m=np.array([s[2] for s in ctl_states]).reshape(-1, 3), hand_ref_m=hand_reference(scenario, ts)[0],
@@ -377,6 +375,8 @@ def run_walking(
         success=np.array(cols[7], dtype=bool)[:n_dec],
         fallback=np.array(cols[8], dtype=str)[:n_dec],
         status=np.array(cols[9], dtype=str)[:n_dec],
+        rescue_status=np.array(cols[10], dtype=str)[:n_dec],
+        rescue_time_s=np.array(cols[11], dtype=float)[:n_dec],
     )
     n = n_done
     return WalkLog(

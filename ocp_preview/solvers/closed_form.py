@@ -1,4 +1,12 @@
-"""Eq. 14 alone for fixed gains: the CoM jerks of C1 and C2 (paper Sec. 3.2, 4)."""
+"""Eq. 14 alone for fixed gains: the CoM jerks of C1 and C2 (paper Sec. 3.2, 4).
+
+The jerks are exact for the gains held (Eq. 14), the gains are not optimised: status
+NOT_OPTIMISED, ``kkt_residual`` the inf-norm of the projected gradient of Eq. 13 over the gains
+at that point (cost units per gain unit; the u-part is zero at Eq. 14), success when the cost is
+finite and the held gains lie within the instance's bounds. Its work is one N x N Cholesky
+factorisation (no iterations, no time limit needed). Gains that leave Eq. 1 undefined
+(M g - Fec_z <= 0) raise ``InfeasibleModelError``: the closed form has no other point to offer.
+"""
 
 from __future__ import annotations
 
@@ -6,10 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ocp_preview.problem.cost import constant_gains
+from ocp_preview.problem.cost import constant_gains, gains_within_bounds
+from ocp_preview.problem.gradient import projected_gradient
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.problem.optimal_jerks import reduced_cost
-from ocp_preview.solvers.base import SolveResult, Timer, check_warm_start
+from ocp_preview.solvers.base import SolveResult, SolveStatus, Timer, check_warm_start
 
 
 @dataclass(frozen=True)
@@ -21,7 +30,7 @@ class ClosedFormOptions:
 
 
 class ClosedFormSolver:
-    """u = Eq. 14 for K_i = K, C_i = C (default Kbar, Cbar); exact, no iterations."""
+    """u = Eq. 14 for K_i = K, C_i = C (default Kbar, Cbar); exact in u, gains not optimised."""
 
     name = "closed-form"
 
@@ -29,9 +38,16 @@ class ClosedFormSolver:
         self.options = options or ClosedFormOptions()
 
     def solve(self, instance: PreviewInstance, warm_start: SolveResult | None = None) -> SolveResult:
-        check_warm_start(instance, warm_start)
         with Timer() as timer:
+            check_warm_start(instance, warm_start)
             k, c = constant_gains(instance, self.options.k_s2, self.options.c_s1)
             ev = reduced_cost(instance, k, c)
-        return SolveResult(self.name, k, c, ev.u_m_s3, ev.cost, "closed_form", bool(np.isfinite(ev.cost)),
-                           0, timer.elapsed_s, evaluations=1, kkt_residual=0.0)
+            finite = bool(np.isfinite(ev.cost))
+            kkt = float(np.max(np.abs(projected_gradient(instance, k, c, ev.u_m_s3)[:, :2]))) if finite \
+                else float("inf")
+            inside = gains_within_bounds(instance, k, c)
+        detail = f"Eq. 14 for K = {k[0]:.6g}, C = {c[0]:.6g} (gains not optimised)"
+        if not inside:
+            detail += "; the gains lie outside the bounds"
+        return SolveResult(self.name, k, c, ev.u_m_s3, ev.cost, SolveStatus.NOT_OPTIMISED, finite and inside,
+                           0, timer.elapsed_s, evaluations=1, kkt_residual=kkt, detail=detail)

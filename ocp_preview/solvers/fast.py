@@ -19,53 +19,60 @@ on first use and cached):
   boundary), the full Newton step is taken instead with the gains projected into the bounds
   (measured on a receding chain at N = 50: 5-13 iterations -> 4). When the inertia is wrong (a
   Cholesky pivot of the Riccati recursion <= 0) the step is retried with a primal regularisation.
-- ``fatrop`` (the safety net when Newton does not converge within ``newton_max_iter``, or
-  ``engine="fatrop"``): CasADi's fatrop plugin on the same compiled oracle, with its own line
-  search and inertia correction.
+- ``fatrop``: CasADi's fatrop plugin on the same compiled oracle, with its own line search and
+  inertia correction. It runs only where the Newton engine cannot, a choice made before solving
+  and never after a failure: ``engine="fatrop"``, N = 1, a gain fixed by equal bounds (no
+  interior), or no compiled library (no C compiler, ``compile_oracle=False``: fatrop on the
+  interpreted problem). The engine used is ``extra["engine"]`` and starts ``detail``.
+
+Why no hand-over from a failed Newton solve to fatrop (as before): one solve, one engine, one
+answer; what to do after a failure is the controller's single policy
+(:class:`ocp_preview.control.preview.PreviewController`: rescue solver, shifted plan, closed
+form). fatrop 1.1.8 has no time limit and CasADi's plugin calls no iteration callback, and it was
+measured to loop forever from a non-finite start (dt = 1 s): it gets only finite starts, runs in
+a worker thread that the caller waits for with the wall-time limit (CasADi releases the GIL), so
+Ctrl-C and the limit reach the caller; an abandoned run keeps its thread until fatrop returns,
+and its cached problem is dropped.
 
 ``real_time_iteration=True`` (with a warm start) performs exactly one Newton iteration at
-mu = mu_init from the shifted primal-dual point and returns it, with the cost of its decision
-evaluated on the re-simulated states: status "rti", success only if that iterate meets the
-tolerance. ``rti_step="projected"`` (default) takes the full Newton step with the gains projected
-into the bounds, "interior" the fraction-to-boundary step (measured on a receding chain at N = 50:
-median cost gap to the optimum 5e-7 projected vs 2e-2 interior, whose cut steps stall at the
-bounds; identical at N >= 100). Without a warm start the solve converges (the first call of a
-real-time loop).
+mu = mu_init from the shifted primal-dual point and returns it with status REAL_TIME_ITERATION
+(not converged by design, ``success`` False, applicable by the controller), with the cost of its
+decision evaluated on the re-simulated states and the KKT residual of that iterate.
+``rti_step="projected"`` (default) takes the full Newton step with the gains projected into the
+bounds, "interior" the fraction-to-boundary step (measured on a receding chain at N = 50: median
+cost gap to the optimum 5e-7 projected vs 2e-2 interior, whose cut steps stall at the bounds;
+identical at N >= 100). Without a warm start the solve converges (the first call of a real-time
+loop).
 
 Honest status. ``kkt_residual`` = max(|g|_inf (defects of the dynamics), |grad f + J' lam_g +
 lam_x|_inf / max(1, |grad f|_inf), complementarity / max(1, |grad f|_inf)) at the returned
 primal-dual point (for fatrop: the sign and the complementarity |lam| distance of its bound
-multipliers in place of the complementarity term). Converged means
-kkt_residual <= tol (fatrop: its own scaled test at ``tol``). On failure (not converged, a
-non-finite iterate, gains outside the bounds, or a solution across the pole of Eq. 1, i.e.
-M g - Fec_z <= 0 somewhere, which the rational NLP does not exclude) the documented fallback is
-returned with
-``success=False``: "fallback:shifted (<why>)" = the warm start itself (the previous solution,
-shifted by the caller), or without a warm start "fallback:closed-form (<why>)" = Eq. 14 with
-constant Kbar, Cbar (the C2 closed form, ``ClosedFormSolver``); a shifted solution that itself
-gives M g - Fec_z <= 0 is skipped for the closed form, and if that too leaves Eq. 1 undefined the
-instance is rejected with ``InfeasibleModelError``. ``fallback=False`` raises ``SolverError``
-instead. Gains fixed by equal bounds: one fixed gain leaves the Newton engine no interior, so
-fatrop solves; both fixed makes Eq. 14 (closed form with those gains) the exact solution. Without
-a C compiler the library is not built: fatrop runs on the interpreted SX problem (no Newton
-engine) and the status says so.
+multipliers in place of the complementarity term). CONVERGED means kkt_residual <= tol (fatrop:
+its own scaled test at ``tol``). Otherwise the status says why (MAX_ITERATIONS, TIME_LIMIT,
+NUMERICAL_FAILURE; INFEASIBLE for gains outside the bounds or a point across the pole of Eq. 1,
+M g - Fec_z <= 0, which the rational NLP does not exclude) and the result is the engine's last
+iterate, not a substitute. Gains fixed by equal bounds on both: Eq. 14 (closed form with those
+gains) is the exact solution (CONVERGED). Work is bounded by ``newton_max_iter`` / ``max_iter``
+and ``max_wall_time_s``; Ctrl-C raises KeyboardInterrupt in the caller.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import threading
 from dataclasses import dataclass, field
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-from ocp_preview.errors import InfeasibleModelError, InvalidInputError, SolverError
+from ocp_preview.errors import InvalidInputError
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.cost import constant_gains
+from ocp_preview.problem.gradient import projected_gradient
 from ocp_preview.problem.instance import GainBounds, PreviewInstance
 from ocp_preview.problem.symbolic import NW, NX, lifted_nlp, parameter_vector
-from ocp_preview.solvers.base import SolveResult, Timer, check_warm_start
+from ocp_preview.solvers.base import SolveResult, SolveStatus, Timer, check_warm_start, support_margin_n
 from ocp_preview.solvers.closed_form import ClosedFormOptions, ClosedFormSolver
 from ocp_preview.solvers.fatrop_oracle import NZ, OracleLibrary, fatrop_structure, oracle_library
 
@@ -84,15 +91,15 @@ class FastOptions:
     units); mu_min: final barrier parameter of the Newton engine; mu_init_cold: Newton's initial
     barrier parameter without a warm start (large: keeps the first iterates central; capped at
     1e-3 of the initial cost for problems of small cost scale);
-    fatrop_mu_init_cold: fatrop's one; engine: "newton" (Newton, fatrop as safety net) or "fatrop"
-    (fatrop only); newton_cold: use Newton for cold starts too (else fatrop);
+    fatrop_mu_init_cold: fatrop's one; engine: "newton" (fatrop only where Newton cannot run, module
+    docstring) or "fatrop"; newton_cold: use Newton for cold starts too (else fatrop);
     real_time_iteration: one Newton iteration per warm-started call (module docstring);
     rti_step: "projected" or "interior" RTI step; projected_rescue_below: warm-started Newton steps
     cut below this fraction are replaced by the projected full step (0 disables); bound_push:
     the initial gains are kept this fraction of the bound range inside the bounds;
     compile_oracle: build the compiled library (False: fatrop on the interpreted SX problem,
-    several times slower); fallback: on failure return the documented fallback instead of
-    raising; print_level: fatrop verbosity (0 silent).
+    several times slower); max_wall_time_s: wall-time limit of one solve (a first call's build
+    excluded); print_level: fatrop verbosity (0 silent).
     """
 
     tol: float = 1e-9
@@ -109,7 +116,7 @@ class FastOptions:
     newton_cold: bool = True
     real_time_iteration: bool = False
     compile_oracle: bool = True
-    fallback: bool = True
+    max_wall_time_s: float = 300.0
     print_level: int = 0
 
     def __post_init__(self) -> None:
@@ -118,7 +125,7 @@ class FastOptions:
         for name in ("max_iter", "newton_max_iter"):
             if getattr(self, name) < 1:
                 raise InvalidInputError(name, f"must be >= 1, got {getattr(self, name)}")
-        for name in ("mu_init", "mu_min", "mu_init_cold", "fatrop_mu_init_cold"):
+        for name in ("mu_init", "mu_min", "mu_init_cold", "fatrop_mu_init_cold", "max_wall_time_s"):
             if not getattr(self, name) > 0:
                 raise InvalidInputError(name, f"must be > 0, got {getattr(self, name)}")
         if self.mu_min > self.mu_init:
@@ -140,19 +147,6 @@ def _bound_multiplier_violation(v: np.ndarray, lam: np.ndarray, lb: np.ndarray, 
         sign = np.where(lower, np.maximum(lam, 0.0), np.maximum(-lam, 0.0))
         compl = np.where(np.isfinite(dist), np.abs(lam) * np.maximum(dist, 0.0), np.abs(lam))
     return float(np.max(np.maximum(sign, compl))) if lam.size else 0.0
-
-
-def _support_margin(instance: PreviewInstance, states: np.ndarray) -> float:
-    """min_i (M g - Fec_z,i) (N) along the states x_1..x_N (N x NX): Eq. 1 needs it > 0."""
-    mode = instance.fec_mode
-    f_z = instance.f_n[:, 2]
-    if mode is FecMode.NONE:
-        fec_z = np.zeros_like(f_z)
-    elif mode is FecMode.DIRECT:
-        fec_z = f_z
-    else:  # Eq. 9: Fec = F - Me edd
-        fec_z = f_z - states[:, 6:9] @ instance.me_kg[2]
-    return float(np.min(instance.mass_kg * instance.gravity_m_s2 - fec_z))
 
 
 class _Buffered:
@@ -205,7 +199,8 @@ class _Outcome:
     converged: bool
     iterations: int
     kkt: float
-    status: str
+    status: SolveStatus
+    detail: str
     info: dict[str, Any] = field(default_factory=dict)
     states: np.ndarray | None = None  # (N, NX) states of the returned decision if not x[:, NW:]
 
@@ -272,6 +267,25 @@ class FastSolver:
 
     # ------------------------------------------------------------------ solving
     def solve(self, instance: PreviewInstance, warm_start: SolveResult | None = None) -> SolveResult:
+        with Timer() as timer:
+            return self._solve(instance, warm_start, timer)
+
+    def _engine(self, prob: _Problem, instance: PreviewInstance, warm: bool) -> tuple[str, str]:
+        """The engine of this solve, chosen before solving, and why."""
+        o = self.options
+        b = instance.bounds
+        if o.engine == "fatrop":
+            return "fatrop", "engine='fatrop'"
+        if prob.ipm_iteration is None:
+            why = "N = 1" if instance.n_steps < 2 else "no compiled library"
+            return "fatrop", f"{why}: no Newton engine"
+        if b is not None and (b.k_max == b.k_min or b.c_max == b.c_min):
+            return "fatrop", "a gain fixed by equal bounds: no interior for the Newton engine"
+        if not warm and not o.newton_cold:
+            return "fatrop", "cold start with newton_cold=False"
+        return "newton", ""
+
+    def _solve(self, instance: PreviewInstance, warm_start: SolveResult | None, timer: Timer) -> SolveResult:
         check_warm_start(instance, warm_start)
         ignored = None
         if warm_start is not None:
@@ -283,35 +297,31 @@ class FastSolver:
         if b is not None and b.k_min == b.k_max and b.c_min == b.c_max:
             # Both gains fixed: Eq. 14 is the exact minimiser over u (FORMULATION section 5).
             r = ClosedFormSolver(ClosedFormOptions(b.k_min, b.c_min)).solve(instance)
-            return dataclasses.replace(r, solver=self.name, status="converged:closed-form (gains fixed by the bounds)",
-                                       extra={"engine": "closed-form", "warm": warm_start is not None})
+            u_grad = float(np.max(np.abs(projected_gradient(instance, r.k_s2, r.c_s1, r.u_m_s3)[:, 2:])))
+            return dataclasses.replace(
+                r, solver=self.name, status=SolveStatus.CONVERGED, success=r.success, kkt_residual=u_grad,
+                solve_time_s=timer.now_s(), detail="closed-form: both gains fixed by the bounds, Eq. 14 is exact",
+                extra={"engine": "closed-form", "warm": warm_start is not None})
         n = instance.n_steps
-        o = self.options
         prob = self.problem(n, instance.fec_mode)
+        build_time_s = timer.now_s()
         bounds = self._variable_bounds(n, instance.bounds)
-        with Timer() as timer:
-            p_np = parameter_vector(instance)
-            w0 = self._initial_decision(instance, warm_start)
-            b = instance.bounds
-            # A gain fixed by equal bounds has no interior: fatrop handles it.
-            open_box = b is None or (b.k_max > b.k_min and b.c_max > b.c_min)
-            use_newton = (prob.ipm_iteration is not None and o.engine == "newton" and open_box
-                          and (warm_start is not None or o.newton_cold))
-            rti = o.real_time_iteration and warm_start is not None and use_newton
-            out = None
-            handed_over = None
-            if use_newton:
-                out = self._solve_newton(prob, p_np, w0, warm_start, instance.bounds, rti)
-                if not ((out.converged or rti) and np.all(np.isfinite(out.x))):
-                    handed_over = (f"newton: {out.status}", out.info.get("newton_history"))
-                    out = None
-            if out is None:
-                out = self._solve_fatrop(prob, ca.DM(p_np), w0, warm_start is not None, bounds)
-                if handed_over:
-                    out.info["newton_handed_over"], out.info["newton_history"] = handed_over
-            if ignored:
-                out.info["warm_start_ignored"] = ignored
-        return self._finish(instance, warm_start, prob, out, rti, timer.elapsed_s)
+        p_np = parameter_vector(instance)
+        w0 = self._initial_decision(instance, warm_start)
+        engine, why = self._engine(prob, instance, warm_start is not None)
+        rti = self.options.real_time_iteration and warm_start is not None and engine == "newton"
+        deadline_s = build_time_s + self.options.max_wall_time_s
+        if engine == "newton":
+            out = self._solve_newton(prob, p_np, w0, warm_start, instance.bounds, rti, timer, deadline_s)
+        else:
+            out = self._solve_fatrop(instance, prob, ca.DM(p_np), w0, warm_start is not None, bounds, timer,
+                                     deadline_s)
+            if why:
+                out.info["engine_reason"] = why
+        if ignored:
+            out.info["warm_start_ignored"] = ignored
+        out.info["build_time_s"] = build_time_s
+        return self._finish(instance, warm_start, prob, out, timer)
 
     def _initial_decision(self, instance: PreviewInstance, warm_start: SolveResult | None) -> np.ndarray:
         """w_0 (NW x N): the warm start's gains and jerks (default Kbar, Cbar, 0), inside the bounds."""
@@ -330,7 +340,7 @@ class FastSolver:
         return np.vstack([k0, c0, np.asarray(u0).T])
 
     def _solve_newton(self, prob: _Problem, p: np.ndarray, w0: np.ndarray, warm_start: SolveResult | None,
-                      bounds: GainBounds | None, rti: bool) -> _Outcome:
+                      bounds: GainBounds | None, rti: bool, timer: Timer, deadline_s: float) -> _Outcome:
         o = self.options
         n = w0.shape[1]
         ipm = prob.ipm_iteration
@@ -375,18 +385,25 @@ class FastSolver:
             zl.reshape(n, 2)[:] = np.where(np.isfinite(sl), np.maximum(zl0, mu / sl), 0.0)
             zu.reshape(n, 2)[:] = np.where(np.isfinite(su), np.maximum(zu0, mu / su), 0.0)
         warm = warm_start is not None
-        iters, kkt, status, converged, retries = 0, float("inf"), "max_iter", False, 0
+        iters, kkt, converged, retries = 0, float("inf"), False, 0
+        status, detail = SolveStatus.MAX_ITERATIONS, f"newton_max_iter = {o.newton_max_iter} reached"
         max_iter = 1 if rti else o.newton_max_iter
         delta = 0.0
         res = ipm.res
         history: list[tuple[float, float, float, float]] = []  # (kkt, mu, alpha_pr, alpha_du)
+        if not np.all(np.isfinite(v)):
+            iters = max_iter  # no iteration from a non-finite start
+            status, detail = SolveStatus.NUMERICAL_FAILURE, "the initial rollout is not finite"
         while iters < max_iter:
+            if timer.now_s() > deadline_s:
+                status, detail = SolveStatus.TIME_LIMIT, f"max_wall_time_s = {o.max_wall_time_s} s reached"
+                break
             mu_arg[0], delta_arg[0] = mu, delta
             ipm()
             if not res[4][0] > 0.0:  # wrong inertia (or nan): regularise and retry this step
                 bigger = [d for d in _DELTAS if d > delta]
                 if not bigger:
-                    status = "wrong inertia after regularisation"
+                    status, detail = SolveStatus.NUMERICAL_FAILURE, "wrong inertia after regularisation"
                     break
                 delta = bigger[0]
                 retries += 1
@@ -398,16 +415,16 @@ class FastSolver:
             else:
                 v[:], lam[:], zl[:], zu[:] = v_new, lam_new, zl_new, zu_new
                 scale = max(1.0, res[9][0])
-                kkt = max(res[7][0], res[8][0] / scale, res[10][0] / scale)
+                kkt = float(np.max([res[7][0], res[8][0] / scale, res[10][0] / scale]))  # nan propagates
             history.append((kkt, mu, res[5][0], res[6][0]))
-            if not np.isfinite(kkt):
-                status = "non-finite iterate"
+            if not (np.isfinite(kkt) and np.all(np.isfinite(v))):  # CasADi's norm_inf skips nan
+                status, detail = SolveStatus.NUMERICAL_FAILURE, "non-finite iterate"
                 break
             # Final barrier: mu_min, lower if the gradient scale is small (its complementarity
             # counts in the KKT residual relative to max(1, |grad f|)).
             mu_target = min(o.mu_min, 0.1 * o.tol * max(1.0, res[9][0]))
             if kkt <= o.tol and mu <= mu_target * (1 + 1e-12):
-                converged, status = True, "converged"
+                converged, status, detail = True, SolveStatus.CONVERGED, f"kkt {kkt:.2g} <= tol"
                 break
             alpha = min(res[5][0], res[6][0])
             if alpha >= 0.5:  # the barrier problem is being solved: tighten it
@@ -415,6 +432,8 @@ class FastSolver:
             elif alpha < 0.05:  # stuck at the boundary: relax the barrier
                 mu = min(mu_max, 10.0 * mu)
             delta = 0.0 if delta <= _DELTAS[0] else delta / 100
+        if rti and iters == 1 and status is SolveStatus.MAX_ITERATIONS:
+            status, detail = SolveStatus.REAL_TIME_ITERATION, f"one Newton iteration, kkt {kkt:.2g}"
         x = v.reshape(n, NZ).copy()
         lam_x = np.zeros((n, NZ))
         lam_x[:, :2] = (zu - zl).reshape(n, 2)
@@ -430,8 +449,8 @@ class FastSolver:
         nf.args[1][:] = p
         nf()
         return _Outcome("newton", x, lam.reshape(n, NX).copy(), lam_x, float(nf.res[0][0]), converged, iters,
-                        kkt, status, {"newton_regularisations": retries, "mu_final": mu, "newton_history": history},
-                        states)
+                        kkt, status, detail,
+                        {"newton_regularisations": retries, "mu_final": mu, "newton_history": history}, states)
 
     def _projected_step(self, prob: _Problem, v: np.ndarray, lam: np.ndarray, zl: np.ndarray, zu: np.ndarray,
                         lb2: np.ndarray, ub2: np.ndarray, mu: float) -> float:
@@ -461,24 +480,63 @@ class FastSolver:
         lx = kp.args[3].reshape(n, NZ)
         lx[:, :2] = (zu - zl).reshape(n, 2)
         kp()
-        return max(kp.res[0][0], kp.res[1][0] / max(1.0, kp.res[2][0]))
+        return float(np.max([kp.res[0][0], kp.res[1][0] / max(1.0, kp.res[2][0])]))  # nan propagates
 
-    def _solve_fatrop(self, prob: _Problem, p: ca.DM, w0: np.ndarray, warm: bool,
-                      bounds: tuple[ca.DM, ca.DM, ca.DM, ca.DM]) -> _Outcome:
+    def _solve_fatrop(self, instance: PreviewInstance, prob: _Problem, p: ca.DM, w0: np.ndarray, warm: bool,
+                      bounds: tuple[ca.DM, ca.DM, ca.DM, ca.DM], timer: Timer, deadline_s: float) -> _Outcome:
         n = w0.shape[1]
         lbx, ubx, _, _ = bounds
         x0 = prob.warm_start_x(ca.DM(w0), p)
+        nan = np.full((n, NZ), np.nan)
+        f0 = float(prob.nlp_f(x0, p)) if np.all(np.isfinite(np.asarray(x0))) else float("nan")
+        if not np.isfinite(f0):  # fatrop was measured to loop forever from a nan cost (dt = 1 s)
+            return _Outcome("fatrop", np.asarray(x0).reshape(n, NZ), np.zeros((n, NX)), np.zeros((n, NZ)),
+                            f0, False, 0, float("inf"), SolveStatus.NUMERICAL_FAILURE,
+                            "the initial rollout or its cost is not finite (fatrop not started)")
         solver = prob.fatrop_warm if warm else prob.fatrop_cold
-        sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
-        stats = solver.stats()
+        box: dict[str, Any] = {}
+
+        def run() -> None:
+            try:
+                box["sol"] = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+                box["stats"] = solver.stats()
+            except BaseException as exc:  # handed to the caller's thread
+                box["error"] = exc
+
+        worker = threading.Thread(target=run, name="fatrop", daemon=True)
+        worker.start()
+        try:
+            worker.join(max(0.0, deadline_s - timer.now_s()))
+        except KeyboardInterrupt:
+            self._abandon(instance)
+            raise
+        if worker.is_alive():
+            self._abandon(instance)
+            return _Outcome("fatrop", nan, np.zeros((n, NX)), np.zeros((n, NZ)), float("nan"), False, -1,
+                            float("inf"), SolveStatus.TIME_LIMIT,
+                            f"max_wall_time_s = {self.options.max_wall_time_s} s reached (fatrop abandoned)")
+        if "error" in box:
+            raise box["error"]
+        sol, stats = box["sol"], box["stats"]
         x = np.asarray(sol["x"]).ravel()
         lam_x = np.asarray(sol["lam_x"]).ravel()
         prim, dual = self._fatrop_kkt(prob, x, p, sol, np.asarray(lbx).ravel(), np.asarray(ubx).ravel())
-        status = str(stats.get("unified_return_status", "?"))
+        detail = str(stats.get("unified_return_status", "?"))
+        converged = bool(stats.get("success", False))
+        if converged:
+            status = SolveStatus.CONVERGED
+        elif "MAX_ITER" in detail.upper():
+            status = SolveStatus.MAX_ITERATIONS
+        else:
+            status = SolveStatus.NUMERICAL_FAILURE
         info = {"fatrop_return_flag": stats.get("fatrop", {}).get("return_flag")}
         return _Outcome("fatrop", x.reshape(n, NZ), np.asarray(sol["lam_g"]).reshape(n, NX),
-                        lam_x.reshape(n, NZ), float(sol["f"]), bool(stats.get("success", False)),
-                        int(stats.get("iter_count", -1)), max(prim, dual), status, info)
+                        lam_x.reshape(n, NZ), float(sol["f"]), converged,
+                        int(stats.get("iter_count", -1)), max(prim, dual), status, detail, info)
+
+    def _abandon(self, instance: PreviewInstance) -> None:
+        """Forget the problem whose fatrop run is still going (its solver object is busy)."""
+        self._problems.pop((instance.n_steps, FecMode(instance.fec_mode)), None)
 
     def _fatrop_kkt(self, prob: _Problem, x: np.ndarray, p: ca.DM, sol: dict[str, ca.DM],
                     lbx: np.ndarray, ubx: np.ndarray) -> tuple[float, float]:
@@ -492,15 +550,14 @@ class FastSolver:
         return float(np.max(np.abs(g))), dual / max(1.0, float(grad_norm))
 
     def _finish(self, instance: PreviewInstance, warm_start: SolveResult | None, prob: _Problem,
-                out: _Outcome, rti: bool, elapsed_s: float) -> SolveResult:
-        o = self.options
+                out: _Outcome, timer: Timer) -> SolveResult:
         k, c, u = out.x[:, 0].copy(), out.x[:, 1].copy(), out.x[:, 2:NW].copy()
         extra: dict[str, Any] = {
             "lifted_x": out.x, "stagewise_lam_g": out.lam_g, "stagewise_lam_x": out.lam_x,
-            "engine": out.engine, "engine_status": out.status, "oracle": prob.oracle.note,
-            "warm": warm_start is not None, **out.info,
+            "engine": out.engine, "oracle": prob.oracle.note, "warm": warm_start is not None, **out.info,
         }
         suffix = "" if prob.interpreted_note is None else f" [{prob.interpreted_note}]"
+        status, detail, cost = out.status, out.detail, out.cost
         finite = bool(np.all(np.isfinite(out.x)) and np.isfinite(out.cost))
         b = instance.bounds
         in_bounds = finite and (b is None or bool(
@@ -508,64 +565,24 @@ class FastSolver:
             and np.all(k <= b.k_max + _BOUND_ACTIVE * (1 + abs(b.k_max)))
             and np.all(c >= b.c_min - _BOUND_ACTIVE * (1 + abs(b.c_min)))
             and np.all(c <= b.c_max + _BOUND_ACTIVE * (1 + abs(b.c_max)))))
-        margin = _support_margin(instance, out.states if out.states is not None else out.x[:, NW:]) if finite \
+        margin = support_margin_n(instance, out.states if out.states is not None else out.x[:, NW:]) if finite \
             else float("nan")
-        supported = bool(margin > 0.0)
-        if finite and in_bounds and supported and (out.converged or rti):
-            cost = out.cost
-            if b is not None:
-                # fatrop holds bounds through slacks: remove a marginal (<= 1e-6) excursion and
-                # re-evaluate the cost of the projected decision on its re-simulated states.
-                kp, cp = np.clip(k, b.k_min, b.k_max), np.clip(c, b.c_min, b.c_max)
-                if np.any(kp != k) or np.any(cp != c):
-                    extra["projected_gains_by"] = float(max(np.max(np.abs(kp - k)), np.max(np.abs(cp - c))))
-                    k, c = kp, cp
-                    p = ca.DM(parameter_vector(instance))
-                    cost = float(prob.nlp_f(prob.warm_start_x(ca.DM(np.vstack([k, c, u.T])), p), p))
-            status = f"{'rti' if rti else 'converged'}:{out.engine}:{out.status}{suffix}"
-            return SolveResult(self.name, k, c, u, cost, status, out.converged, out.iterations, elapsed_s,
-                               0, out.kkt, extra)
-        reason = f"{out.engine}: {out.status}"
-        if not finite:
-            reason += ", non-finite iterate"
-        elif not in_bounds:
-            reason += ", gains outside bounds"
-        elif not supported:
-            reason += f", M g - Fec_z = {margin:.3g} N <= 0 at the solution (Eq. 1 undefined)"
-        if "newton_handed_over" in out.info:
-            reason = f"{out.info['newton_handed_over']}; {reason}"
-        if not o.fallback:
-            raise SolverError(f"fast solver failed ({reason})")
-        return self._fallback(instance, warm_start, prob, reason + suffix, out, elapsed_s, extra)
-
-    def _fallback(self, instance: PreviewInstance, warm_start: SolveResult | None, prob: _Problem,
-                  reason: str, out: _Outcome, elapsed_s: float, extra: dict[str, Any]) -> SolveResult:
-        with Timer() as timer:
-            p = ca.DM(parameter_vector(instance))
-            kind = ""
-            if warm_start is not None:
-                k, c, u = warm_start.k_s2.copy(), warm_start.c_s1.copy(), warm_start.u_m_s3.copy()
-                b = instance.bounds
-                if b is not None:
-                    k, c = np.clip(k, b.k_min, b.k_max), np.clip(c, b.c_min, b.c_max)
-                v = prob.warm_start_x(ca.DM(np.vstack([k, c, u.T])), p)
-                if _support_margin(instance, np.asarray(v).reshape(-1, NZ)[:, NW:]) > 0.0:
-                    kind = "shifted"
-                else:
-                    reason += "; the shifted solution gives M g - Fec_z <= 0 too"
-            if not kind:
-                try:
-                    cf = ClosedFormSolver().solve(instance)
-                except InfeasibleModelError as exc:
-                    raise InfeasibleModelError(
-                        exc.field, f"the fast solver's solution and its fallbacks ({reason}) all leave the LIP model "
-                        f"undefined: {exc}") from exc
-                k, c, u = cf.k_s2, cf.c_s1, cf.u_m_s3
-                kind = "closed-form"
-                v = prob.warm_start_x(ca.DM(np.vstack([k, c, u.T])), p)
-            cost = float(prob.nlp_f(v, p))
-        extra = {key: val for key, val in extra.items() if not key.startswith("stagewise_") and key != "lifted_x"}
-        extra.update({"fallback": kind, "failed_kkt_residual": out.kkt, "failed_cost": out.cost,
-                      "failed_lifted_x": out.x})
-        return SolveResult(self.name, k, c, u, cost, f"fallback:{kind} ({reason})", False, out.iterations,
-                           elapsed_s + timer.elapsed_s, 0, float("inf"), extra)
+        if status.applicable:
+            if not finite:
+                status, detail = SolveStatus.NUMERICAL_FAILURE, detail + "; non-finite iterate"
+            elif not in_bounds:
+                status, detail = SolveStatus.INFEASIBLE, detail + "; gains outside the bounds"
+            elif not margin > 0.0:
+                status = SolveStatus.INFEASIBLE
+                detail += f"; M g - Fec_z = {margin:.3g} N <= 0 at the solution (Eq. 1 undefined)"
+        if status.applicable and b is not None:
+            # fatrop holds bounds through slacks: remove a marginal (<= 1e-6) excursion and
+            # re-evaluate the cost of the projected decision on its re-simulated states.
+            kp, cp = np.clip(k, b.k_min, b.k_max), np.clip(c, b.c_min, b.c_max)
+            if np.any(kp != k) or np.any(cp != c):
+                extra["projected_gains_by"] = float(max(np.max(np.abs(kp - k)), np.max(np.abs(cp - c))))
+                k, c = kp, cp
+                p = ca.DM(parameter_vector(instance))
+                cost = float(prob.nlp_f(prob.warm_start_x(ca.DM(np.vstack([k, c, u.T])), p), p))
+        return SolveResult(self.name, k, c, u, cost, status, status is SolveStatus.CONVERGED, out.iterations,
+                           timer.now_s(), 0, out.kkt, f"{out.engine}: {detail}{suffix}", extra)

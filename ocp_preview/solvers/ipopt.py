@@ -5,6 +5,12 @@ banded. One ``nlpsol`` is built per (N, fec_mode) and cached; instance data are 
 Warm start: a previous result (usually shifted by one step) gives the gains and jerks; the states
 are re-simulated from them (dynamically consistent) and the multipliers, when the previous
 result carries them, are shifted alongside.
+
+The reported cost is IPOPT's own objective at its final iterate. Work is bounded by ``max_iter``
+and ``max_wall_time_s`` (IPOPT's max_wall_time); Ctrl-C stops IPOPT and raises KeyboardInterrupt
+in the caller. Statuses: IPOPT's return status mapped to :class:`SolveStatus` (its own words in
+``detail``); a final iterate with M g - Fec_z <= 0 somewhere (the pole of Eq. 1, which the NLP
+does not exclude) is INFEASIBLE, not converged.
 """
 
 from __future__ import annotations
@@ -16,29 +22,52 @@ import numpy as np
 
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.models.hand import FecMode
-from ocp_preview.problem.cost import constant_gains, evaluate_cost
+from ocp_preview.problem.cost import constant_gains
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.problem.symbolic import NW, NX, lifted_nlp, parameter_vector, state_rollout
-from ocp_preview.solvers.base import SolveResult, Timer, check_warm_start
+from ocp_preview.solvers.base import (
+    SolveResult,
+    SolveStatus,
+    Timer,
+    check_warm_start,
+    reraise_interrupt,
+    support_margin_n,
+)
 
 
 @dataclass(frozen=True)
 class IpoptOptions:
     """tol: IPOPT's (scaled) convergence tolerance; max_iter: iteration limit; mu_init_warm:
     initial barrier parameter when warm-started (cold starts use IPOPT's default 0.1);
-    print_level: IPOPT verbosity (0 silent); linear_solver: IPOPT's sparse linear solver."""
+    print_level: IPOPT verbosity (0 silent); linear_solver: IPOPT's sparse linear solver;
+    max_wall_time_s: wall-time limit of one solve (IPOPT's max_wall_time)."""
 
     tol: float = 1e-9
     max_iter: int = 300
     mu_init_warm: float = 1e-6
     print_level: int = 0
     linear_solver: str = "mumps"
+    max_wall_time_s: float = 300.0
 
     def __post_init__(self) -> None:
         if not self.tol > 0:
             raise InvalidInputError("tol", f"must be > 0, got {self.tol}")
         if self.max_iter < 1:
             raise InvalidInputError("max_iter", f"must be >= 1, got {self.max_iter}")
+        if not self.max_wall_time_s > 0:
+            raise InvalidInputError("max_wall_time_s", f"must be > 0, got {self.max_wall_time_s}")
+
+
+#: IPOPT's return status -> SolveStatus (anything else: NUMERICAL_FAILURE).
+_IPOPT_STATUS = {
+    "Solve_Succeeded": SolveStatus.CONVERGED,
+    "Solved_To_Acceptable_Level": SolveStatus.CONVERGED,
+    "Maximum_Iterations_Exceeded": SolveStatus.MAX_ITERATIONS,
+    "Maximum_CpuTime_Exceeded": SolveStatus.TIME_LIMIT,
+    "Maximum_WallTime_Exceeded": SolveStatus.TIME_LIMIT,
+    "Infeasible_Problem_Detected": SolveStatus.INFEASIBLE,
+    "User_Requested_Stop": SolveStatus.INTERRUPTED,
+}
 
 
 class IpoptSolver:
@@ -57,7 +86,7 @@ class IpoptSolver:
             o = self.options
             ipopt_opts = {
                 "tol": o.tol, "max_iter": o.max_iter, "print_level": o.print_level,
-                "linear_solver": o.linear_solver, "sb": "yes",
+                "linear_solver": o.linear_solver, "sb": "yes", "max_wall_time": o.max_wall_time_s,
                 # the gain bounds are hard (C dt <= 1): no relaxation of the box
                 "bound_relax_factor": 0.0,
             }
@@ -76,12 +105,13 @@ class IpoptSolver:
         return self._solvers[key]
 
     def solve(self, instance: PreviewInstance, warm_start: SolveResult | None = None) -> SolveResult:
-        check_warm_start(instance, warm_start)
-        n = instance.n_steps
-        nlp = lifted_nlp(n, instance.fec_mode)
-        warm = warm_start is not None and "stagewise_lam_x" in warm_start.extra
-        solver = self._solver(n, instance.fec_mode, warm)  # built once, outside the timing
         with Timer() as timer:
+            check_warm_start(instance, warm_start)
+            n = instance.n_steps
+            nlp = lifted_nlp(n, instance.fec_mode)
+            warm = warm_start is not None and "stagewise_lam_x" in warm_start.extra
+            solver = self._solver(n, instance.fec_mode, warm)  # built once per (N, fec_mode, warm)
+            build_time_s = timer.now_s()
             if warm_start is not None:
                 k0, c0, u0 = warm_start.k_s2, warm_start.c_s1, warm_start.u_m_s3
             else:
@@ -101,22 +131,29 @@ class IpoptSolver:
             if warm:
                 args["lam_x0"] = warm_start.extra["stagewise_lam_x"].ravel()
                 args["lam_g0"] = warm_start.extra["stagewise_lam_g"].ravel()
-            sol = solver(**args)
+            with reraise_interrupt():
+                sol = solver(**args)
             stats = solver.stats()
-        x = np.asarray(sol["x"]).ravel()
-        blocks = x.reshape(n, NW + NX)
-        k, c, u = blocks[:, 0].copy(), blocks[:, 1].copy(), blocks[:, 2:4].copy()
-        iters = stats.get("iterations", {})
-        inf_pr = iters.get("inf_pr", [np.inf])[-1] if iters else np.inf
-        inf_du = iters.get("inf_du", [np.inf])[-1] if iters else np.inf
-        extra = {
-            "stagewise_lam_x": np.asarray(sol["lam_x"]).reshape(n, NW + NX),
-            "stagewise_lam_g": np.asarray(sol["lam_g"]).reshape(n, NX),
-            "lifted_x": blocks,
-            "inf_pr": float(inf_pr), "inf_du": float(inf_du),
-        }
-        cost = evaluate_cost(instance, k, c, u).total
-        return SolveResult(self.name, k, c, u, cost, str(stats["return_status"]),
-                           bool(stats["success"]), int(stats.get("iter_count", -1)), timer.elapsed_s,
+            x = np.asarray(sol["x"]).ravel()
+            blocks = x.reshape(n, NW + NX)
+            k, c, u = blocks[:, 0].copy(), blocks[:, 1].copy(), blocks[:, 2:4].copy()
+            iters = stats.get("iterations", {})
+            inf_pr = iters.get("inf_pr", [np.inf])[-1] if iters else np.inf
+            inf_du = iters.get("inf_du", [np.inf])[-1] if iters else np.inf
+            extra = {
+                "stagewise_lam_x": np.asarray(sol["lam_x"]).reshape(n, NW + NX),
+                "stagewise_lam_g": np.asarray(sol["lam_g"]).reshape(n, NX),
+                "lifted_x": blocks, "build_time_s": build_time_s,
+                "inf_pr": float(inf_pr), "inf_du": float(inf_du),
+            }
+            detail = str(stats["return_status"])
+            status = _IPOPT_STATUS.get(detail, SolveStatus.NUMERICAL_FAILURE)
+            success = bool(stats["success"]) and status is SolveStatus.CONVERGED
+            margin = support_margin_n(instance, blocks[:, NW:])
+            if status is SolveStatus.CONVERGED and not margin > 0.0:
+                status, success = SolveStatus.INFEASIBLE, False
+                detail += f"; M g - Fec_z = {margin:.3g} N <= 0 at IPOPT's point (Eq. 1 undefined)"
+        return SolveResult(self.name, k, c, u, float(sol["f"]), status, success,
+                           int(stats.get("iter_count", -1)), timer.elapsed_s,
                            evaluations=int(stats.get("n_call_nlp_f", 0)),
-                           kkt_residual=float(max(inf_pr, inf_du)), extra=extra)
+                           kkt_residual=float(max(inf_pr, inf_du)), detail=detail, extra=extra)
