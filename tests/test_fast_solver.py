@@ -281,3 +281,21 @@ def test_gains_fixed_by_equal_bounds(fast: FastSolver, ipopt: IpoptSolver) -> No
     assert r.success and r.extra["engine"] == "closed-form"
     assert _rel(r.cost, ipopt.solve(inst).cost) < 1e-8
     assert _rel(evaluate_cost(inst, r.k_s2, r.c_s1, r.u_m_s3).total, r.cost) < 1e-10
+
+
+def test_horizon_beyond_the_compiled_maximum_is_refused_by_name() -> None:
+    inst = random_instance(np.random.default_rng(0), fatrop_oracle.MAX_COMPILED_N + 1)
+    with pytest.raises(InvalidInputError, match=r"^N: the fast solver builds horizons up to N = 1000"):
+        FastSolver().solve(inst)
+
+
+def test_a_build_announces_itself(monkeypatch: pytest.MonkeyPatch, tmp_path: Path,
+                                  capsys: pytest.CaptureFixture) -> None:
+    monkeypatch.setenv("OCP_PREVIEW_CACHE", str(tmp_path))
+    fatrop_oracle.oracle_library.cache_clear()
+    try:
+        lib = fatrop_oracle.oracle_library(2, FecMode.NONE)
+    finally:
+        fatrop_oracle.oracle_library.cache_clear()
+    err = capsys.readouterr().err
+    assert lib.compiled and "compiling the fast solver for N = 2" in err and "compiled in" in err

@@ -62,6 +62,9 @@ def _bad_cases(n):
         ("bounds.C_max", 150.0, "bounds.C_max"), ("Kbar", "fifty", "Kbar"), ("G", _DELETE, "G"),
         ("F", [[0, 0, 30.0 * g + 1.0]] * n, r"F\[0, 2\]"), ("extra_field", 1, "extra_field"),
         ("e0", [0, 0, float("inf")], r"e0\[2\]"),
+        # a negative stiffness or damping is no impedance (the formerly hanging probe's bounds)
+        ("bounds", {"K_min": -500.0, "K_max": -10.0, "C_min": -100.0, "C_max": -10.0}, "bounds.K_min"),
+        ("bounds", {"K_min": 0.0, "K_max": 500.0, "C_min": -1.0, "C_max": 10.0}, "bounds.C_min"),
     ]
 
 

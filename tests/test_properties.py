@@ -3,17 +3,21 @@
 Each example draws the horizon N, dt, the masses, an SPD Me, G, the force, the weights, the bounds
 (or none) and the fec mode, then runs every registered solver on it:
 
-- a solver either returns a result or raises a documented error (``OcpPreviewError``);
-- every ``SolveResult.cost`` equals the independent numpy ``evaluate_cost`` at its K, C, u;
-- results respect the instance's bounds;
+- a solver either returns a result with a typed status or raises a documented error
+  (``OcpPreviewError``);
+- every successful ``SolveResult.cost`` (IPOPT's: its own objective) equals the independent numpy
+  ``evaluate_cost`` at its K, C, u;
+- applicable results respect the instance's bounds;
 - IPOPT and Nelder-Mead are never worse than the closed form (Kbar, Cbar, Eq. 14) when the bounds
   contain Kbar, Cbar (the closed form is then a feasible point, and the start of both);
-- IPOPT and the fast solver (fatrop, if registered) agree when both converge, except on unbounded
-  instances with several local optima, where IPOPT started at fast's point must stay there;
+- IPOPT and the fast solver agree when both converge, or else both points are verified KKT
+  points (projected gradient of Eq. 13 small), IPOPT started at fast's point stays there, the
+  reference is the better of several IPOPT starts, and the instance is counted as having
+  distinct local optima;
 - instances survive the JSON round trip exactly, and a corrupted field is rejected by name.
 
-The fast solver runs interpreted (``compile_oracle=False``) here: no C compilation per horizon, the
-same fatrop algorithm; its compiled path is covered by ``test_fast_solver.py``.
+The fast solver runs as users run it (compiled Newton engine, ``FastSolver()``; fatrop where
+Newton cannot, e.g. N = 1), and separately with ``engine="fatrop"`` on the same compiled oracle.
 """
 
 from __future__ import annotations
@@ -30,8 +34,9 @@ from ocp_preview.errors import InvalidInputError, OcpPreviewError
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.cost import evaluate_cost
 from ocp_preview.problem.examples import random_instance, random_spd
+from ocp_preview.problem.gradient import cost_and_gradient, projected_gradient
 from ocp_preview.problem.instance import GainBounds, PreviewInstance, Weights
-from ocp_preview.solvers.base import SolveResult
+from ocp_preview.solvers.base import SolveResult, SolveStatus
 from ocp_preview.solvers.closed_form import ClosedFormSolver
 from ocp_preview.solvers.ipopt import IpoptSolver
 from ocp_preview.solvers.nelder_mead import NelderMeadOptions, NelderMeadSolver
@@ -41,9 +46,13 @@ PROPERTY_SETTINGS = settings(max_examples=100, derandomize=True, deadline=None, 
                              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 HORIZONS = (1, 2, 3, 5, 8, 12)
 COST_RTOL = 1e-8
-#: IPOPT vs fatrop: both stop at tol 1e-9 (scaled KKT error); a relative cost gap of 1e-6 is far
-#: above what two converged solves of the same local optimum show (measured ~1e-12).
+#: IPOPT vs fast: both stop at tol 1e-9 (scaled KKT error); a relative cost gap of 1e-6 is far
+#: above what two converged solves of the same local optimum show (measured ~1e-8 at most).
 SOLVER_AGREEMENT_RTOL = 1e-6
+#: A KKT point: projected gradient of Eq. 13 (inf-norm) below this fraction of the gradient at the
+#: constant-gain start (Kbar, Cbar, u = 0).
+KKT_RTOL = 1e-6
+FAST_ENGINES = ("fast", "fast-fatrop")
 
 
 @st.composite
@@ -99,15 +108,26 @@ def solvers() -> dict:
     if "fast" in SOLVER_NAMES:
         from ocp_preview.solvers.fast import FastOptions
 
-        out["fast"] = make_solver("fast", FastOptions(compile_oracle=False))
+        out["fast"] = make_solver("fast")
+        out["fast-fatrop"] = make_solver("fast", FastOptions(engine="fatrop"))
     return out
+
+
+def _new_tally() -> dict:
+    return {"examples": 0, "results": 0, "documented_errors": 0, "ipopt_vs_fast": 0, "ipopt_vs_cf": 0,
+            "max_cost_gap": {}, "max_ipopt_fast_gap": {}, "distinct_local_optima": {}, "bounded_distinct": {},
+            "max_kkt_at_distinct": 0.0, "statuses": {}}
 
 
 @pytest.fixture(scope="module")
 def tally() -> dict:
     """Counts across the examples, checked (and printed) at the end of the module."""
-    return {"examples": 0, "results": 0, "documented_errors": 0, "ipopt_vs_fast": 0, "ipopt_vs_cf": 0,
-            "max_cost_gap": {}, "max_ipopt_fast_gap": 0.0}
+    return _new_tally()
+
+
+@pytest.fixture(scope="module")
+def slow_tally() -> dict:
+    return _new_tally()
 
 
 @PROPERTY_SETTINGS
@@ -119,9 +139,24 @@ def test_all_solvers_on_random_instances(inst: PreviewInstance, solvers: dict, t
 @pytest.mark.slow
 @settings(PROPERTY_SETTINGS, max_examples=2000)
 @given(inst=instances())
-def test_all_solvers_on_many_random_instances(inst: PreviewInstance, solvers: dict) -> None:
-    check_all_solvers(inst, solvers, {"examples": 0, "results": 0, "documented_errors": 0, "ipopt_vs_fast": 0,
-                                      "ipopt_vs_cf": 0, "max_cost_gap": {}, "max_ipopt_fast_gap": 0.0})
+def test_all_solvers_on_many_random_instances(inst: PreviewInstance, solvers: dict, slow_tally: dict) -> None:
+    check_all_solvers(inst, solvers, slow_tally)
+
+
+@pytest.mark.slow
+def test_many_random_instances_counts(slow_tally: dict) -> None:
+    """After the 2000-instance sweep: print the tally (how many instances have distinct local optima)."""
+    if slow_tally["examples"] == 0:
+        pytest.skip("run together with test_all_solvers_on_many_random_instances")
+    print(f"\nslow property tally: {slow_tally}")
+    assert slow_tally["examples"] >= 2000 and slow_tally["ipopt_vs_fast"] >= 1000
+
+
+def _kkt_measure(inst: PreviewInstance, r: SolveResult) -> float:
+    """Projected gradient of Eq. 13 at r, relative to the gradient at the constant-gain start."""
+    k0, c0 = np.full(inst.n_steps, inst.kbar_s2), np.full(inst.n_steps, inst.cbar_s1)
+    scale = float(np.max(np.abs(cost_and_gradient(inst, k0, c0, np.zeros((inst.n_steps, 2)))[1])))
+    return float(np.max(np.abs(projected_gradient(inst, r.k_s2, r.c_s1, r.u_m_s3)))) / max(1.0, scale)
 
 
 def check_all_solvers(inst: PreviewInstance, solvers: dict, tally: dict) -> None:
@@ -136,8 +171,13 @@ def check_all_solvers(inst: PreviewInstance, solvers: dict, tally: dict) -> None
     n = inst.n_steps
     for name, r in results.items():
         tally["results"] += 1
+        key = f"{name}:{r.status.value}"
+        tally["statuses"][key] = tally["statuses"].get(key, 0) + 1
         assert r.k_s2.shape == (n,) and r.c_s1.shape == (n,) and r.u_m_s3.shape == (n, 2), name
-        assert isinstance(r.success, bool) and isinstance(r.status, str) and r.solve_time_s >= 0.0, name
+        assert isinstance(r.success, bool) and isinstance(r.status, SolveStatus) and r.solve_time_s >= 0.0, name
+        if not r.status.applicable:
+            assert not r.success, (name, r.status)
+            continue
         if not np.isfinite(r.cost):
             assert not r.success, f"{name} reports success with cost {r.cost}"
             continue
@@ -146,6 +186,8 @@ def check_all_solvers(inst: PreviewInstance, solvers: dict, tally: dict) -> None
         assert _rel(r.cost, independent) <= COST_RTOL, (name, r.cost, independent)
         if name != "closed-form":  # the closed form holds Kbar, Cbar, whatever the bounds
             assert r.respects_bounds(inst, 1e-6), (name, r.k_s2, r.c_s1)
+        else:
+            assert r.status is SolveStatus.NOT_OPTIMISED and r.success == r.respects_bounds(inst, 1e-9)
     cf = results.get("closed-form")
     if cf is not None and _bar_in_bounds(inst) and np.isfinite(cf.cost):
         nm = results.get("nelder-mead")
@@ -155,22 +197,30 @@ def check_all_solvers(inst: PreviewInstance, solvers: dict, tally: dict) -> None
         if ip is not None and ip.success:
             tally["ipopt_vs_cf"] += 1
             assert ip.cost <= cf.cost * (1 + 1e-7) + 1e-9, (ip.cost, cf.cost)
-    ip, fa = results.get("ipopt"), results.get("fast")
-    if ip is not None and fa is not None and ip.success and fa.success:
-        tally["ipopt_vs_fast"] += 1
+    ip = results.get("ipopt")
+    for engine in FAST_ENGINES:
+        fa = results.get(engine)
+        if ip is None or fa is None or not (ip.success and fa.success):
+            continue
+        if engine == "fast":
+            tally["ipopt_vs_fast"] += 1
         gap = _rel(ip.cost, fa.cost)
-        if gap > SOLVER_AGREEMENT_RTOL:
-            # Without bounds the problem is non-convex enough to have several local optima (measured:
-            # 7 of 2000 unbounded instances, gains far negative). Then fast's point must itself be a
-            # KKT point: IPOPT started there stays there.
-            assert inst.bounds is None, (ip.cost, fa.cost)
-            again = solvers["ipopt"].solve(inst, SolveResult("fast", fa.k_s2, fa.c_s1, fa.u_m_s3, fa.cost,
-                                                             "start", True, 0, 0.0))
-            assert again.success and _rel(again.cost, fa.cost) <= SOLVER_AGREEMENT_RTOL, (ip.cost, fa.cost,
-                                                                                          again.cost)
-            tally["distinct_local_optima"] = tally.get("distinct_local_optima", 0) + 1
-        else:
-            tally["max_ipopt_fast_gap"] = max(tally["max_ipopt_fast_gap"], gap)
+        if gap <= SOLVER_AGREEMENT_RTOL:
+            tally["max_ipopt_fast_gap"][engine] = max(tally["max_ipopt_fast_gap"].get(engine, 0.0), gap)
+            continue
+        # Two local optima (the problem is non-convex: bilinear K (e* - e), rational alpha): both
+        # points must be KKT points, and IPOPT started at fast's point must stay there.
+        kkt = max(_kkt_measure(inst, ip), _kkt_measure(inst, fa))
+        tally["max_kkt_at_distinct"] = max(tally["max_kkt_at_distinct"], kkt)
+        assert kkt <= KKT_RTOL, (engine, ip.cost, fa.cost, kkt)
+        start = SolveResult("fast", fa.k_s2, fa.c_s1, fa.u_m_s3, fa.cost, SolveStatus.SHIFTED, False, 0, 0.0)
+        again = solvers["ipopt"].solve(inst, start)
+        assert again.success and _rel(again.cost, fa.cost) <= SOLVER_AGREEMENT_RTOL, (ip.cost, fa.cost, again.cost)
+        reference = min(ip.cost, again.cost)  # the better of IPOPT's starts (cold, at fast's point)
+        assert reference <= min(ip.cost, fa.cost) * (1 + SOLVER_AGREEMENT_RTOL)
+        tally["distinct_local_optima"][engine] = tally["distinct_local_optima"].get(engine, 0) + 1
+        if inst.bounds is not None:
+            tally["bounded_distinct"][engine] = tally["bounded_distinct"].get(engine, 0) + 1
 
 
 def test_property_counts(tally: dict) -> None:

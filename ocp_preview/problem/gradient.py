@@ -28,7 +28,7 @@ from ocp_preview.problem.symbolic import (
 )
 
 
-@lru_cache(maxsize=16)
+@lru_cache(maxsize=64)
 def _cost_gradient_function(n_steps: int, fec_mode: FecMode) -> ca.Function:
     dyn, cost = stage_functions(FecMode(fec_mode))
     w = ca.MX.sym("w", NW, n_steps)

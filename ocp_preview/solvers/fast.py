@@ -74,7 +74,7 @@ from ocp_preview.problem.instance import GainBounds, PreviewInstance
 from ocp_preview.problem.symbolic import NW, NX, lifted_nlp, parameter_vector
 from ocp_preview.solvers.base import SolveResult, SolveStatus, Timer, check_warm_start, support_margin_n
 from ocp_preview.solvers.closed_form import ClosedFormOptions, ClosedFormSolver
-from ocp_preview.solvers.fatrop_oracle import NZ, OracleLibrary, fatrop_structure, oracle_library
+from ocp_preview.solvers.fatrop_oracle import MAX_COMPILED_N, NZ, OracleLibrary, fatrop_structure, oracle_library
 
 _BOUND_ACTIVE = 1e-6  # relative distance below which a gain counts as sitting on its bound
 _MU_COLD_COST_FRACTION = 1e-3  # cold-start barrier parameter at most this fraction of the initial cost
@@ -236,6 +236,10 @@ class FastSolver:
     def problem(self, n_steps: int, fec_mode: FecMode) -> _Problem:
         """The cached problem of (n_steps, fec_mode), built (and compiled) on first use."""
         key = (n_steps, FecMode(fec_mode))
+        if n_steps > MAX_COMPILED_N:
+            raise InvalidInputError(
+                "N", f"the fast solver builds horizons up to N = {MAX_COMPILED_N} (its compiled code grows with N, "
+                f"about 2 min to build at N = 1000); got N = {n_steps}: use the ipopt solver")
         if key not in self._problems:
             oracle = oracle_library(n_steps, key[1], self.options.compile_oracle)
             stem = f"fast_{n_steps}_{key[1].value}"

@@ -14,7 +14,12 @@ oracle for (``nlp``, ``nlp_f``, ``nlp_g``, ``nlp_grad_f``, ``nlp_jac_g``, ``nlp_
 (``newton_step``, ``ipm_iteration``). All of them are generated into one C file, compiled with
 gcc -O3 -march=native (portable -O3 if that fails) and cached in ``~/.cache/ocp-preview/`` (or
 ``$OCP_PREVIEW_CACHE``) under the SHA-256 of the code, the flags, the CasADi version and the CPU,
-so a clean machine builds on first use (about 7-8 s for any N, measured).
+so a clean machine builds on first use. The stage code is N-independent (maps), but the sparsity
+patterns and index tables of the whole-horizon Jacobian, Hessian and block reversals are not:
+about 21 kB of C per step (measured: 1.3 MB at N = 50, 3.4 MB at 150, 11 MB at 500), built in
+7-8 s at N <= 150, 34 s at N = 400 and 117 s at N = 1000 on 2 shared cores; N = 5000 took over
+240 s and 1 GB. Hence ``MAX_COMPILED_N`` (the fast solver refuses longer horizons, naming N),
+and a build announces itself and its duration on stderr.
 Without a working C compiler :func:`oracle_library` reports why and the caller falls back to
 the interpreted SX problem.
 
@@ -28,6 +33,7 @@ import hashlib
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 from dataclasses import dataclass
 from functools import lru_cache
@@ -42,6 +48,7 @@ from ocp_preview.problem.symbolic import NP_GLOBAL, NP_STAGE, NW, NX, stage_func
 from ocp_preview.solvers.riccati import ipm_iteration_function, newton_functions
 
 NZ = NW + NX  # variables per step: w_i then x_i
+MAX_COMPILED_N = 1000  # longest horizon the fast solver builds (compile time grows with N, module docstring)
 CFLAGS = ("-O3", "-march=native", "-shared", "-fPIC")  # measured: -march=native 0.36 -> 0.24 ms per
 CFLAGS_PORTABLE = ("-O3", "-shared", "-fPIC")  # Newton step at N = 100; used if -march=native fails
 
@@ -298,6 +305,8 @@ def oracle_library(n_steps: int, fec_mode: FecMode, compile_code: bool = True) -
         target = cache_dir() / f"{stem}_{digest}.so"
         if target.is_file():
             return OracleLibrary(n_steps, fec_mode, target, by_name, f"compiled (cached {target})", 0.0)
+        print(f"ocp-preview: compiling the fast solver for N = {n_steps} ({fec_mode.value}; once, cached in "
+              f"{target.parent}) ...", file=sys.stderr, flush=True)
         try:
             target.parent.mkdir(parents=True, exist_ok=True)
             out = Path(tmp, f"{stem}.so")
@@ -316,5 +325,6 @@ def oracle_library(n_steps: int, fec_mode: FecMode, compile_code: bool = True) -
             os.replace(part, target)  # atomic: concurrent builders never load a partial file
         except (OSError, subprocess.SubprocessError) as exc:
             return OracleLibrary(n_steps, fec_mode, None, by_name, f"interpreted: build failed: {exc}", 0.0)
-    return OracleLibrary(n_steps, fec_mode, target, by_name, f"compiled (built {target})",
-                         time.perf_counter() - t0)
+    build_s = time.perf_counter() - t0
+    print(f"ocp-preview: fast solver for N = {n_steps} compiled in {build_s:.1f} s", file=sys.stderr, flush=True)
+    return OracleLibrary(n_steps, fec_mode, target, by_name, f"compiled (built {target})", build_s)
