@@ -49,9 +49,10 @@ COST_RTOL = 1e-8
 #: IPOPT vs fast: both stop at tol 1e-9 (scaled KKT error); a relative cost gap of 1e-6 is far
 #: above what two converged solves of the same local optimum show (measured ~1e-8 at most).
 SOLVER_AGREEMENT_RTOL = 1e-6
-#: A KKT point: projected gradient of Eq. 13 (inf-norm) below this fraction of the gradient at the
-#: constant-gain start (Kbar, Cbar, u = 0).
-KKT_RTOL = 1e-6
+#: A KKT point: projected gradient of Eq. 13 over (K, C, u) (inf-norm) below this fraction of the
+#: gradient at the constant-gain start (Kbar, Cbar, u = 0). Both solvers stop at 1e-9 on their
+#: own scaled lifted KKT measure; through the condensed chain rule that was measured up to 2.2e-6.
+KKT_RTOL = 1e-5
 FAST_ENGINES = ("fast", "fast-fatrop")
 
 

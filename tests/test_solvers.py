@@ -204,3 +204,13 @@ def test_ctrl_c_reaches_the_caller_through_ipopt():
     timer.join()
     assert time.perf_counter() - t0 < 30.0  # generous: only "it stopped", not a timing claim
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_failed_result_writes_a_valid_solution_file():
+    import json
+
+    n = 3
+    r = SolveResult("fast", np.array([1.0, np.nan, 2.0]), np.full(n, np.inf), np.zeros((n, 2)), float("nan"),
+                    SolveStatus.NUMERICAL_FAILURE, False, 4, 0.1, detail="newton: non-finite iterate")
+    d = json.loads(json.dumps(r.to_dict(), allow_nan=False))
+    assert d["K"] == [1.0, None, 2.0] and d["cost"] is None and d["status"] == "numerical_failure"

@@ -97,10 +97,11 @@ class SolveResult:
                 "status", f"expected one of {[s.value for s in SolveStatus]}, got {self.status!r}") from None
 
     def to_dict(self) -> dict[str, Any]:
-        """Solution file content (FORMULATION section 8)."""
+        """Solution file content (FORMULATION section 8); non-finite numbers (a failed solve) as null."""
         return {
-            "K": self.k_s2.tolist(), "C": self.c_s1.tolist(), "u": self.u_m_s3.tolist(),
-            "cost": self.cost, "solver": self.solver, "status": self.status.value,
+            "K": _finite_or_none_list(self.k_s2), "C": _finite_or_none_list(self.c_s1),
+            "u": _finite_or_none_list(self.u_m_s3), "cost": _finite_or_none(self.cost), "solver": self.solver,
+            "status": self.status.value,
             "detail": self.detail, "success": self.success, "iterations": self.iterations,
             "evaluations": self.evaluations, "kkt_residual": _finite_or_none(self.kkt_residual),
             "solve_time": self.solve_time_s,
@@ -116,6 +117,12 @@ class SolveResult:
 
 def _finite_or_none(x: float) -> float | None:
     return float(x) if np.isfinite(x) else None
+
+
+def _finite_or_none_list(a: np.ndarray) -> list:
+    """Nested lists with non-finite entries as None (JSON null: a failed solve's iterate)."""
+    a = np.asarray(a, dtype=float)
+    return np.where(np.isfinite(a), a, None).tolist()
 
 
 class Solver(Protocol):

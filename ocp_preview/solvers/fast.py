@@ -189,7 +189,7 @@ class _Problem:
 
 @dataclass
 class _Outcome:
-    """One engine's answer (numpy), before the fallback decision."""
+    """One engine's answer (numpy), before the status checks of ``_finish``."""
 
     engine: str
     x: np.ndarray  # (N, NZ) lifted w_i, x_i
