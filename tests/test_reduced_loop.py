@@ -226,3 +226,9 @@ def test_run_log_counts_primary_failures_and_total_time():
     assert log.fallback.tolist() == ["", "shifted", "shifted", ""]
     assert log.rescue_status.tolist() == ["", "", "", ""]
     assert log.solve_time_s[1] == pytest.approx(0.25)
+    rescued, _ = run_reduced(controller("C3"), sc, settings, _FailsAfter(2), ME, G0, n_control_steps=4,
+                             rescue=IpoptSolver())
+    assert rescued.success.tolist() == [True, False, False, True]  # the primary's failures still count
+    assert rescued.fallback.tolist() == ["", "rescue", "rescue", ""]
+    assert rescued.rescue_status.tolist() == ["", "converged", "converged", ""]
+    assert rescued.solve_time_s[1] == pytest.approx(0.25 + rescued.rescue_time_s[1])

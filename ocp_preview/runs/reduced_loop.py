@@ -93,15 +93,17 @@ def run_reduced(
     n_control_steps: int | None = None,
     on_step: Callable[[int], None] | None = None,
     capture_times_s: Sequence[float] = (),
+    rescue: Solver | None = None,
 ) -> tuple[RunLog, list[PreviewInstance]]:
-    """Run one controller on the reduced plant over the scenario.
+    """Run one controller on the reduced plant over the scenario (``rescue``: the controller's
+    rescue solver, tried on the instances the primary solver fails).
 
     Returns the log and the instances the controller faced at the first control step with
     t_k >= each of ``capture_times_s`` (the run stops after the last capture).
     """
     plant = ReducedPlant(scenario, settings.mass_kg, settings.com_height_m, me_kg, g_s1,
                          settings.gravity_m_s2)
-    ctrl = PreviewController(config, scenario, settings, solver)
+    ctrl = PreviewController(config, scenario, settings, solver, rescue)
     n = scenario.n_control_steps if n_control_steps is None else n_control_steps
     state = plant.reset(settings.kbar_s2, settings.cbar_s1)
     states = [state]
