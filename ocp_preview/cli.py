@@ -31,6 +31,7 @@ STUDIES = {
     "horizon": "ocp_preview.studies.robustness_horizon",
     "tradeoff": "ocp_preview.studies.tradeoff_weights",
     "max-force": "ocp_preview.studies.max_force",
+    "consistency": "ocp_preview.studies.consistency",
 }
 
 

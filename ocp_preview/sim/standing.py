@@ -23,6 +23,7 @@ from ocp_preview.errors import InvalidInputError
 from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.base import Simulator
 from ocp_preview.sim.zmp import ConvexPolygon, MovingAverage, convex_hull_2d, zmp_from_contacts
+from ocp_preview.wbc.partial_com import partial_com_position
 from ocp_preview.wbc.qp import WbcInput, WbcParams, WbcRobotConfig, WbcSolveError, WholeBodyQP
 from ocp_preview.wbc.tasks import ComReference, HandReference
 
@@ -104,7 +105,9 @@ class StandingLog:
 
     Attributes:
         t_s: (n,) time at the end of each step.
-        com: (n, 3) CoM; com_ref: (3,) its reference.
+        com: (n, 3) whole-body CoM; com_ref: (3,) the CoM task's reference (the CoM of the body
+            without the excluded subtree if ``WbcParams.com_exclude_joint`` is set).
+        q: (n, nq) configuration; ground_force: (n, 3) total measured contact force (N).
         hand: (n, 3) hand position; hand_ref: (3,) its reference.
         hand_force: (n, 3) applied hand force (N).
         zmp_raw, zmp_filtered: (n, 2) measured ZMP (m).
@@ -123,6 +126,8 @@ class StandingLog:
     t_s: np.ndarray
     com: np.ndarray
     com_ref: np.ndarray
+    q: np.ndarray
+    ground_force: np.ndarray
     hand: np.ndarray
     hand_ref: np.ndarray
     hand_force: np.ndarray
@@ -183,6 +188,8 @@ def run_standing(
     q0 = np.array(q0, dtype=float)
     pin.framesForwardKinematics(model, data, q0)
     com_ref = pin.centerOfMass(model, data, q0).copy()
+    if config.params.com_exclude_joint is not None:
+        com_ref = partial_com_position(model, q0, config.params.com_exclude_joint)
     hand_id = model.getFrameId(robot.hand_frame)
     sole_ids = [model.getFrameId(f) for f in sole_frames]
     root_id = model.getFrameId(root_frame)
@@ -205,7 +212,8 @@ def run_standing(
     inv_tau_max = 1.0 / np.asarray(robot.torque_limits_nm, dtype=float)
     zmp_filter = MovingAverage(max(1, int(round(config.zmp_filter_s / dt))), 2)
     rec = {name: np.full((n_steps, dim), np.nan) for name, dim in (
-        ("com", 3), ("hand", 3), ("hand_force", 3), ("zmp_raw", 2), ("zmp_filtered", 2))}
+        ("com", 3), ("hand", 3), ("hand_force", 3), ("zmp_raw", 2), ("zmp_filtered", 2),
+        ("q", model.nq), ("ground_force", 3))}
     scal = {name: np.full(n_steps, np.nan) for name in (
         "t_s", "zmp_margin", "n_contacts", "normal_force", "sole_slip", "tau_ratio",
         "qp_build_s", "qp_solve_s", "sim_step_s", "qp_iterations")}
@@ -243,6 +251,8 @@ def run_standing(
         margin = support.margin(zmp_f)
         fz = contacts.forces[:, 2].sum()
         com_log[k] = com
+        rec["q"][k] = state.q
+        rec["ground_force"][k] = contacts.forces.sum(axis=0)
         hand_log[k] = data.oMf[hand_id].translation
         force_log[k] = force
         zmp_log[k] = zmp

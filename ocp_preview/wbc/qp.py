@@ -35,6 +35,7 @@ import pinocchio as pin
 import proxsuite
 
 from ocp_preview.errors import InvalidInputError, SolverError
+from ocp_preview.wbc.partial_com import PartialComModel
 from ocp_preview.wbc.tasks import (
     LWA,
     ComReference,
@@ -70,6 +71,9 @@ class WbcParams:
         eps_abs: proxsuite absolute tolerance.
         eps_primal_inf: proxsuite primal infeasibility tolerance.
         max_iter: proxsuite iteration limit.
+        com_exclude_joint: if set, the CoM task tracks the CoM of the body WITHOUT the subtree
+            of this joint (e.g. the manipulating arm's shoulder; issue 9, cause (a),
+            :mod:`ocp_preview.wbc.partial_com`); None: the whole-body CoM.
     """
 
     mu: float = 0.6
@@ -86,6 +90,7 @@ class WbcParams:
     eps_abs: float = 1e-6
     eps_primal_inf: float = 1e-8
     max_iter: int = 1000
+    com_exclude_joint: str | None = None
 
     def __post_init__(self) -> None:
         for name in ("mu", "sole_damping_per_s", "hand_weight", "reg_vdot", "reg_force",
@@ -272,6 +277,8 @@ class WholeBodyQP:
         ref_data = model.createData()
         pin.framesForwardKinematics(model, ref_data, q_post)
         self.com_task = ComTask(p.com)
+        self.partial_com = (None if p.com_exclude_joint is None
+                            else PartialComModel(model, p.com_exclude_joint))
         self.hand_task = HandImpedanceTask(model.getFrameId(robot.hand_frame), p.hand_weight)
         self.trunk_tasks = [
             OrientationTask(model.getFrameId(f), ref_data.oMf[model.getFrameId(f)].rotation,
@@ -354,7 +361,8 @@ class WholeBodyQP:
 
         # cost: stacked weighted task rows + analytic posture (identity) block + regularisation
         rows: list[TaskRows] = [
-            self.com_task.rows(data, data.acom[0], inp.com),
+            self.com_task.rows(data, data.acom[0], inp.com) if self.partial_com is None
+            else self.com_task.partial_rows(self.partial_com.evaluate(data, q, v), inp.com),
             self.hand_task.rows(model, data, v, inp.hand),
         ]
         rows.extend(t.rows(model, data, v) for t in self.trunk_tasks)

@@ -125,6 +125,14 @@ class ComTask:
                + g.damping * (ref.velocity - data.vcom[0]))
         return TaskRows(A=data.Jcom, b=acc - com_drift, weight=g.weight)
 
+    def partial_rows(self, com, ref: ComReference) -> TaskRows:
+        """The same law on the CoM of a partial body (``com``: a
+        :class:`~ocp_preview.wbc.partial_com.PartialCom`)."""
+        g = self.gains
+        acc = (ref.acceleration + g.stiffness * (ref.position - com.position)
+               + g.damping * (ref.velocity - com.velocity))
+        return TaskRows(A=com.jacobian, b=acc - com.drift, weight=g.weight)
+
 
 class HandImpedanceTask:
     """Hand translation task with Eq. 4: a = K (e* - e) + C (ed* - ed) + edd*.

@@ -1,0 +1,300 @@
+"""Study: does the DART whole-body robot answer the hand gains K, C as the preview's models say?
+(issue 9)
+
+The iCub stands in DART under the whole-body QP; one half-cosine bump pushes the right hand
+(lateral +y or forward +x, peak 5 or 10 N, 0.2 or 0.5 s) with constant gains K, C = 2 sqrt(K).
+Per case: measured peak ZMP shift (median-filtered over 11 ms, against the quiet mean before the
+bump), whole-body CoM deviation, hand deviation and the change of the horizontal ground force,
+all along the push, against what the models predict for the same K, C, F
+(:mod:`ocp_preview.models.standing_response`). Two modes, each a QP configuration plus a model:
+
+- ``paper``: the walking loop's QP (whole-body CoM task 100/20 weight 100, hand weight 10);
+  Eq. 1 with Fec = F - Me edd (Eq. 9) at CoM height, fixed-base Me (FORMULATION section 3).
+- ``consistent``: the QP tracks the CoM of the body without the right arm (stiffer, 400/40) and
+  realises the hand impedance more closely (hand weight 1000); the model is the still body with
+  a moving arm (Eq. A2: full F at the hand, the arm's weight shift and moment of momentum from
+  Pinocchio), hand mass Me of the contact-constrained robot.
+
+Per case also the predictions of every balance model and hand mass (``variants``: the
+issue's causes (b) point of application, (c) the joints Me counts), and the impedance the QP
+realised (least-squares fit of m edd + k (e - e0) + c ed = F along the push; K_r = k / m).
+
+``results.json``: ``cases`` (keys of issue 9), ``summary`` per mode and variant (sign agreement
+of dZMP/dK between consecutive K, median and worst relative error), ``realised_impedance``;
+figures ``zmp_vs_K_<mode>.png``, ``hand_vs_K_<mode>.png``. ``--resume`` keeps the cases already
+in results.json when the configuration is the same. Standing only (walking: see the README).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from scipy.signal import medfilt, savgol_filter
+from tqdm import tqdm
+
+from ocp_preview.argparsing import OneLineParser
+from ocp_preview.io import json_safe, write_json_atomic
+from ocp_preview.models.arm_zmp import arm_momentum_terms, constrained_hand_mass
+from ocp_preview.models.standing_response import BALANCE_MODELS, predict_standing
+from ocp_preview.runs.walking import WalkingParams
+from ocp_preview.scenario.scenario import ForceEvent
+from ocp_preview.sim.dart import DartSimulator
+from ocp_preview.sim.standing import StandingLog, StandingRunConfig, run_standing
+from ocp_preview.studies.common import same_config
+from ocp_preview.wbc.operational_space import hand_operational_space
+from ocp_preview.wbc.qp import WbcParams
+from ocp_preview.wbc.tasks import TaskGains
+
+#: The right arm's joints that move the hand position (the wrist joints do not: the hand frame
+#: is the wrist centre) and the root of its subtree.
+ARM_JOINTS = ("r_shoulder_pitch", "r_shoulder_roll", "r_shoulder_yaw", "r_elbow")
+MODES = ("paper", "consistent")
+DIRECTIONS = {"lateral": 1, "forward": 0}
+#: Quiet window before the bump (s) for the baselines, bump start (s), settle time after (s).
+BASELINE_S = (0.15, 0.35)
+BUMP_START_S = 0.4
+SETTLE_S = 0.6
+
+
+def qp_params(mode: str) -> WbcParams:
+    """Whole-body QP of a mode (module docstring)."""
+    paper = WalkingParams().wbc
+    if mode == "paper":
+        return paper
+    return replace(paper, com=TaskGains(400.0, 40.0, 100.0), hand_weight=1000.0,
+                   com_exclude_joint=ARM_JOINTS[0])
+
+
+#: Model of each mode: (balance model, hand mass).
+MODE_MODEL = {"paper": ("serial", "fixed-base"), "consistent": ("rigid-arm", "constrained")}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = OneLineParser(prog="consistency", description="DART standing iCub: measured vs predicted "
+                      "response to the hand gains (issue 9).")
+    p.add_argument("--out", type=Path, default=Path("results/consistency"))
+    p.add_argument("--quick", action="store_true", help="K in {20, 100, 500}, one bump, lateral, 5 N")
+    p.add_argument("--resume", action="store_true", help="keep finished cases of the same configuration")
+    p.add_argument("--mode", choices=(*MODES, "both"), default="both")
+    p.add_argument("--k-values", type=float, nargs="+", default=[10.0, 20.0, 50.0, 100.0, 200.0, 500.0])
+    p.add_argument("--bumps", type=float, nargs="+", default=[0.2, 0.5], help="bump durations (s)")
+    p.add_argument("--directions", nargs="+", choices=tuple(DIRECTIONS), default=list(DIRECTIONS))
+    p.add_argument("--peaks", type=float, nargs="+", default=[5.0, 10.0], help="bump peaks (N)")
+    p.add_argument("--damping", type=float, default=None, help="C (s^-1); default 2 sqrt(K)")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def _signed_peak(x: np.ndarray) -> float:
+    i = int(np.nanargmax(np.abs(x)))
+    return float(x[i])
+
+
+def realised_impedance(log: StandingLog, axis: int, dt_s: float, m_model: float) -> dict:
+    """Least-squares fit of m edd + k (e - e0) + c ed = F along ``axis`` (t > 0.1 s); K_r = k / m
+    (m fitted) and K_r_model = k / m_model (the model's hand mass along the axis)."""
+    x = log.hand[:, axis]
+    e = x - log.hand_ref[axis]
+    ed = savgol_filter(x, 31, 3, deriv=1, delta=dt_s)
+    edd = savgol_filter(x, 31, 3, deriv=2, delta=dt_s)
+    w = log.t_s > 0.1
+    A = np.column_stack([edd, e, ed])[w]
+    (m, k, c), *_ = np.linalg.lstsq(A, log.hand_force[w, axis], rcond=None)
+    return {"m_kg": float(m), "k_n_m": float(k), "c_n_s_m": float(c), "K_r": float(k / m),
+            "C_r": float(c / m), "K_r_model_mass": float(k / m_model), "C_r_model_mass": float(c / m_model)}
+
+
+def measure(log: StandingLog, axis: int) -> dict:
+    """Peak shifts along ``axis`` of a run (signed: the value of largest magnitude)."""
+    t = log.t_s
+    base = (t >= BASELINE_S[0]) & (t < BASELINE_S[1])
+    zmp = medfilt(log.zmp_raw[:, axis], 11)  # 1 ms contact spikes (SIM_NOTES)
+    ground = medfilt(log.ground_force[:, axis], 11)
+    after = t >= BASELINE_S[1]
+    return {
+        "zmp_shift_measured_m": _signed_peak((zmp - zmp[base].mean())[after]),
+        "com_dev_measured_m": _signed_peak((log.com[:, axis] - log.com[base, axis].mean())[after]),
+        "hand_dev_measured_m": _signed_peak((log.hand[:, axis] - log.hand_ref[axis])[after]),
+        "ground_force_measured_n": _signed_peak((ground - ground[base].mean())[after]),
+    }
+
+
+def predict(K: float, C: float, force: np.ndarray, axis: int, terms: dict, balance: str,
+            hand_mass: str) -> dict:
+    pred = predict_standing(K, C, force, 1e-3, terms["me"][hand_mass], terms["arm"], terms["z"], balance)
+    return {
+        "zmp_shift_predicted_m": _signed_peak(pred.zmp_shift_m[:, axis]),
+        "com_dev_predicted_m": _signed_peak(pred.com_shift_m[:, axis]) if np.any(pred.com_shift_m) else 0.0,
+        "hand_dev_predicted_m": _signed_peak(pred.hand_dev_m[:, axis]),
+        "ground_force_predicted_n": _signed_peak(-pred.ground_force_n[:, axis]),
+    }
+
+
+def summarise(cases: list[dict], key_pred: str = "zmp_shift_predicted_m",
+              key_meas: str = "zmp_shift_measured_m") -> dict:
+    """Sign agreement of dZMP/dK between consecutive K per group, relative magnitude errors."""
+    groups: dict[tuple, list[dict]] = {}
+    for c in cases:
+        groups.setdefault((c["plant"], c["direction"], c["bump_s"], c["peak_n"]), []).append(c)
+    agree = total = 0
+    for rows in groups.values():
+        rows = sorted(rows, key=lambda r: r["K"])
+        for a, b in zip(rows, rows[1:], strict=False):
+            dm = abs(b[key_meas]) - abs(a[key_meas])
+            dp = abs(b[key_pred]) - abs(a[key_pred])
+            total += 1
+            agree += int(np.sign(dm) == np.sign(dp))
+    rel = [abs(c[key_pred] - c[key_meas]) / abs(c[key_meas]) for c in cases if abs(c[key_meas]) > 0]
+    return {"sign_agreement": agree, "sign_pairs": total,
+            "sign_fraction": agree / total if total else float("nan"),
+            "rel_error_median": float(np.median(rel)) if rel else float("nan"),
+            "rel_error_worst": float(np.max(rel)) if rel else float("nan"), "n_cases": len(cases)}
+
+
+def _plot(cases: list[dict], mode: str, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [c for c in cases if c["mode"] == mode]
+    if not rows:
+        return
+    panels = sorted({(c["direction"], c["bump_s"]) for c in rows})
+    for what, scale, unit in (("zmp_shift", 1e3, "mm"), ("hand_dev", 1e2, "cm")):
+        fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), squeeze=False)
+        for ax, (direction, bump) in zip(axes[0], panels, strict=True):
+            for peak in sorted({c["peak_n"] for c in rows}):
+                sel = sorted((c for c in rows if c["direction"] == direction and c["bump_s"] == bump
+                              and c["peak_n"] == peak), key=lambda c: c["K"])
+                if not sel:
+                    continue
+                K = [c["K"] for c in sel]
+                line, = ax.plot(K, [abs(c[f"{what}_measured_m"]) * scale for c in sel], "o-",
+                                label=f"DART {peak:g} N")
+                ax.plot(K, [abs(c[f"{what}_predicted_m"]) * scale for c in sel], "x--",
+                        color=line.get_color(), label=f"model {peak:g} N")
+            ax.set_xscale("log")
+            ax.set_xlabel("K [s^-2]")
+            ax.set_ylabel(f"peak |{what}| [{unit}]")
+            ax.set_title(f"{mode}: {direction}, {bump:g} s bump", fontsize=9)
+            ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out / f"{what.split('_')[0]}_vs_K_{mode}.png", dpi=110)
+        plt.close(fig)
+
+
+def model_terms(robot) -> dict:
+    """Arm terms and the three hand masses at the nominal posture."""
+    import pinocchio as pin
+
+    model = robot.model
+    q = robot.q_nominal
+    arm = arm_momentum_terms(model, q, robot.right_hand_frame, ARM_JOINTS)
+    fixed = hand_operational_space(model, model.createData(), q, np.zeros(model.nv),
+                                   robot.right_hand_frame).Me
+    me = {"fixed-base": fixed, "arm": arm.me_kg,
+          "constrained": constrained_hand_mass(model, q, robot.right_hand_frame, robot.sole_frames)}
+    z = float(pin.centerOfMass(model, model.createData(), q)[2])
+    return {"arm": arm, "me": me, "z": z}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from ocp_preview.robots.icub import load_icub
+    from ocp_preview.robots.icub.control import icub_wbc_config
+
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    modes = MODES if args.mode == "both" else (args.mode,)
+    if args.quick:
+        k_values, bumps, directions, peaks = [20.0, 100.0, 500.0], [0.5], ["lateral"], [5.0]
+    else:
+        k_values, bumps, directions, peaks = args.k_values, args.bumps, args.directions, args.peaks
+    config = {"modes": list(modes), "k_values": k_values, "bumps": bumps, "directions": directions,
+              "peaks": peaks, "damping": args.damping}
+    config_path = out / "config.json"
+    results_path = out / "results.json"
+    done: dict[str, dict] = {}
+    if args.resume and same_config(config_path, config) and results_path.is_file():
+        for c in json.loads(results_path.read_text()).get("cases", []):
+            done[c["key"]] = c
+    write_json_atomic(config_path, config)
+
+    robot = load_icub()
+    sim = DartSimulator(robot.urdf_xml, robot.model, robot.right_hand_frame)
+    terms = model_terms(robot)
+    arm = terms["arm"]
+    wbc_robot = icub_wbc_config(robot)
+    todo = [(mode, d, b, pk, K) for mode in modes for d in directions for b in bumps
+            for pk in peaks for K in k_values]
+    cases: list[dict] = []
+    t_wall = time.perf_counter()
+    results: dict = {"config": config, "robot": {
+        "mass_kg": arm.mass_kg, "arm_mass_kg": arm.arm_mass_kg, "com_height_m": terms["z"],
+        "arm_momentum_per_hand_velocity_kg": arm.momentum_per_hand_kg.tolist(),
+        "arm_moment_per_hand_velocity_kg_m": arm.moment_per_hand_kg_m.tolist(),
+        "com_per_hand": arm.com_per_hand.tolist(),
+        "me_kg": {k: v.tolist() for k, v in terms["me"].items()}}}
+    for mode, direction, bump, peak, K in tqdm(todo, desc="cases", disable=args.no_progress):
+        key = f"standing/{mode}/{direction}/{bump:g}/{peak:g}/{K:g}"
+        if key in done:
+            cases.append(done[key])
+            continue
+        axis = DIRECTIONS[direction]
+        C = 2.0 * np.sqrt(K) if args.damping is None else float(args.damping)
+        vec = [0.0, 0.0, 0.0]
+        vec[axis] = peak
+        event = ForceEvent(BUMP_START_S + bump / 2, bump, tuple(vec))
+        run = StandingRunConfig(duration_s=BUMP_START_S + bump + SETTLE_S, stiffness=K, damping=C,
+                                force_events=(event,), params=qp_params(mode))
+        log = run_standing(robot.model, sim, wbc_robot, robot.q_nominal, robot.sole_frames,
+                           robot.root_frame, run)
+        force = log.hand_force
+        balance, hand_mass = MODE_MODEL[mode]
+        me_axis = 1.0 / np.linalg.inv(terms["me"][hand_mass])[axis, axis]
+        case = {"key": key, "plant": "standing", "K": K, "C": C, "bump_s": bump,
+                "direction": direction, "peak_n": peak, "mode": mode, "fell": log.fell,
+                "fall_reason": log.fall_reason, **measure(log, axis),
+                **predict(K, C, force, axis, terms, balance, hand_mass),
+                "realised": realised_impedance(log, axis, sim.dt_s, me_axis),
+                "variants": {f"{b}/{m}": predict(K, C, force, axis, terms, b, m)
+                             for b in BALANCE_MODELS for m in terms["me"]},
+                "real_time_factor": log.real_time_factor}
+        cases.append(case)
+        results["cases"] = cases
+        write_json_atomic(results_path, json_safe(results))
+    results["cases"] = cases
+    summary: dict = {}
+    for mode in modes:
+        rows = [c for c in cases if c["mode"] == mode and not c["fell"]]
+        s = summarise(rows)
+        s["hand"] = summarise(rows, "hand_dev_predicted_m", "hand_dev_measured_m")
+        s["falls"] = sum(c["fell"] for c in cases if c["mode"] == mode)
+        s["variants"] = {}
+        for name in rows[0]["variants"] if rows else ():
+            flat = [{**c, **c["variants"][name]} for c in rows]
+            s["variants"][name] = summarise(flat)
+        mid = [c["realised"]["K_r_model_mass"] / c["K"] for c in rows if 20 <= c["K"] <= 200]
+        s["realised_K_ratio_20_200"] = {"min": float(np.min(mid)), "max": float(np.max(mid)),
+                                        "median": float(np.median(mid))} if mid else None
+        summary[mode] = s
+        print(f"{mode}: dZMP/dK sign agrees {s['sign_agreement']}/{s['sign_pairs']}, ZMP rel. error "
+              f"median {s['rel_error_median']:.0%} worst {s['rel_error_worst']:.0%}; hand median "
+              f"{s['hand']['rel_error_median']:.0%} worst {s['hand']['rel_error_worst']:.0%}; "
+              f"falls {s['falls']}; realised K / K (20..200): {s['realised_K_ratio_20_200']}")
+        _plot(cases, mode, out)
+    results["summary"] = summary
+    results["wall_time_s"] = time.perf_counter() - t_wall
+    write_json_atomic(results_path, json_safe(results))
+    print(f"wrote {results_path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
