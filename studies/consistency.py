@@ -79,7 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
                       "response to the hand gains (issue 9).")
     p.add_argument("--out", type=Path, default=Path("results/consistency"))
     p.add_argument("--quick", action="store_true", help="K in {20, 100, 500}, one bump, lateral, 5 N")
-    p.add_argument("--resume", action="store_true", help="keep finished cases of the same configuration")
+    p.add_argument("--resume", action="store_true",
+                   help="keep finished cases (every mode) of the same sweep configuration")
     p.add_argument("--mode", choices=(*MODES, "both"), default="both")
     p.add_argument("--k-values", type=float, nargs="+", default=[10.0, 20.0, 50.0, 100.0, 200.0, 500.0])
     p.add_argument("--bumps", type=float, nargs="+", default=[0.2, 0.5], help="bump durations (s)")
@@ -216,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         k_values, bumps, directions, peaks = [20.0, 100.0, 500.0], [0.5], ["lateral"], [5.0]
     else:
         k_values, bumps, directions, peaks = args.k_values, args.bumps, args.directions, args.peaks
-    config = {"modes": list(modes), "k_values": k_values, "bumps": bumps, "directions": directions,
+    config = {"k_values": k_values, "bumps": bumps, "directions": directions,
               "peaks": peaks, "damping": args.damping}
     config_path = out / "config.json"
     results_path = out / "results.json"
@@ -233,7 +234,8 @@ def main(argv: list[str] | None = None) -> int:
     wbc_robot = icub_wbc_config(robot)
     todo = [(mode, d, b, pk, K) for mode in modes for d in directions for b in bumps
             for pk in peaks for K in k_values]
-    cases: list[dict] = []
+    keys = {f"standing/{m}/{d}/{b:g}/{pk:g}/{K:g}" for m, d, b, pk, K in todo}
+    cases: list[dict] = [c for k, c in done.items() if k not in keys]  # other modes, kept
     t_wall = time.perf_counter()
     results: dict = {"config": config, "robot": {
         "mass_kg": arm.mass_kg, "arm_mass_kg": arm.arm_mass_kg, "com_height_m": terms["z"],
@@ -271,7 +273,7 @@ def main(argv: list[str] | None = None) -> int:
         write_json_atomic(results_path, json_safe(results))
     results["cases"] = cases
     summary: dict = {}
-    for mode in modes:
+    for mode in [m for m in MODES if any(c["mode"] == m for c in cases)]:
         rows = [c for c in cases if c["mode"] == mode and not c["fell"]]
         s = summarise(rows)
         s["hand"] = summarise(rows, "hand_dev_predicted_m", "hand_dev_measured_m")

@@ -35,6 +35,7 @@ import pinocchio as pin
 import proxsuite
 
 from ocp_preview.errors import InvalidInputError, SolverError
+from ocp_preview.wbc.null_space import NullSpacePostureTask
 from ocp_preview.wbc.partial_com import PartialComModel
 from ocp_preview.wbc.tasks import (
     LWA,
@@ -74,6 +75,8 @@ class WbcParams:
         com_exclude_joint: if set, the CoM task tracks the CoM of the body WITHOUT the subtree
             of this joint (e.g. the manipulating arm's shoulder; issue 9, cause (a),
             :mod:`ocp_preview.wbc.partial_com`); None: the whole-body CoM.
+        null_space_joints: joints whose posture is also held in the null space of the hand
+            task with ``null_space_posture`` gains (:mod:`ocp_preview.wbc.null_space`).
     """
 
     mu: float = 0.6
@@ -91,6 +94,8 @@ class WbcParams:
     eps_primal_inf: float = 1e-8
     max_iter: int = 1000
     com_exclude_joint: str | None = None
+    null_space_joints: tuple[str, ...] = ()
+    null_space_posture: TaskGains = field(default_factory=lambda: TaskGains(400.0, 40.0, 10.0))
 
     def __post_init__(self) -> None:
         for name in ("mu", "sole_damping_per_s", "hand_weight", "reg_vdot", "reg_force",
@@ -288,6 +293,9 @@ class WholeBodyQP:
         self.swing_tasks = {name: FramePoseTask(fid, p.swing)
                             for name, fid in self.contact_ids.items()}
         self.posture_task = PostureTask(model, q_post, p.posture, robot.posture_overrides)
+        self.null_space_task = (NullSpacePostureTask(model, self.hand_task.frame_id, p.null_space_joints,
+                                                     q_post, p.null_space_posture)
+                                if p.null_space_joints else None)
         self._modes: dict[tuple[str, ...], _ModeQP] = {}
         self._zero_nv = np.zeros(nv)
         self._lower = np.tril_indices(nv, -1)
@@ -366,6 +374,8 @@ class WholeBodyQP:
             self.hand_task.rows(model, data, v, inp.hand),
         ]
         rows.extend(t.rows(model, data, v) for t in self.trunk_tasks)
+        if self.null_space_task is not None:
+            rows.append(self.null_space_task.rows(model, data, q, v))
         for c, ref in inp.swing.items():
             if c not in contacts:
                 rows.append(self.swing_tasks[c].rows(model, data, v, ref))

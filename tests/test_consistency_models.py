@@ -1,0 +1,188 @@
+"""Issue 9 models against independent computations (no simulator): the point-of-application ZMP
+against the static hand calculation, the rigid-arm ZMP against Pinocchio's centroidal momentum,
+the partial CoM against finite differences, the arm null-space posture rows, and the study's
+summary."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from ocp_preview.models.arm_zmp import (
+    arm_momentum_terms,
+    constrained_hand_mass,
+    zmp_force_at_point,
+    zmp_rigid_body_arm,
+)
+from ocp_preview.models.balance import zmp
+from ocp_preview.models.standing_response import predict_standing
+from ocp_preview.sim.zmp import static_zmp_with_hand_force
+from ocp_preview.wbc.null_space import NullSpacePostureTask
+from ocp_preview.wbc.operational_space import hand_operational_space
+from ocp_preview.wbc.partial_com import PartialComModel, partial_com_position
+from ocp_preview.wbc.tasks import TaskGains
+from robots.icub import load_icub
+from studies.consistency import ARM_JOINTS, summarise
+
+G = 9.81
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_icub()
+
+
+@pytest.fixture(scope="module")
+def terms(robot):
+    return arm_momentum_terms(robot.model, robot.q_nominal, robot.right_hand_frame, ARM_JOINTS)
+
+
+@pytest.mark.parametrize("force", [(0.0, 5.0, 0.0), (8.0, -3.0, -6.0), (2.0, 1.0, 9.0)])
+def test_point_of_application_matches_static_hand_calculation(force):
+    """Eq. A1 at rest with Fec = F is the exact static moment balance with F at the hand; with
+    the hand at CoM height and F_z = 0 it is Eq. 1."""
+    rng = np.random.default_rng(3)
+    mass, c = 28.36, np.array([0.04, 0.003, 0.47])
+    e = c + rng.uniform(-0.2, 0.2, 3)
+    f = np.array(force)
+    p = zmp_force_at_point(c[:2], np.zeros(2), f, e, mass, c[2])
+    np.testing.assert_allclose(p, static_zmp_with_hand_force(c, e, f, mass), atol=1e-14)
+    e_at_com = np.array([e[0], e[1], c[2]])
+    f_xy = np.array([f[0], f[1], 0.0])
+    cdd = np.array([0.3, -0.2])
+    np.testing.assert_allclose(zmp_force_at_point(c[:2], cdd, f_xy, e_at_com, mass, c[2]),
+                               zmp(c[:2], cdd, f_xy, mass, c[2]), atol=1e-14)
+
+
+def _arm_velocity(robot, ed):
+    """(nv,) joint velocity of least arm kinetic energy with hand velocity ed (KKT), and J."""
+    model, q = robot.model, robot.q_nominal
+    data = model.createData()
+    pin.computeJointJacobians(model, data, q)
+    pin.framesForwardKinematics(model, data, q)
+    idx = [model.idx_vs[model.getJointId(n)] for n in ARM_JOINTS]
+    J = pin.getFrameJacobian(model, data, model.getFrameId(robot.right_hand_frame),
+                             pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
+    H = pin.crba(model, data, q)
+    H = np.triu(H) + np.triu(H, 1).T
+    Ha, Ja = H[np.ix_(idx, idx)], J[:, idx]
+    kkt = np.block([[Ha, Ja.T], [Ja, np.zeros((3, 3))]])
+    v = np.zeros(model.nv)
+    v[idx] = np.linalg.solve(kkt, np.r_[np.zeros(len(idx)), ed])[: len(idx)]
+    return v, J
+
+
+def test_arm_terms_match_centroidal_momentum(robot, terms):
+    """Arm joint velocities v_a = J+ ed reproduce the hand velocity, and Pinocchio's centroidal
+    momentum of the whole robot at that v equals the terms' momentum and moment about O."""
+    model, q = robot.model, robot.q_nominal
+    data = model.createData()
+    rng = np.random.default_rng(0)
+    ed = rng.standard_normal(3)
+    v, J = _arm_velocity(robot, ed)  # independent J+: least arm kinetic energy
+    np.testing.assert_allclose(J @ v, ed, atol=1e-12)
+    h = pin.computeCentroidalMomentum(model, data, q, v)
+    com = pin.centerOfMass(model, data, q)
+    np.testing.assert_allclose(terms.momentum_per_hand_kg @ ed, h.linear, atol=1e-12)
+    np.testing.assert_allclose(terms.moment_per_hand_kg_m @ ed, h.angular + np.cross(com, h.linear),
+                               atol=1e-12)
+    eps = 1e-6
+    dc = (pin.centerOfMass(model, data, pin.integrate(model, q, eps * v))
+          - pin.centerOfMass(model, data, pin.integrate(model, q, -eps * v))) / (2 * eps)
+    np.testing.assert_allclose(terms.com_per_hand @ ed, dc, atol=1e-8)
+    # the arm is 2.17 kg; its momentum per hand velocity exceeds a point mass Me (SIM_NOTES)
+    assert terms.arm_mass_kg == pytest.approx(2.168, abs=1e-3)
+    assert terms.momentum_per_hand_kg[1, 1] > 2.0 * np.linalg.eigvalsh(
+        hand_operational_space(model, data, q, np.zeros(model.nv), robot.right_hand_frame).Me)[0]
+
+
+def test_rigid_arm_zmp_matches_newton_euler(robot, terms):
+    """Eq. A2 against the exact ZMP from the rate of the whole robot's momentum (Pinocchio) for
+    arm accelerations a_a = J+ edd at rest and a hand force; the model drops only M cdd_z."""
+    model, q = robot.model, robot.q_nominal
+    data = model.createData()
+    edd = np.array([0.5, -2.0, 0.3])
+    f = np.array([1.0, 4.0, -2.0])
+    a, J = _arm_velocity(robot, edd)  # at v = 0 the hand acceleration is J a
+    np.testing.assert_allclose(J @ a, edd, atol=1e-12)
+    pin.computeCentroidalMomentumTimeVariation(model, data, q, np.zeros(model.nv), a)
+    dh = data.dhg
+    com = pin.centerOfMass(model, data, q)
+    dl_o = dh.angular + np.cross(com, dh.linear)
+    e = terms.hand_0
+    mg = terms.mass_kg * G
+    fz = mg - f[2] + dh.linear[2]
+    exact = np.array([(mg * com[0] + e[2] * f[0] - e[0] * f[2] - dl_o[1]) / fz,
+                      (mg * com[1] + e[2] * f[1] - e[1] * f[2] + dl_o[0]) / fz])
+    model_p = zmp_rigid_body_arm(terms, e[None], edd[None], f[None])[0]
+    np.testing.assert_allclose(model_p, exact, atol=2e-4)  # |dp_z| / (M g) ~ 3e-4
+    # at rest the model is the static hand calculation
+    np.testing.assert_allclose(zmp_rigid_body_arm(terms, e[None], np.zeros((1, 3)), f[None])[0],
+                               static_zmp_with_hand_force(com, e, f, terms.mass_kg), atol=1e-14)
+
+
+def test_partial_com_jacobian_and_drift(robot):
+    model = robot.model
+    rng = np.random.default_rng(1)
+    q = pin.integrate(model, robot.q_nominal, 0.1 * rng.standard_normal(model.nv))
+    v = rng.standard_normal(model.nv)
+    pcm = PartialComModel(model, ARM_JOINTS[0])
+
+    def evaluate(qq):
+        data = model.createData()
+        pin.computeAllTerms(model, data, qq, v)
+        pin.centerOfMass(model, data, qq, v, np.zeros(model.nv))
+        return pcm.evaluate(data, qq, v)
+
+    pc = evaluate(q)
+    np.testing.assert_allclose(pc.position, partial_com_position(model, q, ARM_JOINTS[0]), atol=1e-14)
+    h = 1e-6
+    basis = np.eye(model.nv)
+    jac = np.column_stack([(partial_com_position(model, pin.integrate(model, q, h * basis[i]), ARM_JOINTS[0])
+                            - partial_com_position(model, pin.integrate(model, q, -h * basis[i]),
+                                                   ARM_JOINTS[0])) / (2 * h) for i in range(model.nv)])
+    np.testing.assert_allclose(pc.jacobian, jac, atol=1e-8)
+    drift = (evaluate(pin.integrate(model, q, h * v)).velocity
+             - evaluate(pin.integrate(model, q, -h * v)).velocity) / (2 * h)
+    np.testing.assert_allclose(pc.drift, drift, atol=1e-6)
+    assert pc.subtree_mass_kg == pytest.approx(2.168, abs=1e-3)
+
+
+def test_null_space_posture_leaves_the_hand_free(robot):
+    model = robot.model
+    data = model.createData()
+    q = robot.q_nominal
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    fid = model.getFrameId(robot.right_hand_frame)
+    task = NullSpacePostureTask(model, fid, ARM_JOINTS, q, TaskGains(400.0, 40.0, 10.0))
+    rows = task.rows(model, data, q, np.zeros(model.nv))
+    Ja = pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3, task.idx_v]
+    np.testing.assert_allclose(rows.A[:, task.idx_v] @ np.linalg.pinv(Ja), 0.0, atol=1e-12)
+    assert np.linalg.matrix_rank(rows.A) == len(ARM_JOINTS) - 3  # the elbow swivel
+
+
+def test_constrained_hand_mass_is_symmetric_positive(robot):
+    me = constrained_hand_mass(robot.model, robot.q_nominal, robot.right_hand_frame, robot.sole_frames)
+    np.testing.assert_allclose(me, me.T, atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(me) > 0.2)
+
+
+def test_prediction_rigid_hand_limit_and_summary(terms):
+    """A very stiff hand transmits F: the serial shift tends to z F / (M g); the rigid-arm one to
+    the static moment e_z F / (M g). The summary counts dZMP/dK sign pairs."""
+    t = np.arange(0.0, 1.5, 1e-3)
+    f = np.zeros((t.size, 3))
+    f[:, 1] = 5.0 * np.clip(t - 0.2, 0.0, 1.0)  # slow ramp: quasi-static
+    me = np.diag([0.3, 0.3, 1.4])
+    z = terms.com_0[2]
+    serial = predict_standing(1e5, 2 * np.sqrt(1e5), f, 1e-3, me, terms, z, "serial")
+    rigid = predict_standing(1e5, 2 * np.sqrt(1e5), f, 1e-3, me, terms, z, "rigid-arm")
+    mg = terms.mass_kg * G
+    assert serial.zmp_shift_m[-1, 1] == pytest.approx(z * 5.0 / mg, rel=1e-3)
+    assert rigid.zmp_shift_m[-1, 1] == pytest.approx(terms.hand_0[2] * 5.0 / mg, rel=1e-2)
+    cases = [{"plant": "standing", "direction": "lateral", "bump_s": 0.5, "peak_n": 5.0, "K": K,
+              "zmp_shift_measured_m": m, "zmp_shift_predicted_m": p}
+             for K, m, p in ((10, 3.0, 2.0), (50, 2.0, 2.5), (500, 1.0, 1.0))]
+    s = summarise(cases)
+    assert (s["sign_agreement"], s["sign_pairs"]) == (1, 2)
+    assert s["rel_error_worst"] == pytest.approx(1.0 / 3.0)  # |2 - 3| / 3
