@@ -10,10 +10,13 @@ all along the push, against what the models predict for the same K, C, F
 
 - ``paper``: the walking loop's QP (whole-body CoM task 100/20 weight 100, hand weight 10);
   Eq. 1 with Fec = F - Me edd (Eq. 9) at CoM height, fixed-base Me (FORMULATION section 3).
-- ``consistent``: the QP tracks the CoM of the body without the right arm (stiffer, 400/40) and
-  realises the hand impedance more closely (hand weight 1000); the model is the still body with
-  a moving arm (Eq. A2: full F at the hand, the arm's weight shift and moment of momentum from
-  Pinocchio), hand mass Me of the contact-constrained robot.
+- ``consistent``: the QP tracks the CoM of the body without the right arm (stiffer, 400/40),
+  realises the hand impedance more closely (hand weight 1000) and holds the arm's redundant
+  direction (elbow swivel) in the null space of the hand task (400/40, weight 10), so the hand
+  mass stays what the model assumes; the model is the still body with a moving arm (Eq. A2: full
+  F at the hand, the arm's weight shift and moment of momentum from Pinocchio, the hand motion
+  distributed over the arm by the pseudo-inverse the QP realises), hand mass Me of the
+  contact-constrained robot.
 
 Per case also the predictions of every balance model and hand mass (``variants``: the
 issue's causes (b) point of application, (c) the joints Me counts), and the impedance the QP
@@ -67,7 +70,8 @@ def qp_params(mode: str) -> WbcParams:
     if mode == "paper":
         return paper
     return replace(paper, com=TaskGains(400.0, 40.0, 100.0), hand_weight=1000.0,
-                   com_exclude_joint=ARM_JOINTS[0])
+                   com_exclude_joint=ARM_JOINTS[0], null_space_joints=ARM_JOINTS,
+                   null_space_posture=TaskGains(400.0, 40.0, 10.0))
 
 
 #: Model of each mode: (balance model, hand mass).
@@ -126,14 +130,66 @@ def measure(log: StandingLog, axis: int) -> dict:
 
 
 def predict(K: float, C: float, force: np.ndarray, axis: int, terms: dict, balance: str,
-            hand_mass: str) -> dict:
-    pred = predict_standing(K, C, force, 1e-3, terms["me"][hand_mass], terms["arm"], terms["z"], balance)
+            hand_mass: str, inverse: str = "euclidean") -> dict:
+    pred = predict_standing(K, C, force, 1e-3, terms["me"][hand_mass], terms["arm"][inverse],
+                            terms["z"], balance)
     return {
         "zmp_shift_predicted_m": _signed_peak(pred.zmp_shift_m[:, axis]),
         "com_dev_predicted_m": _signed_peak(pred.com_shift_m[:, axis]) if np.any(pred.com_shift_m) else 0.0,
         "hand_dev_predicted_m": _signed_peak(pred.hand_dev_m[:, axis]),
         "ground_force_predicted_n": _signed_peak(-pred.ground_force_n[:, axis]),
     }
+
+
+HORIZON_STEPS = (10, 25, 50)
+PREVIEW_DT_S = 0.01
+
+
+def horizon_check(log: StandingLog, axis: int, K: float, C: float, terms: dict, balance: str,
+                  hand_mass: str, dt_s: float) -> dict:
+    """Horizon-long prediction check (issue 9, deliverable 4, on the standing robot): from every
+    50 ms of the run, the preview's hand model (Eqs. 10-12 at the preview's dt = 0.01 s, from the
+    measured e, ed, edd, with the known force) and the mode's ZMP model (increment from the
+    measured ZMP at the start) predict steps i = 10, 25, 50; rms error against what DART then
+    measured, along ``axis`` (m)."""
+    from ocp_preview.models.arm_zmp import zmp_rigid_body_arm
+    from ocp_preview.models.hand import preview_hand
+
+    me = terms["me"][hand_mass]
+    arm = terms["arm"]["euclidean"]
+    stride = int(round(PREVIEW_DT_S / dt_s))
+    n_max = max(HORIZON_STEPS)
+    ed_all = savgol_filter(log.hand, 31, 3, deriv=1, delta=dt_s, axis=0)
+    edd_all = savgol_filter(log.hand, 31, 3, deriv=2, delta=dt_s, axis=0)
+    zmp_f = medfilt(log.zmp_raw[:, axis], 11)
+    mg = arm.mass_kg * 9.81
+
+    def zmp_model(e, edd, f):
+        if balance == "rigid-arm":
+            return zmp_rigid_body_arm(arm, e, edd, f)[:, axis]
+        fec = f - edd @ me.T
+        return terms["z"] * fec[:, axis] / (mg - fec[:, 2])
+
+    err_hand = {i: [] for i in HORIZON_STEPS}
+    err_zmp = {i: [] for i in HORIZON_STEPS}
+    last = len(log.t_s) - 1 - n_max * stride
+    for k in range(int(0.2 / dt_s), last, int(0.05 / dt_s)):
+        steps = k + stride * np.arange(1, n_max + 1)
+        f = log.hand_force[steps]
+        e_ref = np.tile(log.hand_ref, (n_max, 1))
+        zero = np.zeros((n_max, 3))
+        a0 = K * (log.hand_ref - log.hand[k]) - C * ed_all[k]
+        hp = preview_hand(np.full(n_max, K), np.full(n_max, C), e0_m=log.hand[k], ed0_m_s=ed_all[k],
+                          edd0_m_s2=edd_all[k], a0_m_s2=a0, f0_n=log.hand_force[k], f_n=f,
+                          eref_m=e_ref, edref_m_s=zero, eddref_m_s2=zero, me_kg=me,
+                          g_s1=np.zeros((3, 3)), dt_s=PREVIEW_DT_S)
+        p0 = zmp_model(log.hand[k][None], edd_all[k][None], log.hand_force[k][None])[0]
+        p = zmp_f[k] + zmp_model(hp.e_m, hp.edd_m_s2, f) - p0
+        for i in HORIZON_STEPS:
+            err_hand[i].append(hp.e_m[i - 1, axis] - log.hand[steps[i - 1], axis])
+            err_zmp[i].append(p[i - 1] - zmp_f[steps[i - 1]])
+    rms = lambda x: float(np.sqrt(np.mean(np.square(x)))) if x else float("nan")  # noqa: E731
+    return {str(i): {"hand_rms_m": rms(err_hand[i]), "zmp_rms_m": rms(err_zmp[i])} for i in HORIZON_STEPS}
 
 
 def summarise(cases: list[dict], key_pred: str = "zmp_shift_predicted_m",
@@ -197,12 +253,13 @@ def model_terms(robot) -> dict:
     model = robot.model
     q = robot.q_nominal
     arm = arm_momentum_terms(model, q, robot.right_hand_frame, ARM_JOINTS)
+    arm_qp = arm_momentum_terms(model, q, robot.right_hand_frame, ARM_JOINTS, inverse="euclidean")
     fixed = hand_operational_space(model, model.createData(), q, np.zeros(model.nv),
                                    robot.right_hand_frame).Me
     me = {"fixed-base": fixed, "arm": arm.me_kg,
           "constrained": constrained_hand_mass(model, q, robot.right_hand_frame, robot.sole_frames)}
     z = float(pin.centerOfMass(model, model.createData(), q)[2])
-    return {"arm": arm, "me": me, "z": z}
+    return {"arm": {"dynamic": arm, "euclidean": arm_qp}, "me": me, "z": z}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -230,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
     robot = load_icub()
     sim = DartSimulator(robot.urdf_xml, robot.model, robot.right_hand_frame)
     terms = model_terms(robot)
-    arm = terms["arm"]
+    arm = terms["arm"]["euclidean"]
     wbc_robot = icub_wbc_config(robot)
     todo = [(mode, d, b, pk, K) for mode in modes for d in directions for b in bumps
             for pk in peaks for K in k_values]
@@ -265,8 +322,10 @@ def main(argv: list[str] | None = None) -> int:
                 "fall_reason": log.fall_reason, **measure(log, axis),
                 **predict(K, C, force, axis, terms, balance, hand_mass),
                 "realised": realised_impedance(log, axis, sim.dt_s, me_axis),
-                "variants": {f"{b}/{m}": predict(K, C, force, axis, terms, b, m)
-                             for b in BALANCE_MODELS for m in terms["me"]},
+                "horizon_check": horizon_check(log, axis, K, C, terms, balance, hand_mass, sim.dt_s),
+                "variants": {f"{b}/{m}/{i}": predict(K, C, force, axis, terms, b, m, i)
+                             for b in BALANCE_MODELS for m in terms["me"]
+                             for i in (("euclidean", "dynamic") if b == "rigid-arm" else ("euclidean",))},
                 "real_time_factor": log.real_time_factor}
         cases.append(case)
         results["cases"] = cases

@@ -20,7 +20,8 @@ responds to the hand gains. This module gives the preview two extensions, one eq
      Lc = Ag_lin,arm J+ / M and Ll = (Ag_ang,arm + [c]x Ag_lin,arm) J+, Ag the centroidal
      momentum matrix (Pinocchio), J+ the dynamically consistent inverse of the hand Jacobian
      over the arm's joints (:func:`arm_momentum_terms`). The full hand force F enters, not Fec:
-     the momentum Me edd that Eq. 9 subtracts is inside dL_O and c.
+     the momentum Me edd that Eq. 9 subtracts is inside dL_O and c. (With the QP of the study's
+     ``consistent`` mode J+ is the Euclidean pseudo-inverse, see ``inverse``.)
 
 Robot-agnostic: a Pinocchio model, a hand frame and the arm's joint names.
 """
@@ -107,6 +108,7 @@ def arm_momentum_terms(
     hand_frame: str,
     arm_joints: Sequence[str],
     subtree_root: str | None = None,
+    inverse: str = "dynamic",
 ) -> ArmMomentumTerms:
     """Lc, momentum and moment per hand motion of the arm at q (robot at rest).
 
@@ -115,7 +117,12 @@ def arm_momentum_terms(
     dynamically consistent inverse J+ = H_a^-1 J_a^T Me of the arm (H_a the arm block of the
     joint-space mass matrix: the links beyond the last arm joint move rigidly).
     ``subtree_root`` (default: the first arm joint) names the arm's mass for ``arm_mass_kg``.
+    ``inverse="euclidean"`` distributes the hand motion by the Euclidean pseudo-inverse of J_a
+    instead: what a QP whose hand task is stiff and whose arm posture is held in the null space
+    of the hand task realises (:mod:`ocp_preview.wbc.null_space`).
     """
+    if inverse not in ("dynamic", "euclidean"):
+        raise InvalidInputError("inverse", f"expected 'dynamic' or 'euclidean', got {inverse!r}")
     q = np.asarray(q, dtype=float)
     if not model.existFrame(hand_frame):
         raise InvalidInputError("hand_frame", f"model has no frame {hand_frame!r}")
@@ -133,7 +140,7 @@ def arm_momentum_terms(
     HinvJt = np.linalg.solve(Ha, Ja.T)
     me = np.linalg.inv(Ja @ HinvJt)
     me = 0.5 * (me + me.T)
-    jplus = HinvJt @ me  # (n_arm, 3)
+    jplus = HinvJt @ me if inverse == "dynamic" else np.linalg.pinv(Ja)  # (n_arm, 3)
     Ag = pin.computeCentroidalMap(model, data, q)
     com = pin.centerOfMass(model, data, q).copy()
     mass = float(data.mass[0])
