@@ -1,0 +1,87 @@
+"""Issue 9 in DART: the standing iCub in ``consistent`` mode answers K as its model predicts."""
+
+import json
+
+import numpy as np
+import pytest
+
+from ocp_preview.scenario.scenario import ForceEvent
+from ocp_preview.sim.dart import DartSimulator
+from ocp_preview.sim.standing import StandingRunConfig, run_standing
+from robots.icub import load_icub
+from robots.icub.control import icub_wbc_config
+from studies import consistency as study
+
+BUMP_S = 0.2
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_icub()
+
+
+@pytest.fixture(scope="module")
+def runs(robot):
+    """Two K values, one short 5 N lateral bump, consistent mode."""
+    sim = DartSimulator(robot.urdf_xml, robot.model, robot.right_hand_frame)
+    out = {}
+    for K in (20.0, 200.0):
+        event = ForceEvent(study.BUMP_START_S + BUMP_S / 2, BUMP_S, (0.0, 5.0, 0.0))
+        config = StandingRunConfig(duration_s=study.BUMP_START_S + BUMP_S + 0.4, stiffness=K,
+                                   force_events=(event,), params=study.qp_params("consistent"))
+        out[K] = run_standing(robot.model, sim, icub_wbc_config(robot), robot.q_nominal,
+                              robot.sole_frames, robot.root_frame, config)
+    return out
+
+
+@pytest.fixture(scope="module")
+def terms(robot):
+    return study.model_terms(robot)
+
+
+def test_consistent_mode_sign_of_dzmp_dk(runs, terms):
+    balance, hand_mass = study.MODE_MODEL["consistent"]
+    measured, predicted = {}, {}
+    for K, log in runs.items():
+        assert not log.fell, log.fall_reason
+        measured[K] = study.measure(log, 1)["zmp_shift_measured_m"]
+        predicted[K] = study.predict(K, 2 * np.sqrt(K), log.hand_force, 1, terms, balance,
+                                     hand_mass)["zmp_shift_predicted_m"]
+        assert measured[K] > 0 and predicted[K] > 0  # the push moves the ZMP along +y
+    dm = abs(measured[200.0]) - abs(measured[20.0])
+    dp = abs(predicted[200.0]) - abs(predicted[20.0])
+    assert np.sign(dm) == np.sign(dp), (measured, predicted)
+
+
+def test_consistent_mode_realises_the_commanded_stiffness(runs, terms):
+    me = terms["me"][study.MODE_MODEL["consistent"][1]]
+    m_axis = 1.0 / np.linalg.inv(me)[1, 1]
+    for K, log in runs.items():
+        fit = study.realised_impedance(log, 1, 1e-3, m_axis)
+        assert fit["K_r"] == pytest.approx(K, rel=0.2), fit
+
+
+def test_horizon_check_is_finite_and_depends_on_k(runs, terms):
+    log = runs[20.0]
+    checks = [study.horizon_check(log, 1, K, 2 * np.sqrt(K), terms, "rigid-arm", "constrained", 1e-3)
+              for K in (20.0, 200.0)]
+    for check in checks:
+        assert set(check) == {"10", "25", "50"}
+        assert all(np.isfinite(v) for row in check.values() for v in row.values())
+    assert checks[0]["25"]["hand_rms_m"] != pytest.approx(checks[1]["25"]["hand_rms_m"], rel=1e-3)
+    assert checks[0]["25"]["hand_rms_m"] < checks[1]["25"]["hand_rms_m"]  # the run's own K fits better
+
+
+@pytest.mark.slow
+def test_study_quick_end_to_end(tmp_path):
+    from ocp_preview.cli import main
+
+    out = tmp_path / "consistency"
+    assert main(["study", "consistency", "--quick", "--out", str(out), "--no-progress"]) == 0
+    results = json.loads((out / "results.json").read_text())
+    keys = {"plant", "K", "C", "bump_s", "direction", "peak_n", "mode", "zmp_shift_measured_m",
+            "zmp_shift_predicted_m", "hand_dev_measured_m", "hand_dev_predicted_m"}
+    assert len(results["cases"]) == 6 and all(keys <= set(c) for c in results["cases"])
+    assert set(results["summary"]) == {"paper", "consistent"}
+    assert (out / "zmp_vs_K_consistent.png").is_file()
+    assert main(["study", "consistency", "--quick", "--out", str(out), "--no-progress", "--resume"]) == 0
