@@ -13,6 +13,7 @@ from robots.icub.control import icub_wbc_config
 from studies import consistency as study
 
 BUMP_S = 0.2
+AXIS = 0  # forward
 
 
 @pytest.fixture(scope="module")
@@ -22,11 +23,12 @@ def robot():
 
 @pytest.fixture(scope="module")
 def runs(robot):
-    """Two K values, one short 5 N lateral bump, consistent mode."""
+    """Two K values, one short 5 N forward bump, consistent mode (measured in the full sweep:
+    peak forward ZMP shift 9.96 / 12.47 mm for K = 20 / 200, the model 8.78 / 11.65 mm)."""
     sim = DartSimulator(robot.urdf_xml, robot.model, robot.right_hand_frame)
     out = {}
     for K in (20.0, 200.0):
-        event = ForceEvent(study.BUMP_START_S + BUMP_S / 2, BUMP_S, (0.0, 5.0, 0.0))
+        event = ForceEvent(study.BUMP_START_S + BUMP_S / 2, BUMP_S, (5.0, 0.0, 0.0))
         config = StandingRunConfig(duration_s=study.BUMP_START_S + BUMP_S + 0.4, stiffness=K,
                                    force_events=(event,), params=study.qp_params("consistent"))
         out[K] = run_standing(robot.model, sim, icub_wbc_config(robot), robot.q_nominal,
@@ -44,10 +46,10 @@ def test_consistent_mode_sign_of_dzmp_dk(runs, terms):
     measured, predicted = {}, {}
     for K, log in runs.items():
         assert not log.fell, log.fall_reason
-        measured[K] = study.measure(log, 1)["zmp_shift_measured_m"]
-        predicted[K] = study.predict(K, 2 * np.sqrt(K), log.hand_force, 1, terms, balance,
+        measured[K] = study.measure(log, AXIS)["zmp_shift_measured_m"]
+        predicted[K] = study.predict(K, 2 * np.sqrt(K), log.hand_force, AXIS, terms, balance,
                                      hand_mass)["zmp_shift_predicted_m"]
-        assert measured[K] > 0 and predicted[K] > 0  # the push moves the ZMP along +y
+        assert measured[K] > 0 and predicted[K] > 0  # the push moves the ZMP forward
     dm = abs(measured[200.0]) - abs(measured[20.0])
     dp = abs(predicted[200.0]) - abs(predicted[20.0])
     assert np.sign(dm) == np.sign(dp), (measured, predicted)
@@ -55,15 +57,15 @@ def test_consistent_mode_sign_of_dzmp_dk(runs, terms):
 
 def test_consistent_mode_realises_the_commanded_stiffness(runs, terms):
     me = terms["me"][study.MODE_MODEL["consistent"][1]]
-    m_axis = 1.0 / np.linalg.inv(me)[1, 1]
+    m_axis = 1.0 / np.linalg.inv(me)[AXIS, AXIS]
     for K, log in runs.items():
-        fit = study.realised_impedance(log, 1, 1e-3, m_axis)
+        fit = study.realised_impedance(log, AXIS, 1e-3, m_axis)
         assert fit["K_r"] == pytest.approx(K, rel=0.2), fit
 
 
 def test_horizon_check_is_finite_and_depends_on_k(runs, terms):
     log = runs[20.0]
-    checks = [study.horizon_check(log, 1, K, 2 * np.sqrt(K), terms, "rigid-arm", "constrained", 1e-3)
+    checks = [study.horizon_check(log, AXIS, K, 2 * np.sqrt(K), terms, "rigid-arm", "constrained", 1e-3)
               for K in (20.0, 200.0)]
     for check in checks:
         assert set(check) == {"10", "25", "50"}
