@@ -5,12 +5,12 @@ import json
 import numpy as np
 import pytest
 
+from ocp_preview.robots.icub import load_icub
+from ocp_preview.robots.icub.control import icub_wbc_config
 from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.standing import StandingRunConfig, run_standing
-from robots.icub import load_icub
-from robots.icub.control import icub_wbc_config
-from studies import consistency as study
+from ocp_preview.studies import consistency as study
 
 BUMP_S = 0.2
 AXIS = 0  # forward

@@ -15,13 +15,13 @@ from ocp_preview.models.arm_zmp import (
 )
 from ocp_preview.models.balance import zmp
 from ocp_preview.models.standing_response import predict_standing
+from ocp_preview.robots.icub import load_icub
 from ocp_preview.sim.zmp import static_zmp_with_hand_force
+from ocp_preview.studies.consistency import ARM_JOINTS, summarise
 from ocp_preview.wbc.null_space import NullSpacePostureTask
 from ocp_preview.wbc.operational_space import hand_operational_space
 from ocp_preview.wbc.partial_com import PartialComModel, partial_com_position
 from ocp_preview.wbc.tasks import TaskGains
-from robots.icub import load_icub
-from studies.consistency import ARM_JOINTS, summarise
 
 G = 9.81
 
