@@ -58,7 +58,6 @@ class PartialComModel:
 
     def __init__(self, model: pin.Model, root_joint: str) -> None:
         self.model = model
-        self.root = model.getJointId(root_joint) if model.existJointName(root_joint) else -1
         self.joints = subtree_joints(model, root_joint)
         self.masses = np.array([model.inertias[j].mass for j in self.joints])
         self.levers = np.array([model.inertias[j].lever for j in self.joints])
