@@ -22,11 +22,13 @@ from ocp_preview.solvers.base import SolveResult
 from ocp_preview.solvers.nelder_mead import NelderMeadOptions
 from ocp_preview.solvers.registry import SOLVER_NAMES, make_solver
 
-#: Studies: name -> module with ``main(argv)`` (each parses its own options).
+#: Studies: name -> module with ``main(argv)`` (each parses its own options, --robot among them).
 STUDIES = {
     "reduced": "ocp_preview.studies.reduced_four_controllers",
-    "icub": "ocp_preview.studies.icub_walk_four_controllers",
-    "icub-standing": "ocp_preview.studies.icub_standing_push",
+    "walk": "ocp_preview.studies.walk_four_controllers",
+    "standing": "ocp_preview.studies.standing_push",
+    "icub": "ocp_preview.studies.walk_four_controllers",  # alias: study walk --robot icub
+    "icub-standing": "ocp_preview.studies.standing_push",  # alias: study standing --robot icub
     "force-estimate": "ocp_preview.studies.robustness_force_estimate",
     "horizon": "ocp_preview.studies.robustness_horizon",
     "tradeoff": "ocp_preview.studies.tradeoff_weights",
@@ -74,7 +76,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_export(args: argparse.Namespace) -> int:
     from ocp_preview.studies.export_instance import export_instance
 
-    inst = export_instance(args.controller, args.time, args.horizon, args.solver, quick=args.quick)
+    inst = export_instance(args.controller, args.time, args.horizon, args.solver, quick=args.quick, robot=args.robot)
     save_instance(inst, args.output)
     print(f"instance of {args.controller} at t = {args.time} s (N = {inst.n_steps}) -> {args.output}")
     return 0
@@ -83,20 +85,23 @@ def cmd_export(args: argparse.Namespace) -> int:
 def cmd_study(args: argparse.Namespace, rest: list[str]) -> int:
     import importlib
 
+    if args.name in ("icub", "icub-standing"):
+        rest = ["--robot", "icub", *rest]  # the aliases' robot (a later --robot would override it)
     return importlib.import_module(STUDIES[args.name]).main(rest)
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
     from ocp_preview.replay import Recording, load_urdf_models, replay_html
+    from ocp_preview.robots import load_robot
 
     rec = Recording.load(args.run)
     urdf, packages = args.urdf, list(args.package_dir)
-    if urdf is None:  # the iCub of example-robot-data, with its meshes
-        from ocp_preview.robots.icub.urdf import example_robot_data_dir, icub_urdf_path
-
-        urdf, packages = icub_urdf_path(), [str(example_robot_data_dir().parent), *packages]
+    robot = load_robot(args.robot)
+    if urdf is None:  # the robot's visual URDF, with its meshes
+        urdf, packages = robot.visual_urdf, [*(str(p) for p in robot.mesh_package_dirs), *packages]
     model, visual = load_urdf_models(urdf, packages, visuals=not args.stick)
-    out = replay_html(rec, model, visual, args.html, max_frames=args.max_frames, title=f"replay of {args.run.name}")
+    out = replay_html(rec, model, visual, args.html, max_frames=args.max_frames, title=f"replay of {args.run.name}",
+                      hand_frame=robot.hand_frame)
     print(f"replay of {args.run} ({rec.t_s.size} samples, {rec.t_s[-1] - rec.t_s[0]:.2f} s) -> {out} "
           f"({out.stat().st_size / 1e6:.1f} MB, self-contained)")
     return 0
@@ -113,15 +118,15 @@ def cmd_bench_other(args: argparse.Namespace, rest: list[str]) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from ocp_preview.bench import solvers as bench
-    from ocp_preview.robots.icub import icub_reduced_terms
+    from ocp_preview.robots import load_robot
 
-    terms = icub_reduced_terms()
+    terms = load_robot(args.robot).reduced_terms()
     horizons = (25, 50) if args.quick else tuple(args.horizons)
     print(bench.format_header())
     rows = bench.run(terms.me_kg, terms.g_s1, terms.mass_kg, horizons=horizons,
                      chain_length=3 if args.quick else args.chain, nm_budget=200 if args.quick else args.nm_budget,
-                     nm_samples=1 if args.quick else 2)
-    bench.write(rows, args.output, {"quick": args.quick})
+                     nm_samples=1 if args.quick else 2, scenario=bench.default_scenario(args.robot))
+    bench.write(rows, args.output, {"quick": args.quick, "robot": args.robot})
     print(f"-> {args.output}")
     return 0
 
@@ -150,6 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--solver", default="ipopt", help="solver used in the loop up to that time")
     e.add_argument("--quick", action="store_true", help="use the quick scenario")
     e.add_argument("-o", "--output", type=Path, required=True)
+    _robot_option(e)
 
     st = sub.add_parser("study", help="run a study (further arguments go to the study; see --help there)")
     st.add_argument("name", choices=tuple(STUDIES))
@@ -157,7 +163,8 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("replay", help="3D replay of a recorded DART run (npz with q) as a self-contained HTML file")
     r.add_argument("run", type=Path, help="recorded run (.npz: t_s, q, hand_force, com, zmp; see ocp_preview.replay)")
     r.add_argument("--html", type=Path, required=True, help="output HTML file")
-    r.add_argument("--urdf", type=Path, help="robot URDF (default: the iCub of example-robot-data)")
+    r.add_argument("--urdf", type=Path, help="robot URDF (default: the visual URDF of --robot)")
+    _robot_option(r)
     r.add_argument("--package-dir", action="append", default=[], help="folder that resolves package:// meshes")
     r.add_argument("--stick", action="store_true", help="stick figure instead of the meshes (smaller file)")
     r.add_argument("--max-frames", type=int, default=400, help="animation frames at most (even decimation)")
@@ -172,7 +179,14 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--chain", type=int, default=8, help="receding instances per N")
     b.add_argument("--nm-budget", type=int, default=2000)
     b.add_argument("-o", "--output", default="out/bench_solvers.json")
+    _robot_option(b)
     return p
+
+
+def _robot_option(p: argparse.ArgumentParser) -> None:
+    from ocp_preview.robots import DEFAULT_ROBOT, ROBOT_NAMES
+
+    p.add_argument("--robot", choices=ROBOT_NAMES, default=DEFAULT_ROBOT, help="robot (default %(default)s)")
 
 
 def main(argv: list[str] | None = None) -> int:

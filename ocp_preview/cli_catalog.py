@@ -110,7 +110,9 @@ def _scenario_case(name: str, description: str, field: str, edit: Callable[[dict
         if raw is not None:
             path.write_text(raw)
         else:
-            d = Scenario.quick().to_dict()
+            from ocp_preview.robots import load_robot
+
+            d = Scenario.quick(load_robot().geometry).to_dict()
             assert edit is not None
             edit(d)
             path.write_text(json.dumps(d))

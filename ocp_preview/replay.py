@@ -5,7 +5,7 @@ A recording (``Recording``, npz) holds, per recorded instant: time ``t_s`` (n,),
 the hand force ``hand_force_n`` (n, 3, world frame), the CoM ``com_m`` (n, 3) and the ZMP
 ``zmp_m`` (n, 2), plus the hand frame's name. The DART loops' logs hold all but q: pass
 ``QRecorder(simulator)`` as their ``on_step`` hook and build
-``Recording.from_log(log.as_arrays(), recorder.q)`` (standing loop), pass ``WalkRecorder`` as the
+``Recording.from_log(log.as_arrays(), recorder.q, hand_frame)`` (standing loop), pass ``WalkRecorder`` as the
 walking loop's ``on_update`` hook, or record sample by sample with
 ``Recorder.add(t, q, hand_force, com, zmp)``. ``Recording.load`` also reads a run log saved with
 an added ``q`` array (keys ``t_s``, ``q``, ``hand_force``, ``com``, ``zmp_filtered``).
@@ -45,14 +45,15 @@ _ALIASES = {"hand_force_n": ("hand_force",), "com_m": ("com",), "zmp_m": ("zmp_f
 class Recording:
     """A recorded run (SI units, world frame): t_s (n,), q (n, nq) Pinocchio order,
     hand_force_n (n, 3), com_m (n, 3), zmp_m (n, 2; NaN where undefined, i.e. no contact);
-    hand_frame: the frame the force acts on."""
+    hand_frame: the frame the force acts on ("" when the file does not say: the replay then takes
+    the robot's, ``replay_html(..., hand_frame=...)``)."""
 
     t_s: np.ndarray
     q: np.ndarray
     hand_force_n: np.ndarray
     com_m: np.ndarray
     zmp_m: np.ndarray
-    hand_frame: str = "r_hand"
+    hand_frame: str = ""
 
     def __post_init__(self) -> None:
         try:
@@ -108,7 +109,7 @@ class Recording:
         return cls(**kw)
 
     @classmethod
-    def from_log(cls, arrays: Any, q: np.ndarray, hand_frame: str = "r_hand") -> Recording:
+    def from_log(cls, arrays: Any, q: np.ndarray, hand_frame: str) -> Recording:
         """A recording from a DART run log (an object or mapping with t_s, hand_force, com and
         zmp_filtered, e.g. ``StandingLog.as_arrays()``) and the q recorded alongside."""
         get = arrays.get if isinstance(arrays, dict) else (lambda k, default=None: getattr(arrays, k, default))
@@ -129,7 +130,7 @@ class Recording:
 class Recorder:
     """Collects a run sample by sample (call ``add`` after each simulator step or every k-th)."""
 
-    def __init__(self, hand_frame: str = "r_hand") -> None:
+    def __init__(self, hand_frame: str) -> None:
         self.hand_frame = hand_frame
         self._rows: list[tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
 
@@ -167,7 +168,7 @@ class WalkRecorder:
     CoM (Pinocchio, at q); ``recording(log)`` adds the measured ZMP of the walk log (``t_s``,
     ``zmp_filtered``, sampled at the update times)."""
 
-    def __init__(self, simulator: Any, model: Any, force_n: Any, hand_frame: str = "r_hand") -> None:
+    def __init__(self, simulator: Any, model: Any, force_n: Any, hand_frame: str) -> None:
         self.simulator = simulator
         self.model = model
         self.data = model.createData()
@@ -299,12 +300,13 @@ def _translation(p: np.ndarray) -> np.ndarray:
 
 
 def replay_html(recording: Recording, model: Any, visual_model: Any | None, path: str | os.PathLike, *,
-                max_frames: int = 400, title: str = "") -> Path:
+                max_frames: int = 400, title: str = "", hand_frame: str | None = None) -> Path:
     """Write the animated replay of ``recording`` as one self-contained HTML file (atomically).
 
     model: pinocchio.Model of the recorded robot (q in its order); visual_model: its visual
     pinocchio.GeometryModel (None: stick figure). ``max_frames`` caps the animation length
-    (the recording is decimated evenly); playback runs at real time.
+    (the recording is decimated evenly); playback runs at real time. ``hand_frame``: the frame
+    the force acts on when the recording does not name one.
     """
     import meshcat
     import meshcat.geometry as mg
@@ -313,12 +315,13 @@ def replay_html(recording: Recording, model: Any, visual_model: Any | None, path
 
     if recording.q.shape[1] != model.nq:
         raise InvalidInputError("q", f"recording has nq = {recording.q.shape[1]}, the model has nq = {model.nq}")
-    if not model.existFrame(recording.hand_frame):
-        raise InvalidInputError("hand_frame", f"the model has no frame {recording.hand_frame!r}")
+    frame = recording.hand_frame or hand_frame or ""
+    if not model.existFrame(frame):
+        raise InvalidInputError("hand_frame", f"the model has no frame {frame!r}")
     rec = recording.decimated(max_frames)
     vis = meshcat.Visualizer(window=StaticSceneWindow())
     data = model.createData()
-    hand_id = model.getFrameId(recording.hand_frame)
+    hand_id = model.getFrameId(frame)
 
     robot_nodes: list[tuple[str, Any]] = []  # (meshcat path, () -> transform or (transform, scale))
     if visual_model is not None:

@@ -6,19 +6,19 @@ from ocp_preview.control.controllers import controller
 from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.problem.instance import PreviewInstance
-from ocp_preview.robots.icub import icub_reduced_terms
+from ocp_preview.robots import load_robot
 from ocp_preview.runs.reduced_loop import run_reduced
-from ocp_preview.scenario.scenario import Scenario
 from ocp_preview.solvers.registry import make_solver
+from ocp_preview.studies.common import paper_scenario
 
 
 def export_instance(name: str, t_s: float, n_steps: int = 150, solver: str = "ipopt",
-                    quick: bool = False) -> PreviewInstance:
-    """Run ``name`` on the default (or quick) scenario up to ``t_s`` and return its instance there."""
-    sc = Scenario.quick() if quick else Scenario()
+                    quick: bool = False, robot: str = "icub") -> PreviewInstance:
+    """Run ``name`` on the default (or quick) scenario of ``robot`` up to ``t_s`` and return its instance there."""
+    sc = paper_scenario(robot, quick)
     if not 0.0 <= t_s < sc.t_end_s:
         raise InvalidInputError("time", f"must be in [0, {sc.t_end_s:g}) s, got {t_s}")
-    terms = icub_reduced_terms()
+    terms = load_robot(robot).reduced_terms()
     settings = PreviewSettings(n_steps=n_steps, mass_kg=terms.mass_kg, com_height_m=sc.com_height_m)
     _, captured = run_reduced(controller(name), sc, settings, make_solver(solver), terms.me_kg, terms.g_s1,
                               capture_times_s=[t_s])

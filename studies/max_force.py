@@ -30,6 +30,7 @@ from ocp_preview.studies.robustness_common import (
     code_state,
     positive_int,
     robot_params,
+    scenario_for,
     sweep,
 )
 from ocp_preview.sweeps import Case, CaseOutcome
@@ -85,8 +86,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"argument --tol: expected a relative width in (0, 1), got {args.tol}")
     tol = args.tol if args.tol is not None else (0.25 if args.quick else 0.05)
     rounds = args.max_rounds if args.max_rounds is not None else (4 if args.quick else 10)
-    sc = Scenario.quick() if args.quick else Scenario()
-    robot = robot_params()
+    sc = scenario_for(args)
+    robot = robot_params(args.robot)
     brackets = {c: Bracket() for c in args.controllers}
     cases_wall = 0.0
     t0 = time.perf_counter()
@@ -130,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
         peak_txt = ", ".join(f"{np.linalg.norm(p):.1f} N" for p in r["largest_peaks_n"])
         print(f"  {r['controller']}: scale in [{lo if lo is not None else 0:g}, {hi if hi is not None else 'inf'}] "
               f"-> peaks {peak_txt}  ({len(r['history'])} runs)")
-    write_json_atomic(out / "results.json", {
+    write_json_atomic(out / "results.json", {"robot": args.robot,
         "plant": args.plant,
         "study": "max-force", "quick": args.quick, "n_steps": args.horizon, "solver": args.solver, "tol": tol,
         "nominal_events": [{"t_center_s": e.t_center_s, "duration_s": e.duration_s,

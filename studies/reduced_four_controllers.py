@@ -24,14 +24,14 @@ from ocp_preview.control.controllers import PAPER_CONTROLLERS, controller
 from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.io import json_safe, write_json_atomic
 from ocp_preview.metrics import summarise
-from ocp_preview.robots.icub import icub_reduced_terms
+from ocp_preview.robots import DEFAULT_ROBOT, load_robot
 from ocp_preview.runs.reduced_loop import RunLog, run_reduced
 from ocp_preview.scenario.scenario import Scenario, check_vertical_force, support_y_limits
 from ocp_preview.scenario.scenario import load_scenario as read_scenario
 from ocp_preview.solvers.ipopt import IpoptOptions
 from ocp_preview.solvers.nelder_mead import NelderMeadOptions
 from ocp_preview.solvers.registry import make_solver
-from ocp_preview.studies.common import prepare_out_dir, same_config
+from ocp_preview.studies.common import add_robot_option, paper_scenario, prepare_out_dir, same_config
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -47,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", type=Path, help="scenario JSON (default: the paper's experiment)")
     p.add_argument("--resume", action="store_true", help="keep finished runs with the same config")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_robot_option(p)
     return p
 
 
@@ -59,10 +60,11 @@ def solver_for(name: str, nm_budget: int):
 
 
 def load_scenario(args: argparse.Namespace) -> Scenario:
-    """--scenario FILE, else the quick or the default scenario."""
+    """--scenario FILE, else the quick or the default scenario on ``--robot`` (its geometry; the
+    paper's numbers scaled from the iCub to the robot by ``Scenario.for_robot``'s rules)."""
     if args.scenario is not None:
         return read_scenario(args.scenario)
-    return Scenario.quick() if args.quick else Scenario()
+    return paper_scenario(getattr(args, "robot", DEFAULT_ROBOT), quick=args.quick)
 
 
 def print_table(summary: dict) -> None:
@@ -97,13 +99,14 @@ def write_figures(logs: dict[str, RunLog], summary: dict, scenario: Scenario, kb
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     scenario = load_scenario(args)
-    terms = icub_reduced_terms()
+    terms = load_robot(args.robot).reduced_terms()
     settings = PreviewSettings(n_steps=args.horizon, mass_kg=terms.mass_kg, com_height_m=scenario.com_height_m)
     check_vertical_force(scenario, terms.mass_kg, horizon_s=settings.n_steps * scenario.dt_s)
     out = prepare_out_dir(args.out)
     names = list(PAPER_CONTROLLERS) + (["C1-wp1e7", "C2-wp1e7"] if args.baselines else [])
     solver = solver_for(args.solver, args.nm_budget)
-    config = {"scenario": scenario.to_dict(), "settings": {k: v for k, v in asdict(settings).items()},
+    config = {"robot": args.robot, "scenario": scenario.to_dict(),
+              "settings": {k: v for k, v in asdict(settings).items()},
               "solver": args.solver, "nm_budget": args.nm_budget, "me_kg": terms.me_kg.tolist(),
               "g_s1": terms.g_s1.tolist()}
     runs_dir = out / "runs"
@@ -129,7 +132,8 @@ def main(argv: list[str] | None = None) -> int:
           f"solver for C3/C4: {args.solver}, wall time {wall:.1f} s")
     print_table(summary)
     figs = write_figures(logs, summary, scenario, settings.kbar_s2, out)
-    write_json_atomic(out / "results.json", json_safe({"rows": summary["rows"], "claims": summary["claims"],
+    write_json_atomic(out / "results.json", json_safe({"robot": args.robot, "rows": summary["rows"],
+                                                       "claims": summary["claims"],
                                                        "config": config, "wall_time_s": wall,
                                                        "figures": [str(f) for f in figs]}))
     print(f"\nwrote {out / 'results.json'}, runs/*.npz and " + ", ".join(f.name for f in figs))

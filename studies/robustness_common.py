@@ -21,6 +21,7 @@ import numpy as np
 from ocp_preview.argparsing import OneLineParser
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.solvers.registry import SOLVER_NAMES
+from ocp_preview.studies.common import add_robot_option, paper_scenario
 from ocp_preview.sweeps import Case, CaseOutcome, run_sweep
 
 #: Default horizon (C4 needs N >= 150: FORMULATION section 6).
@@ -57,15 +58,21 @@ def base_parser(prog: str, description: str, default_out: str) -> argparse.Argum
                    help="run the cases on a Dask cluster (scheduler address, e.g. tcp://host:8786; needs "
                         "'pip install distributed' and ocp-preview on the workers)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_robot_option(p)
     return p
 
 
-def robot_params() -> dict[str, Any]:
-    """The iCub's reduced terms as JSON (mass, Me, G at the nominal posture)."""
-    from ocp_preview.robots.icub import icub_reduced_terms
+def scenario_for(args: argparse.Namespace) -> Any:
+    """The paper's experiment (``--quick``: the short one) on ``--robot`` (``studies.common.paper_scenario``)."""
+    return paper_scenario(args.robot, quick=args.quick)
 
-    t = icub_reduced_terms()
-    return {"mass_kg": float(t.mass_kg), "me_kg": t.me_kg.tolist(), "g_s1": t.g_s1.tolist()}
+
+def robot_params(name: str = "icub") -> dict[str, Any]:
+    """A registered robot's name and reduced terms as JSON (mass, Me, G at the nominal posture)."""
+    from ocp_preview.robots import load_robot
+
+    t = load_robot(name).reduced_terms()
+    return {"robot": name, "mass_kg": float(t.mass_kg), "me_kg": t.me_kg.tolist(), "g_s1": t.g_s1.tolist()}
 
 
 def case_params(controller: str, scenario: Mapping[str, Any], robot: Mapping[str, Any], *, n_steps: int,
@@ -123,14 +130,11 @@ def dart_walk_case(params: Mapping[str, Any]) -> dict[str, Any]:
     """The same case on the iCub walking in DART (preview every dt, whole-body QP at 1 kHz); the
     ZMP is measured from the contact forces. Adds whether and why the robot fell (the run then
     stops: its cumulated errors cover a shorter walk). Robot terms come from the model."""
-    import pinocchio as pin
-
     from ocp_preview.control.controllers import controller
     from ocp_preview.control.preview import PreviewSettings
     from ocp_preview.problem.instance import GainBounds, Weights
-    from ocp_preview.robots.icub import load_icub
-    from ocp_preview.robots.icub.control import icub_wbc_config
-    from ocp_preview.runs.walking import WalkingParams, WalkingRobot, run_walking
+    from ocp_preview.robots import load_robot
+    from ocp_preview.runs.walking import WalkingParams, run_walking
     from ocp_preview.scenario.scenario import Scenario
     from ocp_preview.sim.dart import DartSimulator
     from ocp_preview.solvers.registry import make_solver
@@ -139,16 +143,13 @@ def dart_walk_case(params: Mapping[str, Any]) -> dict[str, Any]:
     cfg = controller(params["controller"])
     if "weights" in params:
         cfg = replace(cfg, weights=Weights(**params["weights"]))
-    r = load_icub()
-    robot = WalkingRobot(r.model, icub_wbc_config(r), r.right_sole_frame, r.left_sole_frame, r.root_frame,
-                         r.q_nominal)
-    z0 = float(pin.centerOfMass(r.model, r.model.createData(), r.q_nominal)[2])
-    settings = PreviewSettings(
-        n_steps=int(params["n_steps"]), mass_kg=r.mass_kg, com_height_m=z0,
+    r = load_robot(params.get("robot", "icub"))
+    settings = PreviewSettings.for_robot(
+        r.geometry, n_steps=int(params["n_steps"]),
         bounds=GainBounds(c_max=min(100.0, 1.0 / sc.dt_s)),
         force_scale=params["force_scale"], force_shift_s=params["force_shift_s"],
     )
-    log = run_walking(robot, DartSimulator(r.urdf_xml, r.model, r.right_hand_frame), sc, cfg, settings,
+    log = run_walking(r, DartSimulator(r.urdf_xml, r.model, r.hand_frame), sc, cfg, settings,
                       make_solver(params["solver"]), WalkingParams())
     out = run_metrics(log.control, sc, settings.kbar_s2)
     out.update({"fell": bool(log.fell), "fall_reason": log.fall_reason,

@@ -19,7 +19,6 @@ import numpy as np
 
 from ocp_preview import plots
 from ocp_preview.io import write_json_atomic
-from ocp_preview.scenario.scenario import Scenario
 from ocp_preview.studies.robustness_common import (
     base_parser,
     case_params,
@@ -27,6 +26,7 @@ from ocp_preview.studies.robustness_common import (
     fell,
     metric,
     robot_params,
+    scenario_for,
     sweep,
 )
 from ocp_preview.sweeps import Case
@@ -52,9 +52,9 @@ def _key(ctrl: str, scale: float, shift: float) -> str:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     code_start = code_state()
-    sc = Scenario.quick() if args.quick else Scenario()
+    sc = scenario_for(args)
     scales, shifts = (QUICK_SCALES, QUICK_SHIFTS_S) if args.quick else (SCALES, SHIFTS_S)
-    robot = robot_params()
+    robot = robot_params(args.robot)
     common = {"scenario": sc.to_dict(), "robot": robot}
     cases = [Case("C1_reference", case_params("C1", common["scenario"], robot, n_steps=args.horizon,
                                                solver=args.solver))]
@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{r['controller']:<6} {r['force_scale']:6.2f} {r['force_shift_s']:+6.2f} {r['hand_normalised']:7.3f} "
               f"{r['balance_normalised']:8.3f} {r['min_support_margin_m'] * 1e3:7.1f}mm {r['solver_failures']:6.0f} "
               f"{r['status']:>7}{' FELL' if r['fell'] else ''}")
-    write_json_atomic(out / "results.json", {
+    write_json_atomic(out / "results.json", {"robot": args.robot,
         "plant": args.plant,
         "study": "force-estimate", "quick": args.quick, "n_steps": args.horizon, "solver": args.solver,
         "reference": {"hand_cumulated_m_s": ref_hand, "balance_cumulated_m_s": ref_bal},

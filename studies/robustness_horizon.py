@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 
 from ocp_preview.io import write_json_atomic
-from ocp_preview.scenario.scenario import Scenario
 from ocp_preview.studies.robustness_common import (
     base_parser,
     case_params,
@@ -28,6 +27,7 @@ from ocp_preview.studies.robustness_common import (
     fell,
     metric,
     robot_params,
+    scenario_for,
     sweep,
 )
 from ocp_preview.sweeps import Case
@@ -56,11 +56,11 @@ def main(argv: list[str] | None = None) -> int:
     code_start = code_state()
     if args.solver is None:
         args.solver = "ipopt" if args.quick else "fast"
-    base = Scenario.quick() if args.quick else Scenario()
+    base = scenario_for(args)
     ctrls = QUICK_CONTROLLERS if args.quick else CONTROLLERS
     horizons = QUICK_HORIZONS if args.quick else HORIZONS
     periods = QUICK_PERIODS_S if args.quick else PERIODS_S
-    robot = robot_params()
+    robot = robot_params(args.robot)
     grid = {(c, n, 0.01) for c in ctrls for n in horizons}
     grid |= {(c, int(round(PREVIEW_S / dt)), dt) for c in ctrls for dt in periods}
     grid_sorted = sorted(grid, key=lambda g: (g[0], g[2], g[1]))
@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{r['controller']:<6} {r['n_steps']:5d} {r['dt_s']:6.3f} {r['hand_normalised']:7.3f} "
               f"{r['balance_normalised']:9.3f} {r['max_zmp_error_m'] * 1e3:10.1f}mm "
               f"{r['solve_time_median_s'] * 1e3:6.1f}ms")
-    write_json_atomic(out / "results.json", {
+    write_json_atomic(out / "results.json", {"robot": args.robot,
         "plant": args.plant, "study": "horizon", "quick": args.quick, "solver": args.solver,
         "reference": {"hand_cumulated_m_s": ref_hand, "balance_cumulated_m_s": ref_bal, "n_steps": 150, "dt_s": 0.01},
         "rows": [{k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in r.items()}

@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 
 from ocp_preview.io import write_json_atomic
-from ocp_preview.scenario.scenario import Scenario
 from ocp_preview.studies.robustness_common import (
     base_parser,
     case_params,
@@ -28,6 +27,7 @@ from ocp_preview.studies.robustness_common import (
     fell,
     metric,
     robot_params,
+    scenario_for,
     sweep,
 )
 from ocp_preview.sweeps import Case
@@ -65,10 +65,10 @@ def build_parser():
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     code_start = code_state()
-    sc = Scenario.quick() if args.quick else Scenario()
+    sc = scenario_for(args)
     ratios = QUICK_RATIOS if args.quick else RATIOS
     baselines = QUICK_BASELINES if args.quick else BASELINES
-    robot = robot_params()
+    robot = robot_params(args.robot)
     cases = [Case(name, case_params(name, sc.to_dict(), robot, n_steps=args.horizon, solver=args.solver))
              for name in baselines]
     cases += [Case(f"r={r:g}", case_params("C3", sc.to_dict(), robot, n_steps=args.horizon, solver=args.solver,
@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{r['label']:<14} {r['hand_normalised']:7.3f} {r['balance_normalised']:8.3f} "
               f"{r['mean_K_under_force']:10.1f} {r['min_support_margin_m'] * 1e3:7.1f}mm {r['solver_failures']:6.0f} "
               f"{'*' if r['pareto'] else ''}{note}")
-    write_json_atomic(out / "results.json", {
+    write_json_atomic(out / "results.json", {"robot": args.robot,
         "plant": args.plant, "study": "tradeoff", "quick": args.quick, "n_steps": args.horizon, "solver": args.solver,
         "weights_rule": "w_e = sqrt(1e13 r), w_p = sqrt(1e13 / r), w_eh = 10, w_ph = 1",
         "rows": [{k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in r.items()}

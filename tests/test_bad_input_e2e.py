@@ -18,7 +18,10 @@ import pytest
 from ocp_preview.cli import main as cli_main
 from ocp_preview.cli_catalog import cases, good_instance_dict, run_case
 from ocp_preview.errors import InfeasibleModelError, InvalidInputError
+from ocp_preview.robots import load_robot
 from ocp_preview.scenario.scenario import Scenario, check_vertical_force, load_scenario
+
+ICUB = load_robot("icub").geometry
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -83,7 +86,7 @@ def test_interrupted_write_leaves_no_partial_file(tmp_path: Path) -> None:
 
 
 def test_scenario_vertical_force_check_names_the_event(tmp_path: Path) -> None:
-    sc = Scenario.quick()
+    sc = Scenario.quick(ICUB)
     check_vertical_force(sc, 30.0, horizon_s=1.5)  # the default events are horizontal
     heavy = sc.with_changes(force_events=(*sc.force_events, type(sc.force_events[0])(2.0, 0.5, (0.0, 0.0, 400.0))))
     with pytest.raises(InfeasibleModelError) as info:

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from ocp_preview.robots.icub import load_icub
-from ocp_preview.robots.icub.control import icub_wbc_config
 from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.standing import StandingRunConfig, run_standing
@@ -22,7 +21,7 @@ def sim(robot):
 
 
 def _run(robot, sim, config):
-    return run_standing(robot.model, sim, icub_wbc_config(robot), robot.q_nominal,
+    return run_standing(robot.model, sim, robot.wbc, robot.q_nominal,
                         robot.sole_frames, robot.root_frame, config)
 
 

@@ -1,19 +1,22 @@
-"""Pinocchio <-> DART state conversion, checked on seeded random states against both libraries."""
+"""Pinocchio <-> DART state conversion, checked on seeded random states against both libraries.
+
+Every registered robot gets the same checks (mass, CoM, frame placements and velocities, J v,
+kinetic energy, momentum, forward dynamics)."""
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
-from ocp_preview.robots.icub import load_icub
+from ocp_preview.robots import ROBOT_NAMES, load_robot
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.dart_state import dart_to_pin, pin_to_dart
 
 SEEDS = list(range(6))
 
 
-@pytest.fixture(scope="module")
-def robot():
-    return load_icub()
+@pytest.fixture(scope="module", params=ROBOT_NAMES)
+def robot(request):
+    return load_robot(request.param)
 
 
 @pytest.fixture(scope="module")
@@ -127,7 +130,8 @@ def test_simulator_input_checks_and_options(robot, sim):
         sim.step(np.zeros(robot.model.nv - 6), np.zeros(2))
     with pytest.raises(ValueError, match="DartConfig.dt_s"):
         DartConfig(dt_s=0.0)
-    assert not sim.skeleton.getJoint("r_elbow").areLimitsEnforced()
+    joint = robot.joint_names[-1]
+    assert not sim.skeleton.getJoint(joint).areLimitsEnforced()
     limited = DartSimulator(robot.urdf_xml, robot.model, robot.right_hand_frame,
                             DartConfig(enforce_joint_limits=True))
-    assert limited.skeleton.getJoint("r_elbow").areLimitsEnforced()
+    assert limited.skeleton.getJoint(joint).areLimitsEnforced()

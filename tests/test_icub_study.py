@@ -2,7 +2,7 @@
 
 import json
 
-from ocp_preview.studies.icub_standing_push import build_parser, main
+from ocp_preview.studies.standing_push import build_parser, main
 
 
 def test_parser_defaults():

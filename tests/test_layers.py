@@ -19,7 +19,7 @@ RANKS = {
     "errors": 0, "argparsing": 0,
     "io": 1, "geometry": 1,
     "models": 2, "wbc": 2, "sweeps": 2, "plots": 2,
-    "problem": 3,
+    "problem": 3, "robot": 3,
     "solvers": 4, "scenario": 4, "replay": 4,
     "control": 5, "sim": 5,
     "runs": 6,

@@ -11,11 +11,14 @@ from ocp_preview.control.preview import PreviewController, PreviewSettings
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.problem.examples import random_spd
 from ocp_preview.problem.instance import PreviewInstance, load_instance, save_instance
+from ocp_preview.robots import load_robot
 from ocp_preview.runs.reduced_loop import preview_state, run_reduced
 from ocp_preview.scenario import ForceEvent, Scenario
 from ocp_preview.sim.reduced_plant import ReducedPlant
 from ocp_preview.solvers.base import SolveResult, SolveStatus
 from ocp_preview.solvers.ipopt import IpoptSolver
+
+ICUB = load_robot("icub").geometry
 
 ME = np.diag([0.31, 0.32, 1.44])
 G0 = np.zeros((3, 3))
@@ -24,8 +27,8 @@ MASS = 28.364
 
 def _standing_push(force_y_n):
     """No walking, no hand motion, an almost constant lateral push (long bump centred at t = 0)."""
-    return Scenario(t_first_s=3.0, n_walk_steps=0, hand_lateral_amplitude_m=0.0, hand_walk_start_s=0.5,
-                    force_events=(ForceEvent(0.0, 40.0, (0.0, force_y_n, 0.0)),))
+    return Scenario.for_robot(ICUB, t_first_s=3.0, n_walk_steps=0, hand_lateral_amplitude_m=0.0, hand_walk_start_s=0.5,
+                              force_events=(ForceEvent(0.0, 40.0, (0.0, force_y_n, 0.0)),))
 
 
 @pytest.mark.parametrize("force_y", [5.0, -10.0])
@@ -47,7 +50,7 @@ def test_c2_shifts_the_com_away_from_a_steady_push(force_y):
 
 
 def test_coupled_preview_predicts_the_plant_exactly():
-    sc = Scenario.quick()
+    sc = Scenario.quick(ICUB)
     settings = PreviewSettings(n_steps=150, mass_kg=MASS, com_height_m=sc.com_height_m)
     log, _ = run_reduced(controller("C3"), sc, settings, IpoptSolver(), ME, G0, n_control_steps=140)
     np.testing.assert_allclose(log.predicted_zmp_m, log.zmp_m[1:], atol=1e-12)
@@ -79,7 +82,7 @@ class _FailingSolver:
 
 
 def test_fallback_policy_is_reported():
-    sc = Scenario.quick()
+    sc = Scenario.quick(ICUB)
     settings = PreviewSettings(n_steps=20, mass_kg=MASS, com_height_m=sc.com_height_m)
     ctrl = PreviewController(controller("C3"), sc, settings, _FailingSolver())
     plant = ReducedPlant(sc, MASS, sc.com_height_m, ME, G0)
@@ -95,7 +98,7 @@ def test_fallback_policy_is_reported():
 
 
 def test_export_instance_round_trip(tmp_path):
-    sc = Scenario.quick()
+    sc = Scenario.quick(ICUB)
     settings = PreviewSettings(n_steps=150, mass_kg=MASS, com_height_m=sc.com_height_m)
     log, (inst,) = run_reduced(controller("C3"), sc, settings, IpoptSolver(), ME, G0, capture_times_s=[1.0])
     path = tmp_path / "inst.json"
@@ -118,11 +121,11 @@ def test_controller_table():
     with pytest.raises(InvalidInputError, match="controller"):
         controller("C5")
     with pytest.raises(InvalidInputError, match="n_steps"):
-        PreviewSettings(n_steps=-5)
+        PreviewSettings(n_steps=-5, mass_kg=MASS, com_height_m=0.47)
 
 
 def test_rescue_solver_is_tried_before_the_shifted_fallback():
-    sc = Scenario.quick()
+    sc = Scenario.quick(ICUB)
     settings = PreviewSettings(n_steps=20, mass_kg=MASS, com_height_m=sc.com_height_m)
     ctrl = PreviewController(controller("C3"), sc, settings, _FailingSolver(), rescue=IpoptSolver())
     s = ReducedPlant(sc, MASS, sc.com_height_m, ME, G0).reset()
@@ -147,7 +150,7 @@ class _RtiSolver:
 
 
 def test_real_time_iteration_is_applied_not_replaced_by_a_fallback():
-    sc = Scenario.quick()
+    sc = Scenario.quick(ICUB)
     settings = PreviewSettings(n_steps=20, mass_kg=MASS, com_height_m=sc.com_height_m)
     ctrl = PreviewController(controller("C3"), sc, settings, _RtiSolver(), rescue=_FailingSolver())
     plant = ReducedPlant(sc, MASS, sc.com_height_m, ME, G0)
@@ -178,7 +181,7 @@ def test_failures_in_a_row_apply_successive_steps_of_the_last_plan(failures):
     """k failures in a row apply steps 2..k+1 of the last solved plan; once its N steps are used
     up (N = 20 here, 22 failures) the closed form takes over, and the solver starts cold again."""
     n = 20
-    sc = Scenario.quick()
+    sc = Scenario.quick(ICUB)
     settings = PreviewSettings(n_steps=n, mass_kg=MASS, com_height_m=sc.com_height_m)
     ctrl = PreviewController(controller("C3"), sc, settings, _FailsAfter(failures))
     plant = ReducedPlant(sc, MASS, sc.com_height_m, ME, G0)
@@ -201,7 +204,7 @@ def test_failures_in_a_row_apply_successive_steps_of_the_last_plan(failures):
 
 
 def test_rescue_failing_too_falls_back_to_the_shifted_plan_and_records_both():
-    sc = Scenario.quick()
+    sc = Scenario.quick(ICUB)
     settings = PreviewSettings(n_steps=20, mass_kg=MASS, com_height_m=sc.com_height_m)
     ctrl = PreviewController(controller("C3"), sc, settings, _FailsAfter(2), rescue=_FailingSolver())
     plant = ReducedPlant(sc, MASS, sc.com_height_m, ME, G0)
@@ -218,7 +221,7 @@ def test_rescue_failing_too_falls_back_to_the_shifted_plan_and_records_both():
 
 
 def test_run_log_counts_primary_failures_and_total_time():
-    sc = Scenario.quick()
+    sc = Scenario.quick(ICUB)
     settings = PreviewSettings(n_steps=20, mass_kg=MASS, com_height_m=sc.com_height_m)
     log, _ = run_reduced(controller("C3"), sc, settings, _FailsAfter(2), ME, G0, n_control_steps=4)
     assert log.success.tolist() == [True, False, False, True]

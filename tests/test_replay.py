@@ -16,6 +16,9 @@ import umsgpack
 
 from ocp_preview.cli import main as cli_main
 from ocp_preview.replay import Recorder, Recording
+from ocp_preview.robots import load_robot
+
+ICUB = load_robot("icub").geometry
 
 pytest.importorskip("meshcat")
 
@@ -30,7 +33,6 @@ def dart_recording(tmp_path_factory) -> Path:
     """0.15 s of the iCub standing in DART under a lateral hand force, q recorded every step."""
     from ocp_preview.replay import QRecorder
     from ocp_preview.robots.icub import load_icub
-    from ocp_preview.robots.icub.control import icub_wbc_config
     from ocp_preview.scenario.scenario import ForceEvent
     from ocp_preview.sim.dart import DartSimulator
     from ocp_preview.sim.standing import StandingRunConfig, run_standing
@@ -39,7 +41,7 @@ def dart_recording(tmp_path_factory) -> Path:
     sim = DartSimulator(robot.urdf_xml, robot.model, robot.right_hand_frame)
     rec = QRecorder(sim)
     config = StandingRunConfig(duration_s=0.15, force_events=(ForceEvent(0.075, 0.15, (0.0, 20.0, 0.0)),))
-    log = run_standing(robot.model, sim, icub_wbc_config(robot), robot.q_nominal, robot.sole_frames,
+    log = run_standing(robot.model, sim, robot.wbc, robot.q_nominal, robot.sole_frames,
                        robot.root_frame, config, on_step=rec)
     assert not log.fell
     recording = Recording.from_log(log.as_arrays(), rec.q, robot.right_hand_frame)
@@ -145,18 +147,16 @@ def test_replay_of_a_dart_walk(tmp_path: Path) -> None:
     from ocp_preview.control.preview import PreviewSettings
     from ocp_preview.replay import WalkRecorder
     from ocp_preview.robots.icub import load_icub
-    from ocp_preview.robots.icub.control import icub_wbc_config
-    from ocp_preview.runs.walking import WalkingParams, WalkingRobot, run_walking
+    from ocp_preview.runs.walking import WalkingParams, run_walking
     from ocp_preview.scenario.scenario import Scenario, hand_force
     from ocp_preview.sim.dart import DartSimulator
     from ocp_preview.solvers.registry import make_solver
 
     r = load_icub()
-    robot = WalkingRobot(r.model, icub_wbc_config(r), r.right_sole_frame, r.left_sole_frame, r.root_frame,
-                         r.q_nominal)
+    robot = r
     z0 = float(pin.centerOfMass(r.model, r.model.createData(), r.q_nominal)[2])
     sim = DartSimulator(r.urdf_xml, r.model, r.right_hand_frame)
-    sc = Scenario.quick()
+    sc = Scenario.quick(ICUB)
     rec = WalkRecorder(sim, r.model, lambda t: hand_force(sc, np.array([t]))[0], r.right_hand_frame)
     log = run_walking(robot, sim, sc, controller("C3"), PreviewSettings(n_steps=150, mass_kg=r.mass_kg,
                       com_height_m=z0), make_solver("ipopt"), WalkingParams(), on_update=rec)
@@ -166,3 +166,4 @@ def test_replay_of_a_dart_walk(tmp_path: Path) -> None:
     assert cli_main(["replay", str(npz), "--html", str(out)]) == 0
     (anim,) = [c for c in _commands(out.read_text()) if c["type"] == "set_animation"]
     assert len(anim["animations"]) > 20
+

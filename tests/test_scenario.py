@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from ocp_preview.errors import InvalidInputError
+from ocp_preview.robots import load_robot
 from ocp_preview.scenario import (
     ForceEvent,
     Scenario,
@@ -19,8 +20,10 @@ from ocp_preview.scenario import (
 )
 from ocp_preview.scenario.scenario import walked_distance_m
 
+ICUB = load_robot("icub").geometry
 
-@pytest.mark.parametrize("sc", [Scenario(), Scenario.quick()])
+
+@pytest.mark.parametrize("sc", [Scenario.for_robot(ICUB), Scenario.quick(ICUB)])
 def test_hand_reference_derivatives_are_consistent(sc):
     t = np.linspace(0.05, sc.t_end_s - 0.05, 301)
     h = 1e-5  # central difference step (s)
@@ -32,7 +35,7 @@ def test_hand_reference_derivatives_are_consistent(sc):
 
 
 def test_hand_reference_values_and_hold():
-    sc = Scenario()
+    sc = Scenario.for_robot(ICUB)
     e, ed, edd = hand_reference(sc, np.array([0.0, 2.0, sc.t_end_s, sc.t_end_s + 3.0]))
     np.testing.assert_allclose(e[0], sc.hand_home_m)
     assert e[1, 1] == pytest.approx(sc.hand_home_m[1] + 0.10)  # top of the lateral wave
@@ -42,7 +45,7 @@ def test_hand_reference_values_and_hold():
 
 
 def test_default_timeline():
-    sc = Scenario()
+    sc = Scenario.for_robot(ICUB)
     assert sc.t_end_s == pytest.approx(7.0) and sc.n_control_steps == 700
     assert walked_distance_m(sc) == pytest.approx(0.30)
     steps = footsteps(sc)
@@ -57,7 +60,7 @@ def test_default_timeline():
 
 
 def test_zmp_reference_is_inside_the_support_and_continuous():
-    sc = Scenario()
+    sc = Scenario.for_robot(ICUB)
     t = np.arange(0, sc.t_end_s + 1e-9, 0.005)
     p = zmp_reference(sc, t)
     assert np.abs(np.diff(p, axis=0)).max() < 0.136 / 0.2 * 0.005 + 1e-12  # bounded transfer speed
@@ -73,7 +76,7 @@ def test_zmp_reference_is_inside_the_support_and_continuous():
 
 
 def test_force_events():
-    sc = Scenario()
+    sc = Scenario.for_robot(ICUB)
     f = hand_force(sc, np.array([2.25 - 1e-9, 2.5, 4.5, 3.5]))
     np.testing.assert_allclose(f[1], [0, 5, 0], atol=1e-12)
     np.testing.assert_allclose(f[2], [8, 0, 0], atol=1e-12)
@@ -83,7 +86,7 @@ def test_force_events():
 
 
 def test_scenario_json_roundtrip_and_errors():
-    sc = Scenario.quick()
+    sc = Scenario.quick(ICUB)
     back = Scenario.from_dict(json.loads(json.dumps(sc.to_dict())))
     assert back == sc
     for key, value in [("dt_s", 0.0), ("n_walk_steps", -1), ("t_ds_s", 0.9), ("com_height_m", float("nan")),
@@ -99,7 +102,7 @@ def test_scenario_json_roundtrip_and_errors():
 def test_swing_foot_reference():
     from ocp_preview.scenario.swing import foot_reference
 
-    sc = Scenario()
+    sc = Scenario.for_robot(ICUB)
     t = np.linspace(0.0, sc.t_end_s + 0.5, 1500)
     h = 1e-6
     for side in ("left", "right"):

@@ -8,19 +8,20 @@ import pytest
 from ocp_preview.control.controllers import controller
 from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.problem.instance import load_instance, save_instance
+from ocp_preview.robots import load_robot
 from ocp_preview.robots.icub import load_icub
-from ocp_preview.robots.icub.control import icub_wbc_config
-from ocp_preview.runs.walking import WalkingRobot, WalkLog, run_walking
+from ocp_preview.runs.walking import WalkLog, run_walking
 from ocp_preview.scenario import Scenario
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.solvers.ipopt import IpoptSolver
+
+ICUB = load_robot("icub").geometry
 
 
 @pytest.fixture(scope="module")
 def icub():
     r = load_icub()
-    robot = WalkingRobot(r.model, icub_wbc_config(r), r.right_sole_frame, r.left_sole_frame, r.root_frame,
-                         r.q_nominal)
+    robot = r
     z0 = float(pin.centerOfMass(r.model, r.model.createData(), r.q_nominal)[2])
     return r, robot, z0
 
@@ -29,7 +30,7 @@ def icub():
 def c1_walk(icub):
     """C1, no hand force, one full step of the quick walk (lift-off 0.6 s, landing 1.2 s)."""
     r, robot, z0 = icub
-    sc = Scenario.quick().with_changes(force_events=())
+    sc = Scenario.quick(ICUB).with_changes(force_events=())
     sim = DartSimulator(r.urdf_xml, r.model, r.right_hand_frame)
     settings = PreviewSettings(n_steps=150, mass_kg=r.mass_kg, com_height_m=z0)
     log = run_walking(robot, sim, sc, controller("C1"), settings, IpoptSolver(), duration_s=1.5)
@@ -61,7 +62,7 @@ def test_first_preview_step_matches_the_exported_instance(icub, tmp_path):
     """The instance the controller faced in the loop, written and read back, gives the same
     first step (K_1, C_1, u_1) when solved again."""
     r, robot, z0 = icub
-    sc = Scenario.quick()
+    sc = Scenario.quick(ICUB)
     sim = DartSimulator(r.urdf_xml, r.model, r.right_hand_frame)
     settings = PreviewSettings(n_steps=150, mass_kg=r.mass_kg, com_height_m=z0)
     seen = {}

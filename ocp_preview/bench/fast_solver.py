@@ -29,7 +29,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ocp_preview.bench.solvers import instance_chain
+from ocp_preview.bench.solvers import default_scenario, instance_chain
 from ocp_preview.io import write_json_atomic
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.solvers.base import SolveResult, shift_solution
@@ -57,12 +57,10 @@ class FastBenchRow:
 
 
 def receding_chain(me_kg: np.ndarray, g_s1: np.ndarray, mass_kg: float, n_steps: int, length: int,
-                   t_start_s: float = 2.3, quick: bool = False) -> list[PreviewInstance]:
+                   t_start_s: float = 2.3, quick: bool = False, robot: str = "icub") -> list[PreviewInstance]:
     """``length`` consecutive instances C3 (fast solver) faces in the reduced closed loop."""
-    from ocp_preview.scenario.scenario import Scenario
-
     return instance_chain(n_steps, me_kg, g_s1, mass_kg, t_start_s, length,
-                          Scenario.quick() if quick else Scenario(), solver=FastSolver())
+                          default_scenario(robot, quick), solver=FastSolver())
 
 
 def measure(chain: list[PreviewInstance]) -> dict[str, list[SolveResult]]:
@@ -135,15 +133,15 @@ def format_row(r: FastBenchRow) -> str:
 
 
 # ---------------------------------------------------------------------- closed loop
-def closed_loop(me_kg: np.ndarray, g_s1: np.ndarray, mass_kg: float, quick: bool, horizon: int = 150) -> dict:
+def closed_loop(me_kg: np.ndarray, g_s1: np.ndarray, mass_kg: float, quick: bool, horizon: int = 150,
+                robot: str = "icub") -> dict:
     """Normalised errors of C1-C4 with IPOPT, fast and fast-RTI for C3, C4 (C1, C2 need no solver)."""
     from ocp_preview.control.controllers import PAPER_CONTROLLERS, controller
     from ocp_preview.control.preview import PreviewSettings
     from ocp_preview.metrics import summarise
     from ocp_preview.runs.reduced_loop import run_reduced
-    from ocp_preview.scenario.scenario import Scenario
 
-    sc = Scenario.quick() if quick else Scenario()
+    sc = default_scenario(robot, quick)
     settings = PreviewSettings(n_steps=horizon, mass_kg=mass_kg, com_height_m=sc.com_height_m)
     solvers = {"ipopt": IpoptSolver(), "fast": FastSolver(),
                "fast-rti": FastSolver(FastOptions(real_time_iteration=True))}
@@ -197,6 +195,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="N in {25, 50}, 5 instances, quick scenario")
     p.add_argument("--closed-loop", action="store_true", help="add the four-controller closed-loop comparison")
     p.add_argument("-o", "--output", default="out/bench_fast_solver.json", help="JSON output")
+    from ocp_preview.robots import DEFAULT_ROBOT, ROBOT_NAMES
+
+    p.add_argument("--robot", choices=ROBOT_NAMES, default=DEFAULT_ROBOT, help="robot (default %(default)s)")
     return p
 
 
@@ -206,11 +207,12 @@ def main(argv: list[str] | None = None) -> int:
     length = 5 if args.quick else args.chain
     t_start = 1.0 if args.quick else args.t_start
     rows: list[FastBenchRow] = []
-    from ocp_preview.robots.icub import icub_reduced_terms  # the entry point picks the robot, as the CLI does
+    from ocp_preview.robots import load_robot  # the entry point picks the robot, as the CLI does
 
-    terms = icub_reduced_terms()
+    terms = load_robot(args.robot).reduced_terms()
     with threadpool_limits(1):
-        full = receding_chain(terms.me_kg, terms.g_s1, terms.mass_kg, max(horizons), length, t_start, args.quick)
+        full = receding_chain(terms.me_kg, terms.g_s1, terms.mass_kg, max(horizons), length, t_start, args.quick,
+                              args.robot)
         print(format_header(), flush=True)
         for n in horizons:
             res = measure([inst.truncated(n) for inst in full])
@@ -225,10 +227,10 @@ def main(argv: list[str] | None = None) -> int:
         print("IPOPT warm / fast warm: " + ", ".join(f"N={n}: {s:.0f}x" for n, s in speedup.items()))
         cl = None
         if args.closed_loop:
-            cl = closed_loop(terms.me_kg, terms.g_s1, terms.mass_kg, args.quick)
+            cl = closed_loop(terms.me_kg, terms.g_s1, terms.mass_kg, args.quick, robot=args.robot)
             print_closed_loop(cl)
     write_json_atomic(args.output, {
-        "rows": [asdict(r) for r in rows], "exponents": exponents,
+        "robot": args.robot, "rows": [asdict(r) for r in rows], "exponents": exponents,
         "speedup_ipopt_warm_over_fast_warm": {str(k): v for k, v in speedup.items()},
         "closed_loop": cl, "chain_length": length, "t_start_s": t_start, "quick": args.quick,
         "machine": platform.platform(), "python": platform.python_version(),

@@ -42,6 +42,13 @@ class BenchRow:
     samples: int
 
 
+def default_scenario(robot: str = "icub", quick: bool = False) -> Scenario:
+    """The paper's experiment (or the quick one) on a registered robot's geometry."""
+    from ocp_preview.robots import load_robot
+
+    return Scenario.for_robot(load_robot(robot).geometry, quick=quick)
+
+
 def instance_chain(n_steps: int, me_kg: np.ndarray, g_s1: np.ndarray, mass_kg: float,
                    t_start_s: float, length: int, scenario: Scenario | None = None,
                    solver: Solver | None = None) -> list[PreviewInstance]:
@@ -51,7 +58,7 @@ def instance_chain(n_steps: int, me_kg: np.ndarray, g_s1: np.ndarray, mass_kg: f
     Truncate them (``PreviewInstance.truncated``) for shorter horizons at the same states: the
     closed loop itself needs N >= 150 to be stable, so short-horizon loops would give other states.
     """
-    sc = scenario or Scenario()
+    sc = scenario if scenario is not None else default_scenario()
     settings = PreviewSettings(n_steps=n_steps, mass_kg=mass_kg, com_height_m=sc.com_height_m)
     times = [t_start_s + k * sc.dt_s for k in range(length)]
     _, chain = run_reduced(controller("C3"), sc, settings, solver or IpoptSolver(), me_kg, g_s1,
@@ -70,10 +77,10 @@ def _row(n: int, name: str, results: list[SolveResult], ref_costs: list[float]) 
 
 def run(me_kg: np.ndarray, g_s1: np.ndarray, mass_kg: float, horizons: tuple[int, ...] = (25, 50, 100, 150),
         chain_length: int = 8, nm_budget: int = 2000, nm_samples: int = 2, t_start_s: float = 2.3,
-        progress: bool = True) -> list[BenchRow]:
-    """Measure every solver on every horizon; returns the table rows."""
+        progress: bool = True, scenario: Scenario | None = None) -> list[BenchRow]:
+    """Measure every solver on every horizon (on ``scenario``, default the iCub's); returns the table rows."""
     rows: list[BenchRow] = []
-    full = instance_chain(max(max(horizons), 150), me_kg, g_s1, mass_kg, t_start_s, chain_length)
+    full = instance_chain(max(max(horizons), 150), me_kg, g_s1, mass_kg, t_start_s, chain_length, scenario)
     for n in horizons:
         chain = [inst.truncated(n) for inst in full]
         ipopt = IpoptSolver()

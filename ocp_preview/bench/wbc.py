@@ -1,7 +1,7 @@
 """Benchmark of the 1 kHz whole-body control + DART loop (issue 3 targets: QP <= 0.5 ms median,
 RTF >= 1).
 
-Two measurements on the iCub standing with a 5 N lateral hand bump (K = 50 s^-2):
+Two measurements on the robot (``--robot``, default the iCub) standing with a 5 N lateral hand bump (K = 50 s^-2):
 
 - ``lean``: only state read, QP build, QP solve and DART step per step, each timed;
 - ``logged``: the study's closed loop (:func:`ocp_preview.sim.standing.run_standing`), which
@@ -21,8 +21,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from ocp_preview.robots.icub import load_icub
-from ocp_preview.robots.icub.control import icub_wbc_config
+from ocp_preview.robots import DEFAULT_ROBOT, ROBOT_NAMES, load_robot
 from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.standing import StandingRunConfig, run_standing
@@ -38,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--quick", action="store_true", help="0.5 s per measurement")
     parser.add_argument("--out", type=Path, default=Path("results/wbc_bench.json"),
                         help="JSON output (default: %(default)s)")
+    parser.add_argument("--robot", choices=ROBOT_NAMES, default=DEFAULT_ROBOT, help="robot (default %(default)s)")
     return parser
 
 
@@ -47,15 +47,15 @@ def _stats(x_s: np.ndarray) -> dict[str, float]:
             "max_ms": float(np.max(x)), "mean_ms": float(np.mean(x))}
 
 
-def _lean_loop(duration_s: float) -> dict:
-    robot = load_icub()
+def _lean_loop(duration_s: float, robot_name: str = DEFAULT_ROBOT) -> dict:
+    robot = load_robot(robot_name)
     model = robot.model
-    sim = DartSimulator(robot.urdf_xml, model, robot.right_hand_frame)
-    wbc = WholeBodyQP(model, icub_wbc_config(robot))
+    sim = DartSimulator(robot.urdf_xml, model, robot.hand_frame)
+    wbc = WholeBodyQP(model, robot.wbc)
     data = model.createData()
     pin.framesForwardKinematics(model, data, robot.q_nominal)
     zero = np.zeros(3)
-    hand0 = data.oMf[model.getFrameId(robot.right_hand_frame)].translation.copy()
+    hand0 = data.oMf[model.getFrameId(robot.hand_frame)].translation.copy()
     inp = WbcInput(
         com=ComReference(pin.centerOfMass(model, data, robot.q_nominal), zero, zero),
         hand=HandReference(hand0, zero, zero, 50.0, 2.0 * np.sqrt(50.0)),
@@ -89,12 +89,12 @@ def _lean_loop(duration_s: float) -> dict:
     }
 
 
-def _logged_loop(duration_s: float) -> dict:
-    robot = load_icub()
-    sim = DartSimulator(robot.urdf_xml, robot.model, robot.right_hand_frame)
+def _logged_loop(duration_s: float, robot_name: str = DEFAULT_ROBOT) -> dict:
+    robot = load_robot(robot_name)
+    sim = DartSimulator(robot.urdf_xml, robot.model, robot.hand_frame)
     config = StandingRunConfig(duration_s=duration_s,
                                force_events=(ForceEvent(0.5 * duration_s, 0.5, (0.0, 5.0, 0.0)),))
-    log = run_standing(robot.model, sim, icub_wbc_config(robot), robot.q_nominal,
+    log = run_standing(robot.model, sim, robot.wbc, robot.q_nominal,
                        robot.sole_frames, robot.root_frame, config)
     return {
         "steps": len(log.t_s),
@@ -128,11 +128,12 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     duration = 0.5 if args.quick else args.duration
     results = {
+        "robot": args.robot,
         "duration_s": duration,
         "machine": {"python": platform.python_version(), "processor": platform.processor(),
                     "node": platform.node()},
-        "lean": _lean_loop(duration),
-        "logged": _logged_loop(duration),
+        "lean": _lean_loop(duration, args.robot),
+        "logged": _logged_loop(duration, args.robot),
     }
     print(format_table(results))
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -24,7 +24,8 @@ The decision keeps the primary result and the rescue result (both statuses and t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -32,6 +33,7 @@ from ocp_preview.control.controllers import ControllerConfig
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.models.hand import desired_acceleration
 from ocp_preview.problem.instance import GainBounds, PreviewInstance
+from ocp_preview.robot import RobotGeometry
 from ocp_preview.scenario.scenario import Scenario, hand_force, hand_reference, zmp_reference
 from ocp_preview.solvers.base import Solver, SolveResult, shift_solution
 from ocp_preview.solvers.closed_form import ClosedFormSolver
@@ -61,14 +63,15 @@ class PreviewState:
 @dataclass(frozen=True)
 class PreviewSettings:
     """n_steps: horizon N (keep N >= 150 for C4: with w_p/w_ph = 1e7 the loop is unstable at
-    N = 100, FORMULATION section 6); mass_kg: robot mass; com_height_m: LIP height z (m);
+    N = 100, FORMULATION section 6); mass_kg: robot mass (kg) and com_height_m: LIP height z (m),
+    both the robot's and so required, by keyword (``PreviewSettings.for_robot``);
     kbar_s2, cbar_s1: gain references; bounds: gain bounds (None: unconstrained);
     force_scale, force_shift_s: the preview's estimate of the hand force is the scenario's
     force scaled and delayed by these (1, 0: perfectly known force)."""
 
     n_steps: int = 150
-    mass_kg: float = 28.364
-    com_height_m: float = 0.470
+    mass_kg: float = field(kw_only=True)
+    com_height_m: float = field(kw_only=True)
     kbar_s2: float = 50.0
     cbar_s1: float = 2.0 * math.sqrt(50.0)
     bounds: GainBounds | None = GainBounds()
@@ -79,6 +82,11 @@ class PreviewSettings:
     def __post_init__(self) -> None:
         if isinstance(self.n_steps, bool) or not isinstance(self.n_steps, int) or self.n_steps < 1:
             raise InvalidInputError("n_steps", f"horizon must be an integer >= 1, got {self.n_steps!r}")
+
+    @classmethod
+    def for_robot(cls, geometry: RobotGeometry, **changes: Any) -> PreviewSettings:
+        """Settings with the robot's mass and CoM height (exact, not rounded); ``changes`` override."""
+        return cls(**{"mass_kg": geometry.mass_kg, "com_height_m": geometry.com_height_m, **changes})
 
 
 @dataclass(frozen=True)

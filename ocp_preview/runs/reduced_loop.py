@@ -1,4 +1,4 @@
-"""Receding-horizon preview on the reduced plant (issue 2 item 7).
+"""Receding-horizon preview on the reduced plant, and the preview-rate run log every closed loop writes.
 
 Me and G are those of the robot at its nominal standing posture (frozen for the whole run, as the
 reduced plant has no joints); the CoM height is the scenario's.
@@ -106,8 +106,8 @@ def run_reduced(
     ctrl = PreviewController(config, scenario, settings, solver, rescue)
     n = scenario.n_control_steps if n_control_steps is None else n_control_steps
     state = plant.reset(settings.kbar_s2, settings.cbar_s1)
-    states = [state]
-    rows: list[tuple] = []
+    log = RunLogBuilder(config.name, scenario)
+    log.add_state(state.t_s, state.chat, state.e_m, state.zmp_m, state.f_n, state.fec_n)
     pending = sorted(capture_times_s)
     captured: list[PreviewInstance] = []
     for k in range(n):
@@ -118,38 +118,75 @@ def run_reduced(
             break
         d = ctrl.update(preview_state(state, me_kg, g_s1))
         state = plant.step(state, d.u_m_s3, d.k_s2, d.c_s1)
-        states.append(state)
-        p1, _ = predicted_first_step(d.instance, d.k_s2, d.c_s1, d.u_m_s3)
-        rows.append(decision_row(d, p1))
+        log.add_state(state.t_s, state.chat, state.e_m, state.zmp_m, state.f_n, state.fec_n)
+        log.add_decision(d, predicted_first_step(d.instance, d.k_s2, d.c_s1, d.u_m_s3)[0])
         if on_step is not None:
             on_step(k)
-    t = np.array([s.t_s for s in states])
-    eref = hand_reference(scenario, t)[0]
-    cols = list(zip(*rows, strict=True)) if rows else [()] * 12
-    log = RunLog(
-        controller=config.name, t_s=t, com=np.array([s.chat for s in states]),
-        hand_m=np.array([s.e_m for s in states]), hand_ref_m=eref,
-        zmp_m=np.array([s.zmp_m for s in states]), zmp_ref_m=zmp_reference(scenario, t),
-        force_n=np.array([s.f_n for s in states]), fec_n=np.array([s.fec_n for s in states]),
-        k_s2=np.array(cols[0], dtype=float), c_s1=np.array(cols[1], dtype=float),
-        u_m_s3=np.array(cols[2], dtype=float).reshape(-1, 2),
-        predicted_zmp_m=np.array(cols[3], dtype=float).reshape(-1, 2),
-        cost=np.array(cols[4], dtype=float), solve_time_s=np.array(cols[5], dtype=float),
-        iterations=np.array(cols[6], dtype=int), success=np.array(cols[7], dtype=bool),
-        fallback=np.array(cols[8], dtype=str), status=np.array(cols[9], dtype=str),
-        rescue_status=np.array(cols[10], dtype=str), rescue_time_s=np.array(cols[11], dtype=float),
-    )
-    return log, captured
+    return log.build(), captured
 
 
-def decision_row(d: PreviewDecision, predicted_zmp_m: np.ndarray) -> tuple:
-    """One control step's log row: applied K_1, C_1, u_1, predicted p_1, then the primary solver's
-    cost, total time (primary + rescue), iterations, applicability, fallback, status, and the
-    rescue's status and time."""
-    r = d.result
-    rescue_time = 0.0 if d.rescue_result is None else d.rescue_result.solve_time_s
-    return (d.k_s2, d.c_s1, d.u_m_s3, predicted_zmp_m, r.cost, d.solve_time_s, r.iterations,
-            r.status.applicable, d.fallback or "", r.status.value, d.rescue_status, rescue_time)
+class RunLogBuilder:
+    """Builds a :class:`RunLog` row by row: ``add_state`` at every t_k (the first one is t_0),
+    ``add_decision`` for each applied preview decision; ``build`` keeps the decisions that a
+    measured state follows (one fewer than the states), as :class:`RunLog` defines them."""
+
+    _STATE_SHAPES = {"t_s": (), "com": (3, 2), "hand_m": (3,), "zmp_m": (2,), "force_n": (3,), "fec_n": (3,)}
+
+    def __init__(self, controller: str, scenario: Scenario) -> None:
+        self.controller = controller
+        self.scenario = scenario
+        self._states: dict[str, list] = {name: [] for name in self._STATE_SHAPES}
+        self._decisions: dict[str, list] = {name: [] for name in (
+            "k_s2", "c_s1", "u_m_s3", "predicted_zmp_m", "cost", "solve_time_s", "iterations", "success",
+            "fallback", "status", "rescue_status", "rescue_time_s")}
+
+    @property
+    def n_states(self) -> int:
+        return len(self._states["t_s"])
+
+    def add_state(self, t_s: float, chat: np.ndarray, e_m: np.ndarray, zmp_m: np.ndarray, f_n: np.ndarray,
+                  fec_n: np.ndarray) -> None:
+        """The state at t_k: CoM chat (3 x 2), hand e (3,), ZMP (2,; measured or Eq. 1), hand force and
+        transmitted force (3,) (arrays are copied)."""
+        for name, value in (("t_s", t_s), ("com", chat), ("hand_m", e_m), ("zmp_m", zmp_m), ("force_n", f_n),
+                            ("fec_n", fec_n)):
+            self._states[name].append(np.array(value, dtype=float))
+
+    def add_decision(self, decision: PreviewDecision, predicted_zmp_m: np.ndarray) -> None:
+        """The decision applied over [t_k, t_k+1] and the preview's p_1 for it: applied K_1, C_1, u_1;
+        the primary solver's cost, iterations, applicability and status; primary + rescue solve
+        time; the fallback; the rescue's status and time."""
+        d, r = decision, decision.result
+        rescue_time = 0.0 if d.rescue_result is None else d.rescue_result.solve_time_s
+        for name, value in (("k_s2", d.k_s2), ("c_s1", d.c_s1), ("u_m_s3", np.array(d.u_m_s3, dtype=float)),
+                            ("predicted_zmp_m", predicted_zmp_m), ("cost", r.cost), ("solve_time_s", d.solve_time_s),
+                            ("iterations", r.iterations), ("success", r.status.applicable),
+                            ("fallback", d.fallback or ""), ("status", r.status.value),
+                            ("rescue_status", d.rescue_status), ("rescue_time_s", rescue_time)):
+            self._decisions[name].append(value)
+
+    def build(self) -> RunLog:
+        st = {name: np.array(v, dtype=float).reshape(-1, *self._STATE_SHAPES[name])
+              for name, v in self._states.items()}
+        n_dec = max(self.n_states - 1, 0)
+        dec = self._decisions
+        t = st["t_s"]
+        return RunLog(
+            controller=self.controller, t_s=t, com=st["com"], hand_m=st["hand_m"],
+            hand_ref_m=hand_reference(self.scenario, t)[0], zmp_m=st["zmp_m"],
+            zmp_ref_m=zmp_reference(self.scenario, t), force_n=st["force_n"], fec_n=st["fec_n"],
+            k_s2=np.array(dec["k_s2"], dtype=float)[:n_dec], c_s1=np.array(dec["c_s1"], dtype=float)[:n_dec],
+            u_m_s3=np.array(dec["u_m_s3"], dtype=float).reshape(-1, 2)[:n_dec],
+            predicted_zmp_m=np.array(dec["predicted_zmp_m"], dtype=float).reshape(-1, 2)[:n_dec],
+            cost=np.array(dec["cost"], dtype=float)[:n_dec],
+            solve_time_s=np.array(dec["solve_time_s"], dtype=float)[:n_dec],
+            iterations=np.array(dec["iterations"], dtype=int)[:n_dec],
+            success=np.array(dec["success"], dtype=bool)[:n_dec],
+            fallback=np.array(dec["fallback"], dtype=str)[:n_dec],
+            status=np.array(dec["status"], dtype=str)[:n_dec],
+            rescue_status=np.array(dec["rescue_status"], dtype=str)[:n_dec],
+            rescue_time_s=np.array(dec["rescue_time_s"], dtype=float)[:n_dec],
+        )
 
 
 def predicted_first_step(inst: PreviewInstance, k_s2: float, c_s1: float, u_m_s3: np.ndarray

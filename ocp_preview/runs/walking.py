@@ -13,9 +13,11 @@ reference of ``ocp_preview.scenario.swing``; landing is contact-triggered: after
 touch-down time the foot keeps descending at ``landing_descent_m_s`` and becomes a contact of the
 QP only when the simulator reports at least ``landing_min_contacts`` points on it.
 
-Robot-agnostic: takes a Pinocchio model, a simulator behind ``ocp_preview.sim.base.Simulator``,
-the QP's robot description and frame names. The simulator's contact bodies must carry the sole
-frames' names (the sole links).
+Robot-agnostic: takes an :class:`ocp_preview.robot.Robot` (model, QP description, frames, nominal
+posture: the initial state) and a simulator behind ``ocp_preview.sim.base.Simulator``. The
+simulator's contact bodies must carry the sole frames' names (the sole links). The loop is
+:class:`WalkingLoop`, one method per stage; the preview-rate log is built by
+:class:`~ocp_preview.runs.reduced_loop.RunLogBuilder`.
 """
 
 from __future__ import annotations
@@ -33,14 +35,15 @@ from ocp_preview.control.preview import PreviewController, PreviewDecision, Prev
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.io import save_npz_atomic
 from ocp_preview.models.balance import com_step
-from ocp_preview.runs.reduced_loop import RunLog, decision_row, predicted_first_step
+from ocp_preview.robot import Robot
+from ocp_preview.runs.reduced_loop import RunLog, RunLogBuilder, predicted_first_step
 from ocp_preview.scenario.scenario import Scenario, hand_force, hand_reference, zmp_reference
 from ocp_preview.scenario.swing import foot_reference
-from ocp_preview.sim.base import Simulator
+from ocp_preview.sim.base import SimState, Simulator
 from ocp_preview.sim.zmp import MovingAverage, zmp_from_contacts
 from ocp_preview.solvers.base import Solver
 from ocp_preview.wbc.operational_space import hand_operational_space
-from ocp_preview.wbc.qp import WbcInput, WbcParams, WbcRobotConfig, WbcSolveError, WholeBodyQP
+from ocp_preview.wbc.qp import WbcInput, WbcParams, WbcResult, WbcSolveError, WholeBodyQP
 from ocp_preview.wbc.tasks import ComReference, FrameReference, HandReference, TaskGains
 
 #: What the preview reads as its CoM state chat_k: "measured" (c, cd from the model at the
@@ -78,22 +81,6 @@ class WalkingParams:
     def __post_init__(self) -> None:
         if self.com_feedback not in COM_FEEDBACK:
             raise InvalidInputError("com_feedback", f"expected one of {COM_FEEDBACK}, got {self.com_feedback!r}")
-
-
-@dataclass(frozen=True)
-class WalkingRobot:
-    """What the walking loop needs of a robot: model, QP description, frames, initial state."""
-
-    model: pin.Model
-    wbc: WbcRobotConfig
-    right_sole_frame: str
-    left_sole_frame: str
-    root_frame: str
-    q0: np.ndarray
-
-    @property
-    def sole_frames(self) -> dict[str, str]:
-        return {"right": self.right_sole_frame, "left": self.left_sole_frame}
 
 
 @dataclass(frozen=True)
@@ -154,8 +141,257 @@ def _com_reference(chat: np.ndarray, u: np.ndarray, tau_s: float, z_m: float) ->
                         np.array([s[2, 0], s[2, 1], 0.0]))
 
 
+class WalkingLoop:
+    """One walk, stage by stage (module docstring). Each 1 kHz step: :meth:`read_state`; every
+    ``scenario.dt_s`` :meth:`update_preview`; then :meth:`qp_input` (CoM and hand references, feet
+    in contact, landing detection, swing references), the whole-body QP, :meth:`step_simulator`
+    and :meth:`log_step` (measured ZMP, slip, landing peaks, fall criteria). :meth:`run` runs them
+    all and returns the :class:`WalkLog`. Holds the run's state; use once."""
+
+    def __init__(self, robot: Robot, simulator: Simulator, scenario: Scenario, config: ControllerConfig,
+                 settings: PreviewSettings, solver: Solver, params: WalkingParams | None = None, *,
+                 duration_s: float | None = None, rescue: Solver | None = None) -> None:
+        p = WalkingParams() if params is None else params
+        self.robot, self.simulator, self.scenario, self.config, self.settings, self.params = (
+            robot, simulator, scenario, config, settings, p)
+        model = self.model = robot.model
+        data = self.data = model.createData()
+        dt_sim = self.dt_sim = simulator.dt_s
+        n_sub = self.n_sub = int(round(scenario.dt_s / dt_sim))
+        if n_sub < 1 or abs(n_sub * dt_sim - scenario.dt_s) > 1e-9:
+            raise InvalidInputError("scenario.dt_s", f"must be a multiple of the simulator step {dt_sim} s")
+        t_run = scenario.t_end_s if duration_s is None else duration_s
+        n_steps = self.n_steps = int(round(t_run / scenario.dt_s)) * n_sub
+        self.mass = float(sum(inertia.mass for inertia in model.inertias))
+        self.sole_frames = {"right": robot.right_sole_frame, "left": robot.left_sole_frame}
+        self.sole_ids = {side: model.getFrameId(f) for side, f in self.sole_frames.items()}
+        self.root_id = model.getFrameId(robot.root_frame)
+        self.q0 = np.array(robot.q_nominal, dtype=float)
+        pin.framesForwardKinematics(model, data, self.q0)
+        self.com0 = pin.centerOfMass(model, data, self.q0).copy()
+        self.sole_rot = {side: data.oMf[i].rotation.copy() for side, i in self.sole_ids.items()}
+        sole_xy0 = {side: data.oMf[i].translation[:2].copy() for side, i in self.sole_ids.items()}
+        for side, xy in sole_xy0.items():
+            plan = foot_reference(scenario, side, np.array([0.0])).position_m[0, :2]
+            if np.abs(xy - plan).max() > 5e-3:
+                raise InvalidInputError("q0", f"{side} sole at {xy} m, the scenario plans it at {plan} m")
+
+        self.wbc = WholeBodyQP(model, robot.wbc, p.wbc)
+        self.ctrl = PreviewController(config, scenario, settings, solver, rescue)
+        self.zmp_avg = MovingAverage(max(1, int(round(p.zmp_filter_s / dt_sim))), 2)
+        self.force_avg = MovingAverage(n_sub, 3)
+        self.com_pv_filter = MovingAverage(n_sub, 4)  # horizontal CoM position and velocity
+        self.t_grid = dt_sim * np.arange(1, n_steps + 1)
+        t_start = self.t_grid - dt_sim  # time at the start of each simulator step
+        self.hand_ref_grid = hand_reference(scenario, t_start)  # the references and the force, once for the run
+        self.hand_force_grid = hand_force(scenario, t_start)
+        self.feet = {side: foot_reference(scenario, side, self.t_grid, p.swing_clearance_m)
+                     for side in ("right", "left")}
+        self.t_land = {}  # nominal touch-down instants per foot
+        for side, ref in self.feet.items():
+            pc = ref.planned_contact
+            self.t_land[side] = list(self.t_grid[1:][pc[1:] & ~pc[:-1]])
+        self.tau_max = np.asarray(robot.wbc.torque_limits_nm, dtype=float)
+
+        # per-step records (simulator rate) and the preview-rate log
+        self.rec = {name: np.full((n_steps, dim), np.nan) for name, dim in (
+            ("com", 3), ("zmp_raw", 2), ("zmp_filtered", 2), ("q", model.nq), ("hand_force", 3))}
+        self.scal = {name: np.full(n_steps, np.nan) for name in (
+            "normal_force_n", "n_contacts", "stance_slip_m", "tau_ratio", "qp_build_s", "qp_solve_s", "sim_step_s")}
+        self.qp_contacts = np.zeros((n_steps, 2), dtype=bool)
+        self.control = RunLogBuilder(config.name, scenario)
+        self.pred_hand: list[np.ndarray] = []
+        self.preview_times: list[float] = []
+        self.landing_peaks: list[float] = []
+        self.landing_windows: list[int] = []  # remaining steps of each landing window
+
+        # loop state
+        self.in_contact = {"right": True, "left": True}
+        self.stance_anchor = {side: sole_xy0[side].copy() for side in self.feet}
+        self.v_prev = np.zeros(model.nv)
+        self.k_now, self.c_now = settings.kbar_s2, settings.cbar_s1
+        self.chat = np.zeros((3, 2))
+        self.chat_anchor, self.t_anchor = self.chat, 0.0  # the CoM state the current reference starts from
+        self.u1 = np.zeros(2)
+        self.fell, self.reason = False, ""
+        self.meas = None  # contacts of the last simulator step
+        self.after = None  # state after the last simulator step
+        self.f_ext_avg = np.zeros(3)  # sum of external forces on the robot averaged over a preview period (N)
+        self.zmp_f = np.full(2, np.nan)
+        self.com_pv_avg = np.full(4, np.nan)
+        self.n_done = 0
+        self.t_wall0 = time.perf_counter()
+
+    # ------------------------------------------------------------------ stages
+    def read_state(self, step: int) -> tuple[SimState, np.ndarray]:
+        """The simulated state at the start of ``step`` and the measured acceleration (finite difference)."""
+        state = self.after if self.after is not None else self.simulator.state()
+        vdot_meas = (state.v - self.v_prev) / self.dt_sim if step else np.zeros(self.model.nv)
+        return state, vdot_meas
+
+    def update_preview(self, step: int, state: SimState, vdot_meas: np.ndarray) -> PreviewDecision:
+        """Measured CoM and hand state -> the preview's OCP -> u_1, K_1, C_1 (and the preview-rate log)."""
+        model, data, p = self.model, self.data, self.params
+        q, v, t = state.q, state.v, state.t_s
+        tp0 = time.perf_counter()
+        pin.computeAllTerms(model, data, q, v)
+        pin.updateFramePlacements(model, data)
+        com = data.com[0].copy()
+        vcom = data.vcom[0].copy()
+        if p.com_feedback == "measured" or step == 0:
+            cdd = self.f_ext_avg[:2] / self.mass if step else np.zeros(2)  # Newton: M cdd = sum f + F_hand + M g
+            self.chat = np.vstack([com[:2], vcom[:2], cdd])
+        else:
+            chat_ref = com_step(self.chat_anchor, self.u1, t - self.t_anchor)
+            if p.com_feedback == "reference":
+                self.chat = chat_ref
+            elif p.com_feedback == "measured-pv":
+                self.chat = np.vstack([com[:2], vcom[:2], chat_ref[2]])
+            else:
+                self.chat = np.vstack([self.com_pv_avg[:2], self.com_pv_avg[2:], chat_ref[2]])
+        hand = hand_operational_space(model, data, q, v, self.robot.wbc.hand_frame)
+        edd = hand.J @ vdot_meas + hand.Jdot_v
+        f_now = self.hand_force_grid[step]
+        pstate = PreviewState(t, self.chat, hand.position, hand.velocity, edd, f_now, self.k_now, self.c_now,
+                              hand.Me, hand.G)
+        d = self.ctrl.update(pstate)
+        self.u1, self.k_now, self.c_now = d.u_m_s3, d.k_s2, d.c_s1
+        self.preview_times.append(time.perf_counter() - tp0)
+        pred, pred_e1 = predicted_first_step(d.instance, d.k_s2, d.c_s1, d.u_m_s3)
+        self.pred_hand.append(pred_e1)
+        self.control.add_decision(d, pred)
+        self.control.add_state(t, self.chat, hand.position, self.zmp_f, f_now, f_now - hand.Me @ edd)
+        self.chat_anchor, self.t_anchor = self.chat.copy(), t
+        return d
+
+    def qp_input(self, step: int, state: SimState) -> WbcInput:
+        """References of this 1 kHz step: CoM (Eq. 2 from the last update), hand, the feet in contact
+        (lift-off as planned; contact-triggered landing) and the swing feet."""
+        model, data, p, t = self.model, self.data, self.params, state.t_s
+        com_ref = _com_reference(self.chat_anchor, self.u1, t - self.t_anchor, self.com0[2])
+        e_ref, ed_ref, edd_ref = (x[step] for x in self.hand_ref_grid)
+        contacts, swing = [], {}
+        zero3 = np.zeros(3)
+        for side, ref in self.feet.items():
+            frame = self.sole_frames[side]
+            idx = min(step, self.n_steps - 1)
+            planned = bool(ref.planned_contact[idx])
+            if self.in_contact[side] and not planned:
+                self.in_contact[side] = False  # lift-off at the planned instant
+            elif not self.in_contact[side] and planned:
+                meas = self.meas
+                touching = meas.bodies.count(frame) if meas is not None and meas.bodies is not None else 0
+                if touching >= p.landing_min_contacts:
+                    self.in_contact[side] = True
+                    pin.framesForwardKinematics(model, data, state.q)
+                    self.stance_anchor[side] = data.oMf[self.sole_ids[side]].translation[:2].copy()
+                    self.landing_windows.append(int(round(0.05 / self.dt_sim)))
+                    self.landing_peaks.append(0.0)
+            if self.in_contact[side]:
+                contacts.append(frame)
+            else:
+                pos = ref.position_m[idx].copy()
+                vel6 = np.concatenate([ref.velocity_m_s[idx], zero3])
+                acc6 = np.concatenate([ref.acceleration_m_s2[idx], zero3])
+                late = [t - tl for tl in self.t_land[side] if 0.0 <= t - tl < 0.3]
+                if planned and late:  # past the nominal touch-down: keep descending
+                    pos[2] = -p.landing_descent_m_s * late[0]
+                    vel6[2] = -p.landing_descent_m_s
+                swing[frame] = FrameReference(pin.SE3(self.sole_rot[side], pos), vel6, acc6)
+        return WbcInput(com=com_ref, hand=HandReference(e_ref, ed_ref, edd_ref, self.k_now, self.c_now),
+                        contacts=tuple(contacts), swing=swing)
+
+    def step_simulator(self, step: int, state: SimState, tau: np.ndarray) -> float:
+        """Apply tau and the hand force for one simulator step; read the contacts. Returns the step's wall time."""
+        ts0 = time.perf_counter()
+        self.simulator.step(tau, self.hand_force_grid[step])
+        ts1 = time.perf_counter()
+        self.v_prev = state.v
+        self.after = self.simulator.state()
+        # names only to detect landings
+        self.meas = self.simulator.contacts(with_bodies=not all(self.in_contact.values()))
+        return ts1 - ts0
+
+    def log_step(self, step: int, res: WbcResult, sim_step_s: float) -> None:
+        """Measured contact forces, ZMP (raw, filtered), CoM, slip, landing peaks; the fall criteria."""
+        model, data, p, meas, after = self.model, self.data, self.params, self.meas, self.after
+        f_hand = self.hand_force_grid[step]
+        f_contact = meas.total_force()
+        weight = np.array([0.0, 0.0, -self.mass * self.settings.gravity_m_s2])
+        self.f_ext_avg = self.force_avg(f_contact + f_hand + weight)
+        zmp_raw = zmp_from_contacts(meas.points, meas.forces)
+        self.zmp_f = self.zmp_avg(zmp_raw)
+        pin.framesForwardKinematics(model, data, after.q)
+        com = pin.centerOfMass(model, data, after.q, after.v)
+        self.com_pv_avg = self.com_pv_filter(np.concatenate([com[:2], data.vcom[0][:2]]))
+        rec = self.rec
+        rec["com"][step], rec["zmp_raw"][step], rec["zmp_filtered"][step] = com, zmp_raw, self.zmp_f
+        rec["q"][step], rec["hand_force"][step] = after.q, f_hand
+        slip = max((np.linalg.norm(data.oMf[self.sole_ids[s]].translation[:2] - self.stance_anchor[s])
+                    for s in self.feet if self.in_contact[s]), default=0.0)
+        for i in range(len(self.landing_windows)):
+            if self.landing_windows[i] > 0:
+                self.landing_windows[i] -= 1
+                self.landing_peaks[i] = max(self.landing_peaks[i], float(f_contact[2]))
+        for name, value in (("normal_force_n", f_contact[2]), ("n_contacts", meas.count), ("stance_slip_m", slip),
+                            ("tau_ratio", np.max(np.abs(res.tau) / self.tau_max)),
+                            ("qp_build_s", res.build_time_s), ("qp_solve_s", res.solve_time_s),
+                            ("sim_step_s", sim_step_s)):
+            self.scal[name][step] = value
+        self.qp_contacts[step] = self.in_contact["right"], self.in_contact["left"]
+        self.n_done = step + 1
+        tilt = np.arccos(np.clip(data.oMf[self.root_id].rotation[2, 2], -1.0, 1.0))
+        if com[2] < self.com0[2] - p.com_drop_m:
+            self.fell, self.reason = True, f"CoM dropped {self.com0[2] - com[2]:.3f} m at t = {after.t_s:.3f} s"
+        elif tilt > p.base_tilt_rad:
+            self.fell, self.reason = True, f"base tilted {tilt:.2f} rad at t = {after.t_s:.3f} s"
+
+    # ------------------------------------------------------------------ the loop
+    def run(self, on_update: Callable[[int, PreviewDecision], None] | None = None) -> WalkLog:
+        """All stages over the run (``on_update(k, decision)`` after the k-th preview update)."""
+        self.simulator.reset(self.q0, np.zeros(self.model.nv))
+        self.t_wall0 = time.perf_counter()
+        for step in range(self.n_steps):
+            state, vdot_meas = self.read_state(step)
+            if step % self.n_sub == 0:
+                d = self.update_preview(step, state, vdot_meas)
+                if on_update is not None:
+                    on_update(step // self.n_sub, d)
+                if step == 0:  # the first update builds or loads the solvers: not part of the loop's timing
+                    self.t_wall0 = time.perf_counter()
+            inp = self.qp_input(step, state)
+            try:
+                res = self.wbc.solve(state.q, state.v, inp)
+            except WbcSolveError as err:
+                self.fell, self.reason = True, f"QP failure at t = {state.t_s:.3f} s: {err}"
+                break
+            sim_step_s = self.step_simulator(step, state, res.tau)
+            self.log_step(step, res, sim_step_s)
+            if self.fell:
+                break
+        return self.walk_log(time.perf_counter() - self.t_wall0)
+
+    def walk_log(self, wall_time_s: float) -> WalkLog:
+        """The log of the steps done so far."""
+        n, rec, scal = self.n_done, self.rec, self.scal
+        control = self.control.build()
+        n_dec = len(control.k_s2)
+        return WalkLog(
+            control=control, predicted_hand_m=np.array(self.pred_hand).reshape(-1, 3)[:n_dec],
+            t_s=self.t_grid[:n], q=rec["q"][:n], hand_force=rec["hand_force"][:n],
+            com=rec["com"][:n], zmp_raw=rec["zmp_raw"][:n], zmp_filtered=rec["zmp_filtered"][:n],
+            zmp_ref=zmp_reference(self.scenario, self.t_grid[:n]), normal_force_n=scal["normal_force_n"][:n],
+            n_contacts=scal["n_contacts"][:n], qp_contacts=self.qp_contacts[:n],
+            stance_slip_m=scal["stance_slip_m"][:n], tau_ratio=scal["tau_ratio"][:n],
+            landing_peaks_n=np.array(self.landing_peaks), qp_build_s=scal["qp_build_s"][:n],
+            qp_solve_s=scal["qp_solve_s"][:n], sim_step_s=scal["sim_step_s"][:n],
+            preview_solve_s=np.array(self.preview_times), fell=self.fell, fall_reason=self.reason,
+            wall_time_s=wall_time_s,
+        )
+
+
 def run_walking(
-    robot: WalkingRobot,
+    robot: Robot,
     simulator: Simulator,
     scenario: Scenario,
     config: ControllerConfig,
@@ -167,225 +403,8 @@ def run_walking(
     rescue: Solver | None = None,
     on_update: Callable[[int, PreviewDecision], None] | None = None,
 ) -> WalkLog:
-    """Walk the scenario with the preview controller ``config`` in the loop (module docstring).
-
-    ``on_update(k, decision)`` is called after the k-th preview update (progress bars, or to keep
-    the instances the controller faced).
-    """
-    p = WalkingParams() if params is None else params
-    model = robot.model
-    data = model.createData()
-    dt_sim = simulator.dt_s
-    n_sub = int(round(scenario.dt_s / dt_sim))
-    if n_sub < 1 or abs(n_sub * dt_sim - scenario.dt_s) > 1e-9:
-        raise InvalidInputError("scenario.dt_s", f"must be a multiple of the simulator step {dt_sim} s")
-    t_run = scenario.t_end_s if duration_s is None else duration_s
-    n_updates = int(round(t_run / scenario.dt_s))
-    n_steps = n_updates * n_sub
-    mass = float(sum(inertia.mass for inertia in model.inertias))
-    gravity = settings.gravity_m_s2
-    hand_frame = robot.wbc.hand_frame
-    sole_ids = {side: model.getFrameId(f) for side, f in robot.sole_frames.items()}
-    root_id = model.getFrameId(robot.root_frame)
-    q0 = np.array(robot.q0, dtype=float)
-    pin.framesForwardKinematics(model, data, q0)
-    com0 = pin.centerOfMass(model, data, q0).copy()
-    sole_rot = {side: data.oMf[i].rotation.copy() for side, i in sole_ids.items()}
-    sole_xy0 = {side: data.oMf[i].translation[:2].copy() for side, i in sole_ids.items()}
-    for side, xy in sole_xy0.items():
-        plan = foot_reference(scenario, side, np.array([0.0])).position_m[0, :2]
-        if np.abs(xy - plan).max() > 5e-3:
-            raise InvalidInputError("q0", f"{side} sole at {xy} m, the scenario plans it at {plan} m")
-
-    wbc = WholeBodyQP(model, robot.wbc, p.wbc)
-    ctrl = PreviewController(config, scenario, settings, solver, rescue)
-    zmp_avg = MovingAverage(max(1, int(round(p.zmp_filter_s / dt_sim))), 2)
-    force_avg = MovingAverage(n_sub, 3)
-    com_pv_filter = MovingAverage(n_sub, 4)  # horizontal CoM position and velocity
-    t_grid = dt_sim * np.arange(1, n_steps + 1)
-    t_start = t_grid - dt_sim  # time at the start of each simulator step
-    hand_ref_grid = hand_reference(scenario, t_start)  # the references and the force, once for the run
-    hand_force_grid = hand_force(scenario, t_start)
-    feet = {side: foot_reference(scenario, side, t_grid, p.swing_clearance_m) for side in ("right", "left")}
-    t_land = {side: [] for side in feet}  # nominal touch-down instants per foot
-    for side, ref in feet.items():
-        pc = ref.planned_contact
-        t_land[side] = list(t_grid[1:][pc[1:] & ~pc[:-1]])
-
-    rec = {name: np.full((n_steps, dim), np.nan) for name, dim in (("com", 3), ("zmp_raw", 2), ("zmp_filtered", 2),
-                                                                    ("q", model.nq), ("hand_force", 3))}
-    scal = {name: np.full(n_steps, np.nan) for name in ("normal_force_n", "n_contacts", "stance_slip_m",
-                                                         "tau_ratio", "qp_build_s", "qp_solve_s", "sim_step_s")}
-    qp_contacts = np.zeros((n_steps, 2), dtype=bool)
-    ctl_rows: list[tuple] = []
-    ctl_states: list[tuple] = []
-    pred_hand: list[np.ndarray] = []
-    preview_times: list[float] = []
-    landing_peaks: list[float] = []
-    landing_windows: list[int] = []  # remaining steps of the current landing window
-    tau_max = np.asarray(robot.wbc.torque_limits_nm, dtype=float)
-
-    simulator.reset(q0, np.zeros(model.nv))
-    in_contact = {"right": True, "left": True}
-    stance_anchor = {side: sole_xy0[side].copy() for side in feet}
-    v_prev = np.zeros(model.nv)
-    k_now, c_now = settings.kbar_s2, settings.cbar_s1
-    chat = np.zeros((3, 2))
-    chat_anchor, t_anchor = chat, 0.0  # the CoM state the current reference starts from
-    u1 = np.zeros(2)
-    fell, reason = False, ""
-    meas = None  # contacts of the last simulator step
-    after = None  # state after the last simulator step
-    f_ext_avg = np.zeros(3)  # sum of external forces on the robot averaged over a preview period (N)
-    zmp_f = np.full(2, np.nan)
-    com_pv_avg = np.full(4, np.nan)
-    n_done = 0
-    t_wall0 = time.perf_counter()
-    zero3 = np.zeros(3)
-    for step in range(n_steps):
-        state = after if after is not None else simulator.state()
-        q, v, t = state.q, state.v, state.t_s
-        vdot_meas = (v - v_prev) / dt_sim if step else np.zeros(model.nv)
-        if step % n_sub == 0:  # ---------------------------------------------- preview update
-            tp0 = time.perf_counter()
-            pin.computeAllTerms(model, data, q, v)
-            pin.updateFramePlacements(model, data)
-            com = data.com[0].copy()
-            vcom = data.vcom[0].copy()
-            if p.com_feedback == "measured" or step == 0:
-                cdd = f_ext_avg[:2] / mass if step else np.zeros(2)  # Newton: M cdd = sum f + F_hand + M g
-                chat = np.vstack([com[:2], vcom[:2], cdd])
-            else:
-                chat_ref = com_step(chat_anchor, u1, t - t_anchor)
-                if p.com_feedback == "reference":
-                    chat = chat_ref
-                elif p.com_feedback == "measured-pv":
-                    chat = np.vstack([com[:2], vcom[:2], chat_ref[2]])
-                else:
-                    chat = np.vstack([com_pv_avg[:2], com_pv_avg[2:], chat_ref[2]])
-            hand = hand_operational_space(model, data, q, v, hand_frame)
-            edd = hand.J @ vdot_meas + hand.Jdot_v
-            f_now = hand_force_grid[step]
-            pstate = PreviewState(t, chat, hand.position, hand.velocity, edd, f_now, k_now, c_now, hand.Me, hand.G)
-            d = ctrl.update(pstate)
-            u1, k_now, c_now = d.u_m_s3, d.k_s2, d.c_s1
-            preview_times.append(time.perf_counter() - tp0)
-            pred, pred_e1 = predicted_first_step(d.instance, d.k_s2, d.c_s1, d.u_m_s3)
-            pred_hand.append(pred_e1)
-            ctl_rows.append(decision_row(d, pred))
-            ctl_states.append((t, chat.copy(), hand.position.copy(), f_now,
-                               f_now - hand.Me @ edd, zmp_f.copy()))
-            chat_anchor, t_anchor = chat.copy(), t
-            if on_update is not None:
-                on_update(step // n_sub, d)
-            if step == 0:  # the first update builds or loads the solvers: not part of the loop's timing
-                t_wall0 = time.perf_counter()
-        # ------------------------------------------------------------------ 1 kHz whole-body step
-        com_ref = _com_reference(chat_anchor, u1, t - t_anchor, com0[2])
-        e_ref, ed_ref, edd_ref = (x[step] for x in hand_ref_grid)
-        contacts, swing = [], {}
-        for side, ref in feet.items():
-            frame = robot.sole_frames[side]
-            idx = min(step, n_steps - 1)
-            planned = bool(ref.planned_contact[idx])
-            if in_contact[side] and not planned:
-                in_contact[side] = False  # lift-off at the planned instant
-            elif not in_contact[side] and planned:
-                touching = meas.bodies.count(frame) if meas is not None and meas.bodies is not None else 0
-                if touching >= p.landing_min_contacts:
-                    in_contact[side] = True
-                    pin.framesForwardKinematics(model, data, q)
-                    stance_anchor[side] = data.oMf[sole_ids[side]].translation[:2].copy()
-                    landing_windows.append(int(round(0.05 / dt_sim)))
-                    landing_peaks.append(0.0)
-            if in_contact[side]:
-                contacts.append(frame)
-            else:
-                pos = ref.position_m[idx].copy()
-                vel6 = np.concatenate([ref.velocity_m_s[idx], zero3])
-                acc6 = np.concatenate([ref.acceleration_m_s2[idx], zero3])
-                late = [t - tl for tl in t_land[side] if 0.0 <= t - tl < 0.3]
-                if planned and late:  # past the nominal touch-down: keep descending
-                    pos[2] = -p.landing_descent_m_s * late[0]
-                    vel6[2] = -p.landing_descent_m_s
-                swing[frame] = FrameReference(pin.SE3(sole_rot[side], pos), vel6, acc6)
-        inp = WbcInput(com=com_ref, hand=HandReference(e_ref, ed_ref, edd_ref, k_now, c_now),
-                       contacts=tuple(contacts), swing=swing)
-        try:
-            res = wbc.solve(q, v, inp)
-        except WbcSolveError as err:
-            fell, reason = True, f"QP failure at t = {t:.3f} s: {err}"
-            break
-        f_hand = hand_force_grid[step]
-        ts0 = time.perf_counter()
-        simulator.step(res.tau, f_hand)
-        ts1 = time.perf_counter()
-        v_prev = v
-        after = simulator.state()
-        meas = simulator.contacts(with_bodies=not all(in_contact.values()))  # names only to detect landings
-        f_contact = meas.total_force()
-        f_ext_avg = force_avg(f_contact + f_hand + np.array([0.0, 0.0, -mass * gravity]))
-        zmp_raw = zmp_from_contacts(meas.points, meas.forces)
-        zmp_f = zmp_avg(zmp_raw)
-        pin.framesForwardKinematics(model, data, after.q)
-        com = pin.centerOfMass(model, data, after.q, after.v)
-        com_pv_avg = com_pv_filter(np.concatenate([com[:2], data.vcom[0][:2]]))
-        rec["com"][step], rec["zmp_raw"][step], rec["zmp_filtered"][step] = com, zmp_raw, zmp_f
-        rec["q"][step], rec["hand_force"][step] = after.q, f_hand
-        slip = max((np.linalg.norm(data.oMf[sole_ids[s]].translation[:2] - stance_anchor[s])
-                    for s in feet if in_contact[s]), default=0.0)
-        for i in range(len(landing_windows)):
-            if landing_windows[i] > 0:
-                landing_windows[i] -= 1
-                landing_peaks[i] = max(landing_peaks[i], float(f_contact[2]))
-        for name, value in (("normal_force_n", f_contact[2]), ("n_contacts", meas.count), ("stance_slip_m", slip),
-                            ("tau_ratio", np.max(np.abs(res.tau) / tau_max)), ("qp_build_s", res.build_time_s),
-                            ("qp_solve_s", res.solve_time_s), ("sim_step_s", ts1 - ts0)):
-            scal[name][step] = value
-        qp_contacts[step] = in_contact["right"], in_contact["left"]
-        n_done = step + 1
-        tilt = np.arccos(np.clip(data.oMf[root_id].rotation[2, 2], -1.0, 1.0))
-        if com[2] < com0[2] - p.com_drop_m:
-            fell, reason = True, f"CoM dropped {com0[2] - com[2]:.3f} m at t = {after.t_s:.3f} s"
-        elif tilt > p.base_tilt_rad:
-            fell, reason = True, f"base tilted {tilt:.2f} rad at t = {after.t_s:.3f} s"
-        if fell:
-            break
-    wall = time.perf_counter() - t_wall0
-
-    # preview-rate log: state at each update (index 0 = t_0), decisions between
-    n_ctl = len(ctl_rows)
-    n_dec = max(n_ctl - 1, 0)  # decisions followed by a measured state
-    ts = np.array([s[0] for s in ctl_states])
-    zmp_ctl = np.array([s[5] for s in ctl_states]).reshape(-1, 2)
-    # the ZMP "after" update k is the filtered ZMP measured at the next update
-    cols = list(zip(*ctl_rows, strict=True)) if ctl_rows else [()] * 12
-    control = RunLog(
-        controller=config.name, t_s=ts, com=np.array([s[1] for s in ctl_states]).reshape(-1, 3, 2),
-        hand_m=np.array([s[2] for s in ctl_states]).reshape(-1, 3), hand_ref_m=hand_reference(scenario, ts)[0],
-        zmp_m=zmp_ctl, zmp_ref_m=zmp_reference(scenario, ts),
-        force_n=np.array([s[3] for s in ctl_states]).reshape(-1, 3),
-        fec_n=np.array([s[4] for s in ctl_states]).reshape(-1, 3),
-        k_s2=np.array(cols[0], dtype=float)[:n_dec], c_s1=np.array(cols[1], dtype=float)[:n_dec],
-        u_m_s3=np.array(cols[2], dtype=float).reshape(-1, 2)[:n_dec],
-        predicted_zmp_m=np.array(cols[3], dtype=float).reshape(-1, 2)[:n_dec],
-        cost=np.array(cols[4], dtype=float)[:n_dec],
-        solve_time_s=np.array(cols[5], dtype=float)[:n_dec],
-        iterations=np.array(cols[6], dtype=int)[:n_dec],
-        success=np.array(cols[7], dtype=bool)[:n_dec],
-        fallback=np.array(cols[8], dtype=str)[:n_dec],
-        status=np.array(cols[9], dtype=str)[:n_dec],
-        rescue_status=np.array(cols[10], dtype=str)[:n_dec],
-        rescue_time_s=np.array(cols[11], dtype=float)[:n_dec],
-    )
-    n = n_done
-    return WalkLog(
-        control=control, predicted_hand_m=np.array(pred_hand).reshape(-1, 3)[:n_dec],
-        t_s=t_grid[:n], q=rec["q"][:n], hand_force=rec["hand_force"][:n],
-        com=rec["com"][:n], zmp_raw=rec["zmp_raw"][:n], zmp_filtered=rec["zmp_filtered"][:n],
-        zmp_ref=zmp_reference(scenario, t_grid[:n]), normal_force_n=scal["normal_force_n"][:n],
-        n_contacts=scal["n_contacts"][:n], qp_contacts=qp_contacts[:n], stance_slip_m=scal["stance_slip_m"][:n],
-        tau_ratio=scal["tau_ratio"][:n], landing_peaks_n=np.array(landing_peaks), qp_build_s=scal["qp_build_s"][:n],
-        qp_solve_s=scal["qp_solve_s"][:n], sim_step_s=scal["sim_step_s"][:n],
-        preview_solve_s=np.array(preview_times), fell=fell, fall_reason=reason, wall_time_s=wall,
-    )
+    """Walk the scenario with the preview controller ``config`` in the loop (module docstring):
+    ``WalkingLoop(...).run(on_update)``. ``on_update(k, decision)`` is called after the k-th
+    preview update (progress bars, or to keep the instances the controller faced)."""
+    return WalkingLoop(robot, simulator, scenario, config, settings, solver, params, duration_s=duration_s,
+                       rescue=rescue).run(on_update)

@@ -18,6 +18,7 @@ import numpy as np
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.geometry import convex_hull_2d, polygon_margin
 from ocp_preview.problem.validation import as_array, as_float, as_int
+from ocp_preview.robot import RobotGeometry
 
 
 @dataclass(frozen=True)
@@ -66,6 +67,9 @@ class Scenario:
     ends at t_end_s = t_first_s + n_walk_steps t_step_s + t_ds_s.
     Support foot j = 1, 2, ... has its sole frame at x = (j - 1) step_length_m and
     y = -foot_y_m (odd j, right foot) or +foot_y_m (even j, left foot).
+
+    The defaults are the paper's experiment (FORMULATION section 9); the robot's geometry (feet,
+    soles, CoM height, hand home) has no default: :meth:`for_robot` takes it from a robot.
     """
 
     dt_s: float = 0.01
@@ -74,16 +78,17 @@ class Scenario:
     t_ds_s: float = 0.2
     n_walk_steps: int = 7
     step_length_m: float = 0.05
-    foot_y_m: float = 0.068
-    sole_x_min_m: float = -0.030
-    sole_x_max_m: float = 0.086
-    sole_y_half_m: float = 0.025
-    com_height_m: float = 0.470
-    hand_home_m: tuple[float, float, float] = (0.207, -0.086, 0.578)
     hand_walk_start_s: float = 1.0
     hand_lateral_amplitude_m: float = 0.10
     hand_lateral_period_s: float = 4.0
     force_events: tuple[ForceEvent, ...] = field(default_factory=_default_events)
+    # the robot's geometry (keyword-only, no default: ``Scenario.for_robot``)
+    foot_y_m: float = field(kw_only=True)
+    sole_x_min_m: float = field(kw_only=True)
+    sole_x_max_m: float = field(kw_only=True)
+    sole_y_half_m: float = field(kw_only=True)
+    com_height_m: float = field(kw_only=True)
+    hand_home_m: tuple[float, float, float] = field(kw_only=True)
 
     def __post_init__(self) -> None:
         s = object.__setattr__
@@ -125,10 +130,39 @@ class Scenario:
         return replace(self, **changes)
 
     @classmethod
-    def quick(cls) -> Scenario:
+    def for_robot(cls, geometry: RobotGeometry, *, reference: RobotGeometry | None = None, quick: bool = False,
+                  **changes: Any) -> Scenario:
+        """The paper's experiment (``quick``: the short one) on a robot: feet, soles, CoM height and hand
+        home from ``geometry`` (to the millimetre, ``RobotGeometry.scenario_fields``).
+
+        ``reference``: the robot the experiment's numbers were chosen for (the paper's iCub). The
+        experiment is then scaled to this robot by three rules: step length by the leg-length ratio,
+        the hand's lateral amplitude by the arm-length ratio (both to the mm), the force peaks by
+        the mass ratio (to 0.01 N). ``changes`` override any field afterwards.
+        """
+        base = cls.quick_fields() if quick else {}
+        fields_ = {**base, **geometry.scenario_fields()}
+        if reference is not None:
+            leg = geometry.leg_length_m / reference.leg_length_m
+            arm = geometry.arm_length_m / reference.arm_length_m
+            mass = geometry.mass_kg / reference.mass_kg
+            events = fields_.get("force_events", _default_events())
+            fields_["step_length_m"] = round(cls.step_length_m * leg, 3)
+            fields_["hand_lateral_amplitude_m"] = round(cls.hand_lateral_amplitude_m * arm, 3)
+            fields_["force_events"] = tuple(
+                ForceEvent(e.t_center_s, e.duration_s, tuple(round(f * mass, 2) for f in e.peak_n)) for e in events)
+        return cls(**{**fields_, **changes})
+
+    @staticmethod
+    def quick_fields() -> dict[str, Any]:
         """A short walk (2 steps, 2.4 s) with one lateral and one longitudinal event, for smoke tests."""
-        return cls(t_first_s=0.4, n_walk_steps=2, hand_walk_start_s=0.2,
-                   force_events=(ForceEvent(1.1, 0.5, (0.0, 5.0, 0.0)), ForceEvent(1.9, 0.5, (8.0, 0.0, 0.0))))
+        return {"t_first_s": 0.4, "n_walk_steps": 2, "hand_walk_start_s": 0.2,
+                "force_events": (ForceEvent(1.1, 0.5, (0.0, 5.0, 0.0)), ForceEvent(1.9, 0.5, (8.0, 0.0, 0.0)))}
+
+    @classmethod
+    def quick(cls, geometry: RobotGeometry, **changes: Any) -> Scenario:
+        """The short walk of :meth:`quick_fields` on a robot (``for_robot(geometry, quick=True)``)."""
+        return cls.for_robot(geometry, quick=True, **changes)
 
     # ------------------------------------------------------------------ JSON
     def to_dict(self) -> dict[str, Any]:
@@ -145,6 +179,9 @@ class Scenario:
         if unknown:
             raise InvalidInputError(unknown[0], f"unknown scenario field (expected one of {sorted(known)})")
         d = dict(d)
+        missing = [f.name for f in fields(cls) if f.kw_only and f.name not in d]
+        if missing:
+            raise InvalidInputError(missing[0], "missing: the robot's geometry has no default (Scenario.for_robot)")
         if "force_events" in d:
             ev = d["force_events"]
             if not isinstance(ev, list):

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from ocp_preview.robots.icub.model import IcubRobot
-from ocp_preview.wbc.qp import WbcRobotConfig
 from ocp_preview.wbc.tasks import TaskGains
 
 #: Frames whose world orientation the QP holds (pelvis and chest, SIM_NOTES.md).
@@ -19,15 +17,7 @@ WRIST_POSTURE = TaskGains(stiffness=1000.0, damping=63.0, weight=1.0)
 WRIST_JOINTS = tuple(f"{side}_wrist_{j}" for side in "rl" for j in ("prosup", "pitch", "yaw"))
 
 
-def icub_wbc_config(robot: IcubRobot) -> WbcRobotConfig:
-    """QP description of the iCub: right hand, 4 sole corners per foot, trunk, nominal posture,
-    stiffer wrists."""
-    return WbcRobotConfig(
-        hand_frame=robot.right_hand_frame,
-        contact_points={robot.right_sole_frame: robot.sole_corners_local,
-                        robot.left_sole_frame: robot.sole_corners_local},
-        trunk_frames=TRUNK_FRAMES,
-        q_posture=robot.q_nominal,
-        torque_limits_nm=robot.torque_limits_nm,
-        posture_overrides={name: WRIST_POSTURE for name in WRIST_JOINTS},
-    )
+def icub_wbc_config(robot):
+    """The iCub's whole-body QP description: ``robot.wbc`` of :func:`~ocp_preview.robots.icub.load_icub`
+    (kept for callers written before the Robot carried it)."""
+    return robot.wbc

@@ -1,57 +1,28 @@
 """iCub robot description for the whole-body controller and the simulator.
 
 :func:`load_icub` builds the Pinocchio model (free flyer, nq 39, nv 38) from the ONE sanitised
-URDF of :mod:`ocp_preview.robots.icub.urdf`; the simulator loads ``IcubRobot.urdf_xml`` (the same text), so
-the two libraries simulate the same rigid bodies by construction.
+URDF of :mod:`ocp_preview.robots.icub.urdf`; the simulator loads ``Robot.urdf_xml`` (the same
+text), so the two libraries simulate the same rigid bodies by construction.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pinocchio as pin
 
+from ocp_preview.robot import Robot, make_robot, soles_on_ground
+from ocp_preview.robots import example_robot_data_dir
+from ocp_preview.robots.icub.control import TRUNK_FRAMES, WRIST_JOINTS, WRIST_POSTURE
 from ocp_preview.robots.icub.posture import NOMINAL_BASE_POSE, NOMINAL_JOINTS_RAD
-from ocp_preview.robots.icub.urdf import CONTACT_SPHERE_RADIUS_M, sanitised_icub_urdf, sole_corners_local
+from ocp_preview.robots.icub.urdf import (
+    CONTACT_SPHERE_RADIUS_M,
+    icub_urdf_path,
+    sanitised_icub_urdf,
+    sole_corners_local,
+)
 
-
-@dataclass(frozen=True)
-class IcubRobot:
-    """Sanitised iCub model, frames and nominal posture.
-
-    Attributes:
-        model: Pinocchio model, free flyer (nq 39, nv 38), tiny masses on massless links,
-            ``effortLimit[6:]`` the URDF joint torque limits (N m).
-        urdf_xml: the sanitised URDF text (also what DART loads).
-        q_nominal: (nq,) nominal standing configuration, base yawed by pi (world x forward),
-            knees bent, both soles flat on z = 0. Read-only.
-        right_hand_frame, left_sole_frame, right_sole_frame, root_frame: frame names.
-        sole_corners_local: (4, 3) contact points of each sole in its sole frame (m), the sole
-            rectangle corners; the DART spheres are tangent to the sole plane there.
-        contact_sphere_radius_m: radius of the DART contact spheres (m).
-        torque_limits_nm: (nv - 6,) actuated joint torque limits (N m), Pinocchio order.
-        joint_names: actuated joint names in Pinocchio order.
-        mass_kg: total mass (kg).
-    """
-
-    model: pin.Model
-    urdf_xml: str
-    q_nominal: np.ndarray
-    right_hand_frame: str
-    left_sole_frame: str
-    right_sole_frame: str
-    root_frame: str
-    sole_corners_local: np.ndarray
-    contact_sphere_radius_m: float
-    torque_limits_nm: np.ndarray
-    joint_names: tuple[str, ...]
-    mass_kg: float
-
-    @property
-    def sole_frames(self) -> tuple[str, str]:
-        """(right, left) sole frame names."""
-        return (self.right_sole_frame, self.left_sole_frame)
+FRAMES = {"hand_frame": "r_hand", "left_sole_frame": "l_sole", "right_sole_frame": "r_sole",
+          "root_frame": "root_link", "arm_root_frame": "r_shoulder_1"}
 
 
 def _nominal_configuration(model: pin.Model, sole_frames: tuple[str, str]) -> np.ndarray:
@@ -62,39 +33,18 @@ def _nominal_configuration(model: pin.Model, sole_frames: tuple[str, str]) -> np
         if not model.existJointName(name):
             raise ValueError(f"NOMINAL_JOINTS_RAD names unknown joint {name!r}")
         q[model.idx_qs[model.getJointId(name)]] = value
-    data = model.createData()
-    pin.framesForwardKinematics(model, data, q)
-    sole_z = [data.oMf[model.getFrameId(f)].translation[2] for f in sole_frames]
-    q[2] -= float(np.mean(sole_z))  # soles on z = 0 (corrects rounding of the stored pose)
-    return q
+    return soles_on_ground(model, q, sole_frames)  # corrects rounding of the stored pose
 
 
-def load_icub() -> IcubRobot:
-    """Build the sanitised iCub (Pinocchio model + URDF text + nominal posture)."""
+def load_icub() -> Robot:
+    """Build the sanitised iCub (Pinocchio model + URDF text + nominal posture + QP configuration)."""
     urdf = sanitised_icub_urdf()
     model = pin.buildModelFromXML(urdf.xml, pin.JointModelFreeFlyer())
-    frames = {"right_hand": "r_hand", "left_sole": "l_sole", "right_sole": "r_sole",
-              "root": "root_link"}
-    for key, name in frames.items():
+    for key, name in FRAMES.items():
         if not model.existFrame(name):
-            raise ValueError(f"iCub model lacks the {key} frame {name!r}")
-    q_nominal = _nominal_configuration(model, (frames["right_sole"], frames["left_sole"]))
-    q_nominal.setflags(write=False)
-    corners = sole_corners_local()
-    corners.setflags(write=False)
-    torque_limits = np.array(model.effortLimit[6:], dtype=float)
-    torque_limits.setflags(write=False)
-    return IcubRobot(
-        model=model,
-        urdf_xml=urdf.xml,
-        q_nominal=q_nominal,
-        right_hand_frame=frames["right_hand"],
-        left_sole_frame=frames["left_sole"],
-        right_sole_frame=frames["right_sole"],
-        root_frame=frames["root"],
-        sole_corners_local=corners,
-        contact_sphere_radius_m=CONTACT_SPHERE_RADIUS_M,
-        torque_limits_nm=torque_limits,
-        joint_names=tuple(model.names[i] for i in range(2, model.njoints)),
-        mass_kg=float(sum(inertia.mass for inertia in model.inertias)),
-    )
+            raise ValueError(f"iCub model lacks the {key} {name!r}")
+    q_nominal = _nominal_configuration(model, (FRAMES["right_sole_frame"], FRAMES["left_sole_frame"]))
+    return make_robot("icub", model, urdf.xml, q_nominal, **FRAMES, sole_corners_local=sole_corners_local(),
+                      contact_sphere_radius_m=CONTACT_SPHERE_RADIUS_M, trunk_frames=TRUNK_FRAMES,
+                      posture_overrides={name: WRIST_POSTURE for name in WRIST_JOINTS},
+                      visual_urdf=icub_urdf_path(), mesh_package_dirs=(example_robot_data_dir().parent,))

@@ -1,4 +1,4 @@
-"""Study: iCub standing in DART under the whole-body QP, right hand pushed (issue 3).
+"""Study: a robot (``--robot``, default the iCub) standing in DART under the whole-body QP, its hand pushed.
 
 1. Default run: the robot stands while its right hand holds its nominal point in front of the
    body with K = 50 s^-2, C = 2 sqrt(K); the default hand force events of FORMULATION.md
@@ -15,6 +15,10 @@ Writes to ``--out``: ``results.json`` (rewritten after every run), ``default_run
 ``k_sweep_K<K>.npz`` (per-step logs of :class:`~ocp_preview.sim.standing.StandingLog`), and the
 figures hand_error.png, com.png, zmp.png, zmp_support_polygon.png, k_sweep.png,
 force_sweep.png. Headless (matplotlib Agg). ``--quick``: about 1 s simulated per part.
+
+On another robot than the paper's, every force (the events and the sweep's start and largest
+peak) is scaled by the mass ratio to the paper's robot. ``study icub-standing`` is the alias of
+``study standing --robot icub``.
 """
 
 from __future__ import annotations
@@ -28,8 +32,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ocp_preview.robots.icub import IcubRobot, load_icub
-from ocp_preview.robots.icub.control import icub_wbc_config
+from ocp_preview.robot import Robot
+from ocp_preview.robots import load_robot
 from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.standing import (
@@ -39,16 +43,17 @@ from ocp_preview.sim.standing import (
     default_force_events,
     run_standing,
 )
+from ocp_preview.studies.common import PAPER_ROBOT, add_robot_option
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Command-line options of the study."""
     parser = argparse.ArgumentParser(
-        prog="icub-standing",
-        description="iCub standing in DART, hand impedance under hand force events.",
+        prog="ocp-preview study standing",
+        description="A robot standing in DART, hand impedance under hand force events.",
     )
-    parser.add_argument("--out", type=Path, default=Path("results/icub_standing"),
-                        help="output directory (default: %(default)s)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="output directory (default: results/<robot>_standing)")
     parser.add_argument("--quick", action="store_true",
                         help="about 1 s simulated per part (CI smoke run)")
     parser.add_argument("--stiffness", type=float, default=50.0,
@@ -66,10 +71,11 @@ def build_parser() -> argparse.ArgumentParser:
                         help="bisection steps bracketing the largest survived force")
     parser.add_argument("--skip-sweeps", action="store_true", help="only the default run")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_robot_option(parser)
     return parser
 
 
-def _run(robot: IcubRobot, sim: DartSimulator, config: StandingRunConfig, label: str,
+def _run(robot: Robot, sim: DartSimulator, config: StandingRunConfig, label: str,
          progress: bool) -> StandingLog:
     n_steps = int(round(config.duration_s / sim.dt_s))
     with tqdm(total=n_steps, desc=label, disable=not progress, leave=False,
@@ -78,7 +84,7 @@ def _run(robot: IcubRobot, sim: DartSimulator, config: StandingRunConfig, label:
             if (k + 1) % 100 == 0:
                 bar.update(100)
 
-        log = run_standing(robot.model, sim, icub_wbc_config(robot), robot.q_nominal,
+        log = run_standing(robot.model, sim, robot.wbc, robot.q_nominal,
                            robot.sole_frames, robot.root_frame, config, on_step=on_step)
     status = f"FELL at {log.fall_time_s:.3f} s ({log.fall_reason})" if log.fell else "stood"
     print(f"  {label}: {log.simulated_s:.2f} s simulated, {status}, "
@@ -233,7 +239,7 @@ SWEEP_CRITERIA = {
 }
 
 
-def _force_sweep(robot: IcubRobot, sim: DartSimulator, base: StandingRunConfig,
+def _force_sweep(robot: Robot, sim: DartSimulator, base: StandingRunConfig,
                  direction: int, criterion: str, start_n: float, args: argparse.Namespace,
                  quick: bool, progress: bool, record: list) -> float | None:
     """Largest peak (N) of one bump along ``direction`` (0: x, 1: y) that passes
@@ -279,23 +285,27 @@ def _force_sweep(robot: IcubRobot, sim: DartSimulator, base: StandingRunConfig,
 def main(argv: list[str] | None = None) -> int:
     """Run the study; returns 0 on success."""
     args = build_parser().parse_args(argv)
-    out: Path = args.out
+    out: Path = args.out if args.out is not None else Path(f"results/{args.robot}_standing")
     out.mkdir(parents=True, exist_ok=True)
     progress = not args.no_progress
-    robot = load_icub()
-    sim = DartSimulator(robot.urdf_xml, robot.model, robot.right_hand_frame)
+    robot = load_robot(args.robot)
+    sim = DartSimulator(robot.urdf_xml, robot.model, robot.hand_frame)
     t_wall = time.perf_counter()
+    scale = robot.mass_kg / load_robot(PAPER_ROBOT).mass_kg if robot.name != PAPER_ROBOT else 1.0
+    if scale != 1.0:  # forces proportional to the mass (to 0.01 N)
+        args.force_start, args.force_max = round(args.force_start * scale, 2), round(args.force_max * scale, 2)
 
     if args.quick:
-        events = (ForceEvent(0.5, 0.5, (0.0, 5.0, 0.0)),)
+        events = (ForceEvent(0.5, 0.5, (0.0, round(5.0 * scale, 2), 0.0)),)
         base = StandingRunConfig(duration_s=1.0, stiffness=args.stiffness, force_events=events)
         baseline = (0.05, 0.25)
     else:
         base = StandingRunConfig(duration_s=args.duration, stiffness=args.stiffness,
-                                 force_events=default_force_events())
+                                 force_events=default_force_events(round(5.0 * scale, 2), round(8.0 * scale, 2)))
         baseline = (0.5, 2.0)
     results: dict = {
-        "robot": {"mass_kg": robot.mass_kg, "nv": robot.model.nv},
+        "robot": robot.name,
+        "robot_model": {"mass_kg": robot.mass_kg, "nv": robot.model.nv, "force_scale": scale},
         "events": [{"t_center_s": b.t_center_s, "peak_n": list(b.peak_n),
                     "duration_s": b.duration_s} for b in base.force_events],
         "quick": args.quick,

@@ -1,4 +1,4 @@
-"""Study: the paper's full experiment, iCub walking in DART with C1-C4 in the loop (Figs. 2-5).
+"""Study: the paper's full experiment, a robot (``--robot``, default the iCub) walking in DART with C1-C4 in the loop.
 
 Every 10 ms the controller's preview solves its OCP from the measured state; the whole-body QP
 and DART run at 1 kHz in between (``ocp_preview.runs.walking``). Each controller's run is written
@@ -9,7 +9,13 @@ as soon as it ends (``runs/<name>.npz``; a fall ends a run cleanly and keeps its
 peaks, real-time factor, preview solve time), the paper's claims, and the consistency of the
 reduced models with the simulation (Eq. 1's first-step ZMP and the previewed hand vs measured).
 
-    python -m ocp_preview.studies.icub_walk_four_controllers --quick --out out/icub_walk
+On another robot than the paper's, the experiment is scaled (``studies.common.paper_scenario``):
+geometry from the robot, step length by the leg-length ratio, hand path amplitude by the
+arm-length ratio, force peaks by the mass ratio; the swing clearance and the fall criterion's CoM
+drop scale with the leg length too (``walking_params``).
+
+    python -m ocp_preview.studies.walk_four_controllers --quick --out out/icub_walk
+    ocp-preview study walk --robot talos --out out/talos_walk     (``study icub``: the iCub alias)
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import argparse
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -29,18 +36,19 @@ from ocp_preview.control.controllers import PAPER_CONTROLLERS, controller
 from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.io import json_safe, write_json_atomic
 from ocp_preview.metrics import summarise
+from ocp_preview.robot import Robot
 from ocp_preview.runs.reduced_loop import RunLog
-from ocp_preview.runs.walking import COM_FEEDBACK, WalkingParams, WalkingRobot, WalkLog, run_walking
+from ocp_preview.runs.walking import COM_FEEDBACK, WalkingParams, WalkLog, run_walking
 from ocp_preview.scenario.scenario import Scenario, check_vertical_force
 from ocp_preview.solvers.registry import make_solver
-from ocp_preview.studies.common import prepare_out_dir, same_config
+from ocp_preview.studies.common import PAPER_ROBOT, add_robot_option, prepare_out_dir, same_config
 from ocp_preview.studies.reduced_four_controllers import load_scenario, solver_for, write_figures
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="ocp-preview study icub", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="ocp-preview study walk", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="short walk (2 steps, 2.4 s) for smoke tests")
-    p.add_argument("--out", default="out/icub_walk_four_controllers", help="output folder")
+    p.add_argument("--out", default=None, help="output folder (default out/<robot>_walk_four_controllers)")
     p.add_argument("--horizon", type=int, default=150, help="preview steps N (C4 needs N >= 150)")
     p.add_argument("--solver", default="fast", help="solver for C3, C4: fast (default), ipopt, nelder-mead")
     p.add_argument("--rescue", choices=("ipopt", "none"), default="ipopt",
@@ -55,37 +63,43 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=1, help="controllers run in this many processes")
     p.add_argument("--resume", action="store_true", help="keep finished runs with the same config")
     p.add_argument("--no-progress", action="store_true")
+    add_robot_option(p)
     return p
 
 
-def _icub_setup():
-    import pinocchio as pin
+def walking_params(robot: Robot, com_feedback: str) -> WalkingParams:
+    """The walking loop's parameters on ``robot``: swing clearance and the fall criterion's CoM drop
+    scaled from the paper's robot by the leg-length ratio (to the mm; the identity on it)."""
+    from ocp_preview.robots import load_robot
 
-    from ocp_preview.robots.icub import load_icub
-    from ocp_preview.robots.icub.control import icub_wbc_config
+    base = WalkingParams(com_feedback=com_feedback)
+    ratio = robot.geometry.leg_length_m / load_robot(PAPER_ROBOT).geometry.leg_length_m
+    return replace(base, swing_clearance_m=round(base.swing_clearance_m * ratio, 3),
+                   com_drop_m=round(base.com_drop_m * ratio, 3))
+
+
+def _setup(robot_name: str):
+    from ocp_preview.robots import load_robot
     from ocp_preview.sim.dart import DartSimulator
 
-    r = load_icub()
-    robot = WalkingRobot(r.model, icub_wbc_config(r), r.right_sole_frame, r.left_sole_frame, r.root_frame,
-                         r.q_nominal)
-    com0 = pin.centerOfMass(r.model, r.model.createData(), r.q_nominal)
-    return r, robot, DartSimulator(r.urdf_xml, r.model, r.right_hand_frame), float(com0[2])
+    r = load_robot(robot_name)
+    return r, DartSimulator(r.urdf_xml, r.model, r.hand_frame), r.geometry.com_height_m
 
 
 def run_one(name: str, scenario: Scenario, args: argparse.Namespace, out_npz: Path, progress: bool) -> dict:
     """One controller's walk; writes its npz and returns its walking-quality row."""
     with threadpool_limits(1):
-        icub, robot, sim, z0 = _icub_setup()
-        settings = PreviewSettings(n_steps=args.horizon, mass_kg=icub.mass_kg, com_height_m=z0)
+        robot, sim, z0 = _setup(args.robot)
+        settings = PreviewSettings.for_robot(robot.geometry, n_steps=args.horizon)
         n = int(round((args.duration or scenario.t_end_s) / scenario.dt_s))
         bar = tqdm(total=n, desc=name, disable=not progress, file=sys.stderr)
         log = run_walking(robot, sim, scenario, controller(name), settings, solver_for(args.solver, args.nm_budget),
-                          WalkingParams(com_feedback=args.com_feedback), duration_s=args.duration,
+                          walking_params(robot, args.com_feedback), duration_s=args.duration,
                           rescue=None if args.rescue == "none" or args.solver == "ipopt" else make_solver("ipopt"),
                           on_update=lambda _k, _d: bar.update())
         bar.close()
         log.save(out_npz)
-    return quality(log, scenario, icub.mass_kg, z0)
+    return quality(log, scenario, robot.mass_kg, z0)
 
 
 def quality(log: WalkLog, scenario: Scenario, mass_kg: float, z0_m: float) -> dict:
@@ -144,12 +158,13 @@ def print_quality(rows: dict[str, dict]) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     scenario = load_scenario(args)
-    from ocp_preview.robots.icub import load_icub
+    from ocp_preview.robots import load_robot
 
-    check_vertical_force(scenario, load_icub().mass_kg, horizon_s=args.horizon * scenario.dt_s)
-    out = prepare_out_dir(args.out)
+    check_vertical_force(scenario, load_robot(args.robot).mass_kg, horizon_s=args.horizon * scenario.dt_s)
+    out = prepare_out_dir(args.out or f"out/{args.robot}_walk_four_controllers")
     runs_dir = out / "runs"
-    config = {"scenario": scenario.to_dict(), "horizon": args.horizon, "solver": args.solver, "rescue": args.rescue,
+    config = {"robot": args.robot, "scenario": scenario.to_dict(),
+              "horizon": args.horizon, "solver": args.solver, "rescue": args.rescue,
               "nm_budget": args.nm_budget, "com_feedback": args.com_feedback, "duration": args.duration}
     for name in args.controllers:
         controller(name)  # unknown names fail before any run
@@ -175,12 +190,12 @@ def main(argv: list[str] | None = None) -> int:
             run_one(name, scenario, args, runs_dir / f"{name}.npz", progress)
             write_json_atomic(runs_dir / f"{name}.config.json", config)
     wall = time.perf_counter() - t0
-    icub, _, _, z0 = _icub_setup()
+    robot, _, z0 = _setup(args.robot)
     logs = {name: WalkLog.load(runs_dir / f"{name}.npz") for name in args.controllers}
-    rows = {name: quality(log, scenario, icub.mass_kg, z0) for name, log in logs.items()}
+    rows = {name: quality(log, scenario, robot.mass_kg, z0) for name, log in logs.items()}
     control = _common_length({k: v.control for k, v in logs.items()})
-    print(f"\niCub in DART, N = {args.horizon}, solver for C3/C4: {args.solver}, CoM feedback: {args.com_feedback}, "
-          f"wall time {wall:.1f} s")
+    print(f"\n{args.robot} in DART, N = {args.horizon}, solver for C3/C4: {args.solver}, "
+          f"CoM feedback: {args.com_feedback}, wall time {wall:.1f} s")
     summary = None
     if "C1" in control:
         summary = summarise(control, scenario, 50.0)
@@ -192,9 +207,9 @@ def main(argv: list[str] | None = None) -> int:
     if summary is not None:
         figs = write_figures(control, summary, scenario, 50.0, out)
         if args.reduced_dir is not None:
-            figs.append(_compare_with_reduced(summary, args.reduced_dir, out))
+            figs.append(_compare_with_reduced(summary, args.reduced_dir, out, args.robot))
     write_json_atomic(out / "results.json", json_safe({
-        "quality": rows, "config": config, "wall_time_s": wall, "figures": [str(f) for f in figs],
+        "robot": args.robot, "quality": rows, "config": config, "wall_time_s": wall, "figures": [str(f) for f in figs],
         **({"rows": summary["rows"], "claims": summary["claims"]} if summary else {}),
     }))
     print(f"\nwrote {out / 'results.json'}, runs/*.npz" + (", " + ", ".join(f.name for f in figs) if figs else ""))
@@ -217,7 +232,7 @@ def _common_length(logs: dict[str, RunLog]) -> dict[str, RunLog]:
     return out
 
 
-def _compare_with_reduced(summary: dict, reduced_dir: Path, out: Path) -> Path:
+def _compare_with_reduced(summary: dict, reduced_dir: Path, out: Path, robot: str) -> Path:
     """Bar chart of the final normalised errors, reduced closed loop vs full simulation."""
     import json
 
@@ -229,7 +244,7 @@ def _compare_with_reduced(summary: dict, reduced_dir: Path, out: Path) -> Path:
     x = np.arange(len(names))
     for a, key, title in ((ax[0], "hand_normalised", "hand"), (ax[1], "balance_normalised", "balance (ZMP)")):
         a.bar(x - 0.2, [red[n][key] for n in names], 0.4, label="reduced plant")
-        a.bar(x + 0.2, [summary["rows"][n][key] for n in names], 0.4, label="iCub in DART")
+        a.bar(x + 0.2, [summary["rows"][n][key] for n in names], 0.4, label=f"{robot} in DART")
         a.set_xticks(x, names)
         a.set(title=f"normalised cumulated {title} error at T_end")
         a.grid(alpha=0.3, axis="y")
