@@ -62,8 +62,8 @@ def solver_for(name: str, nm_budget: int):
 def load_scenario(args: argparse.Namespace) -> Scenario:
     """--scenario FILE, else the quick or the default scenario on ``--robot`` (its geometry; the
     paper's numbers scaled from the iCub to the robot by ``Scenario.for_robot``'s rules)."""
-    if args.scenario is not None:
-        return read_scenario(args.scenario)
+    if args.scenario is not None:  # the robot's geometry where the file says nothing
+        return read_scenario(args.scenario, load_robot(getattr(args, "robot", DEFAULT_ROBOT)).geometry)
     return paper_scenario(getattr(args, "robot", DEFAULT_ROBOT), quick=args.quick)
 
 

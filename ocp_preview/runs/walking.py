@@ -32,7 +32,7 @@ import pinocchio as pin
 
 from ocp_preview.control.controllers import ControllerConfig
 from ocp_preview.control.preview import PreviewController, PreviewDecision, PreviewSettings, PreviewState
-from ocp_preview.errors import InvalidInputError
+from ocp_preview.errors import InfeasibleModelError, InvalidInputError
 from ocp_preview.io import save_npz_atomic
 from ocp_preview.models.balance import com_step
 from ocp_preview.robot import Robot
@@ -354,7 +354,14 @@ class WalkingLoop:
         for step in range(self.n_steps):
             state, vdot_meas = self.read_state(step)
             if step % self.n_sub == 0:
-                d = self.update_preview(step, state, vdot_meas)
+                try:
+                    d = self.update_preview(step, state, vdot_meas)
+                except InfeasibleModelError as err:
+                    if step == 0:  # the scenario itself: an input error
+                        raise
+                    # the measured state leaves Eq. 1 undefined even with the fallbacks: the run ends
+                    self.fell, self.reason = True, f"preview failure at t = {state.t_s:.3f} s: {err}"
+                    break
                 if on_update is not None:
                     on_update(step // self.n_sub, d)
                 if step == 0:  # the first update builds or loads the solvers: not part of the loop's timing

@@ -171,7 +171,9 @@ class Scenario:
         return d
 
     @classmethod
-    def from_dict(cls, d: Any) -> Scenario:
+    def from_dict(cls, d: Any, geometry: RobotGeometry | None = None) -> Scenario:
+        """A scenario from its JSON object; with ``geometry``, the robot's fields the object leaves out
+        come from the robot (as ``for_robot`` gives them), so a file need only say what it changes."""
         if not isinstance(d, dict):
             raise InvalidInputError("<scenario>", f"expected a JSON object, got {type(d).__name__}")
         known = {f.name for f in fields(cls)}
@@ -179,6 +181,8 @@ class Scenario:
         if unknown:
             raise InvalidInputError(unknown[0], f"unknown scenario field (expected one of {sorted(known)})")
         d = dict(d)
+        if geometry is not None:
+            d = {**geometry.scenario_fields(), **d}
         missing = [f.name for f in fields(cls) if f.kw_only and f.name not in d]
         if missing:
             raise InvalidInputError(missing[0], "missing: the robot's geometry has no default (Scenario.for_robot)")
@@ -336,11 +340,12 @@ def hand_reference(sc: Scenario, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return e, ed, edd
 
 
-def load_scenario(path: str | os.PathLike) -> Scenario:
-    """Read and validate a scenario file; errors name the file or the field."""
+def load_scenario(path: str | os.PathLike, geometry: RobotGeometry | None = None) -> Scenario:
+    """Read and validate a scenario file (the robot's fields it leaves out from ``geometry``);
+    errors name the file or the field."""
     from ocp_preview.io import read_json_object
 
-    return Scenario.from_dict(read_json_object(path, "scenario"))
+    return Scenario.from_dict(read_json_object(path, "scenario"), geometry)
 
 
 def check_vertical_force(sc: Scenario, mass_kg: float, gravity_m_s2: float = 9.81, horizon_s: float = 0.0,
