@@ -18,6 +18,7 @@ from ocp_preview.robot import Robot
 #: Registered robots: name -> module with ``load() -> Robot``.
 ROBOTS = {
     "icub": "ocp_preview.robots.icub",
+    "talos": "ocp_preview.robots.talos",
 }
 ROBOT_NAMES = tuple(ROBOTS)
 DEFAULT_ROBOT = "icub"

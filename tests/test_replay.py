@@ -167,3 +167,21 @@ def test_replay_of_a_dart_walk(tmp_path: Path) -> None:
     (anim,) = [c for c in _commands(out.read_text()) if c["type"] == "set_animation"]
     assert len(anim["animations"]) > 20
 
+
+@pytest.mark.parametrize("visuals", [False, True])
+def test_replay_of_talos_takes_its_model_and_meshes(tmp_path: Path, visuals: bool) -> None:
+    """--robot talos: the replay loads Talos's visual URDF and meshes; a recording saved without
+    a hand frame (as WalkLog.save does) gets the robot's."""
+    from ocp_preview.robots import load_robot
+
+    robot = load_robot("talos")
+    path = tmp_path / "talos.npz"
+    n = 3
+    np.savez(path, t_s=0.01 * np.arange(n), q=np.tile(robot.q_nominal, (n, 1)), hand_force=np.zeros((n, 3)),
+             com=np.tile(robot.com_nominal_m(), (n, 1)), zmp_filtered=np.zeros((n, 2)))
+    out = tmp_path / "talos.html"
+    assert cli_main(["replay", str(path), "--robot", "talos", "--html", str(out),
+                     *(() if visuals else ("--stick",))]) == 0
+    cmds = _commands(out.read_text())
+    meshes = [c for c in cmds if c["type"] == "set_object" and c["path"].startswith("/meshcat/robot/")]
+    assert len(meshes) >= (20 if visuals else 30)
