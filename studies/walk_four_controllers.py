@@ -12,7 +12,8 @@ reduced models with the simulation (Eq. 1's first-step ZMP and the previewed han
 On another robot than the paper's, the experiment is scaled (``studies.common.paper_scenario``):
 geometry from the robot, step length by the leg-length ratio, hand path amplitude by the
 arm-length ratio, force peaks by the mass ratio; the swing clearance and the fall criterion's CoM
-drop scale with the leg length too (``walking_params``).
+drop scale with the leg length too (``walking_params``), the preview horizon with the LIP time
+constant (``horizon_for``).
 
     python -m ocp_preview.studies.walk_four_controllers --quick --out out/icub_walk
     ocp-preview study walk --robot talos --out out/talos_walk     (``study icub``: the iCub alias)
@@ -49,7 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ocp-preview study walk", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="short walk (2 steps, 2.4 s) for smoke tests")
     p.add_argument("--out", default=None, help="output folder (default out/<robot>_walk_four_controllers)")
-    p.add_argument("--horizon", type=int, default=150, help="preview steps N (C4 needs N >= 150)")
+    p.add_argument("--horizon", type=int, default=None,
+                   help="preview steps N (default: 150 on the iCub, scaled by the LIP time constant, horizon_for)")
     p.add_argument("--solver", default="fast", help="solver for C3, C4: fast (default), ipopt, nelder-mead")
     p.add_argument("--rescue", choices=("ipopt", "none"), default="ipopt",
                    help="solver tried on the same instance when the main one fails (before the shifted fallback)")
@@ -65,6 +67,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true")
     add_robot_option(p)
     return p
+
+
+#: The paper's horizon on the paper's robot (C4 needs N >= 150 there: FORMULATION section 6).
+PAPER_HORIZON = 150
+
+
+def horizon_for(robot: Robot) -> int:
+    """The preview horizon on ``robot``: the paper's N scaled by the LIP time constant sqrt(z / g)
+    ratio, to 10 steps (the iCub: 150; Talos: 210). Measured on Talos: C4 with N = 150 drifts
+    forward from t = 0 and falls at 1.8 s of the 7 s walk; with N = 210 it walks."""
+    from ocp_preview.robots import load_robot
+
+    ratio = (robot.geometry.com_height_m / load_robot(PAPER_ROBOT).geometry.com_height_m) ** 0.5
+    return int(round(PAPER_HORIZON * ratio / 10.0)) * 10
 
 
 def walking_params(robot: Robot, com_feedback: str) -> WalkingParams:
@@ -159,6 +175,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     scenario = load_scenario(args)
     from ocp_preview.robots import load_robot
+
+    if args.horizon is None:
+        args.horizon = horizon_for(load_robot(args.robot))
 
     check_vertical_force(scenario, load_robot(args.robot).mass_kg, horizon_s=args.horizon * scenario.dt_s)
     out = prepare_out_dir(args.out or f"out/{args.robot}_walk_four_controllers")
