@@ -1,5 +1,5 @@
 """Benchmark of the 1 kHz whole-body control + DART loop (issue 3 targets: QP <= 0.5 ms median,
-RTF >= 1).
+RTF >= 1) and the per-stage profile of the walking loop (issue 12).
 
 Two measurements on the iCub standing with a 5 N lateral hand bump (K = 50 s^-2):
 
@@ -7,16 +7,37 @@ Two measurements on the iCub standing with a 5 N lateral hand bump (K = 50 s^-2)
 - ``logged``: the study's closed loop (:func:`ocp_preview.sim.standing.run_standing`), which
   also measures contacts, ZMP, fall criteria and logs every step.
 
+And ``walk``: the walking loop of :func:`ocp_preview.runs.walking.run_walking` (iCub in DART,
+controller C3 with the fast solver and the IPOPT rescue by default), every stage timed from
+outside the loop (timing proxies around the simulator and the solvers, timed wrappers around the
+QP, the hand operational-space terms, the instance build and the scenario references), p50 / p99
+/ max per stage:
+
+- per 1 kHz step: QP build, QP solve, QP result (post-processing), DART step, state read-out,
+  contact read-out, and ``loop_other``: what the loop does around them (CoM and hand references,
+  swing references, ZMP and filters, fall criteria, logging), the step's wall time minus the
+  timed stages; ``step_total``: the wall time between two DART steps, preview updates excluded;
+- per preview update (every 10 ms): Me / G (hand operational space), instance build (of which
+  the scenario references and the rest: validation, Eq. 4 now), preview solve, rescue, and
+  ``update_total`` as the loop logs it (``WalkLog.preview_solve_s``).
+
+The first update (solver build or load) is excluded. ``--cprofile FILE`` also writes a cProfile
+of the walk (proportions are meaningful on a loaded machine, absolute times are not).
+
 Prints a table and writes JSON (``--out``). Timings depend on the machine load (2 shared cores).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import cProfile
 import json
 import platform
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -38,13 +59,254 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--quick", action="store_true", help="0.5 s per measurement")
     parser.add_argument("--out", type=Path, default=Path("results/wbc_bench.json"),
                         help="JSON output (default: %(default)s)")
+    parser.add_argument("--walk-duration", type=float, default=2.0,
+                        help="simulated seconds of the walking profile (default: %(default)s; "
+                             "--quick: 0.3; 0 skips it)")
+    parser.add_argument("--walk-controller", default="C3", help="controller of the walking profile")
+    parser.add_argument("--walk-solver", default="fast", help="preview solver of the walking profile")
+    parser.add_argument("--walk-quick-scenario", action="store_true",
+                        help="walk Scenario.quick() (first lift-off at 0.4 s) instead of the paper's")
+    parser.add_argument("--cprofile", type=Path, help="also write a cProfile (pstats) of the walk here")
     return parser
 
 
 def _stats(x_s: np.ndarray) -> dict[str, float]:
-    x = np.asarray(x_s) * 1e3
-    return {"median_ms": float(np.median(x)), "p90_ms": float(np.percentile(x, 90)),
-            "max_ms": float(np.max(x)), "mean_ms": float(np.mean(x))}
+    x = np.asarray(x_s, dtype=float) * 1e3
+    x = x[np.isfinite(x)]
+    if not x.size:
+        return {k: float("nan") for k in ("median_ms", "p50_ms", "p90_ms", "p99_ms", "max_ms", "mean_ms")}
+    return {"median_ms": float(np.median(x)), "p50_ms": float(np.median(x)),
+            "p90_ms": float(np.percentile(x, 90)), "p99_ms": float(np.percentile(x, 99)),
+            "max_ms": float(np.max(x)), "mean_ms": float(np.mean(x)), "n": int(x.size)}
+
+
+# ---------------------------------------------------------------------- walking profile
+class _Timed:
+    """Durations (s) of the calls of one wrapped function."""
+
+    def __init__(self, fn: Callable[..., Any]) -> None:
+        self.fn = fn
+        self.durations: list[float] = []
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return self.fn(*args, **kwargs)
+        finally:
+            self.durations.append(time.perf_counter() - t0)
+
+
+class _TimedSimulator:
+    """Simulator proxy timing ``state``, ``step`` and ``contacts``; stamps the end of each step."""
+
+    def __init__(self, sim: Any) -> None:
+        self._sim = sim
+        self.state = _Timed(sim.state)
+        self.contacts = _Timed(sim.contacts)
+        self.step_durations: list[float] = []
+        self.step_ends: list[float] = []
+
+    @property
+    def dt_s(self) -> float:
+        return self._sim.dt_s
+
+    def reset(self, q: np.ndarray, v: np.ndarray) -> None:
+        self._sim.reset(q, v)
+
+    def step(self, tau: np.ndarray, hand_force: np.ndarray) -> None:
+        t0 = time.perf_counter()
+        self._sim.step(tau, hand_force)
+        t1 = time.perf_counter()
+        self.step_durations.append(t1 - t0)
+        self.step_ends.append(t1)
+
+
+class _TimedSolver:
+    """Preview solver proxy timing every whole ``solve()`` call, with the step index it served."""
+
+    def __init__(self, solver: Any, clock: Callable[[], int]) -> None:
+        self._solver = solver
+        self._clock = clock
+        self.name = solver.name
+        self.calls: list[tuple[int, float]] = []
+
+    def solve(self, instance: Any, warm_start: Any = None) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return self._solver.solve(instance, warm_start=warm_start)
+        finally:
+            self.calls.append((self._clock(), time.perf_counter() - t0))
+
+
+@contextlib.contextmanager
+def _patched(targets: dict[tuple[Any, str], Callable[..., Any]]) -> Iterator[None]:
+    """Temporarily replace module attributes (the walking loop is timed from outside)."""
+    saved = {key: getattr(*key) for key in targets}
+    try:
+        for (module, name), value in targets.items():
+            setattr(module, name, value)
+        yield
+    finally:
+        for (module, name), value in saved.items():
+            setattr(module, name, value)
+
+
+def _per_update(calls: list[tuple[int, float]], n_updates: int) -> np.ndarray:
+    """Sum the durations of calls made during each preview update (index: step // n_sub)."""
+    out = np.zeros(n_updates)
+    for k, d in calls:
+        if 0 <= k < n_updates:
+            out[k] += d
+    return out
+
+
+def _walk_profile(duration_s: float, controller_name: str, solver_name: str, quick_scenario: bool,
+                  cprofile_path: Path | None) -> dict:
+    from ocp_preview.control import preview as preview_module
+    from ocp_preview.control.controllers import controller
+    from ocp_preview.control.preview import PreviewSettings
+    from ocp_preview.runs import walking as walking_module
+    from ocp_preview.runs.walking import WalkingRobot, run_walking
+    from ocp_preview.scenario import Scenario
+    from ocp_preview.solvers.registry import make_solver
+
+    r = load_icub()
+    robot = WalkingRobot(r.model, icub_wbc_config(r), r.right_sole_frame, r.left_sole_frame, r.root_frame,
+                         r.q_nominal)
+    z0 = float(pin.centerOfMass(r.model, r.model.createData(), r.q_nominal)[2])
+    scenario = Scenario.quick() if quick_scenario else Scenario()
+    settings = PreviewSettings(n_steps=150, mass_kg=r.mass_kg, com_height_m=z0)
+    sim = _TimedSimulator(DartSimulator(r.urdf_xml, r.model, r.right_hand_frame))
+    n_sub = int(round(scenario.dt_s / sim.dt_s))
+    update = {"k": -1}  # index of the preview update in progress
+
+    def clock() -> int:
+        return update["k"]
+
+    solver = _TimedSolver(make_solver(solver_name), clock)
+    rescue = _TimedSolver(make_solver("ipopt"), clock) if solver_name != "ipopt" else None
+    qp_total: list[float] = []
+    qp_build: list[float] = []
+    qp_solve: list[float] = []
+
+    class TimedQP(WholeBodyQP):
+        def solve(self, q: np.ndarray, v: np.ndarray, inp: WbcInput) -> Any:
+            t0 = time.perf_counter()
+            res = super().solve(q, v, inp)
+            qp_total.append(time.perf_counter() - t0)
+            qp_build.append(res.build_time_s)
+            qp_solve.append(res.solve_time_s)
+            return res
+
+    hand_os = _Timed(walking_module.hand_operational_space)
+    timed_build = _Timed(preview_module.build_instance)
+    refs = {name: _Timed(getattr(preview_module, name)) for name in ("hand_reference", "zmp_reference", "hand_force")}
+    ref_calls: list[tuple[int, float]] = []
+    me_calls: list[tuple[int, float]] = []
+    build_calls: list[tuple[int, float]] = []
+
+    def hand_os_hook(*args: Any, **kwargs: Any) -> Any:
+        update["k"] += 1  # the loop computes Me, G first in every update
+        out = hand_os(*args, **kwargs)
+        me_calls.append((update["k"], hand_os.durations[-1]))
+        return out
+
+    def build_hook(*args: Any, **kwargs: Any) -> Any:
+        out = timed_build(*args, **kwargs)
+        build_calls.append((update["k"], timed_build.durations[-1]))
+        return out
+
+    def ref_hook(name: str) -> Callable[..., Any]:
+        def hook(*args: Any, **kwargs: Any) -> Any:
+            out = refs[name](*args, **kwargs)
+            ref_calls.append((update["k"], refs[name].durations[-1]))
+            return out
+        return hook
+
+    targets: dict[tuple[Any, str], Callable[..., Any]] = {
+        (walking_module, "WholeBodyQP"): TimedQP,
+        (walking_module, "hand_operational_space"): hand_os_hook,
+        (preview_module, "build_instance"): build_hook,
+    }
+    targets.update({(preview_module, name): ref_hook(name) for name in refs})
+    profiler = cProfile.Profile() if cprofile_path is not None else None
+    t0 = time.perf_counter()
+    with _patched(targets):
+        if profiler is not None:
+            profiler.enable()
+        log = run_walking(robot, sim, scenario, controller(controller_name), settings, solver,
+                          duration_s=duration_s, rescue=rescue)
+        if profiler is not None:
+            profiler.disable()
+    wall = time.perf_counter() - t0
+    if profiler is not None:
+        cprofile_path.parent.mkdir(parents=True, exist_ok=True)
+        profiler.dump_stats(str(cprofile_path))
+
+    n = len(sim.step_durations)
+    n_up = len(log.preview_solve_s)
+    # stage arrays per step (index = step); state read-out k+1 follows step k, contacts k follow step k
+    state_t = np.asarray(sim.state.durations)
+    contacts_t = np.asarray(sim.contacts.durations)
+    dart = np.asarray(sim.step_durations)
+    qp_tot, qp_b, qp_s = (np.asarray(x)[:n] for x in (qp_total, qp_build, qp_solve))
+    qp_result = qp_tot - qp_b - qp_s
+    update_total = np.asarray(log.preview_solve_s)
+    ends = np.asarray(sim.step_ends)
+    # wall time of step k (k >= 1): end of DART step k-1 -> end of DART step k
+    steps = np.arange(1, n)
+    total = np.diff(ends)
+    after_prev = state_t[steps] + contacts_t[steps - 1]  # read-outs right after step k-1
+    is_update = steps % n_sub == 0
+    upd = np.zeros(steps.size)
+    idx = steps // n_sub
+    has_update = is_update & (idx < n_up)
+    upd[has_update] = update_total[idx[has_update]]
+    other = total - after_prev - qp_tot[steps] - dart[steps] - upd
+    plain = ~is_update
+
+    me = _per_update(me_calls, n_up)
+    build = _per_update(build_calls, n_up)
+    references = _per_update(ref_calls, n_up)
+    main_solve = _per_update(solver.calls, n_up)
+    rescue_solve = _per_update(rescue.calls, n_up) if rescue is not None else np.zeros(n_up)
+    up = slice(1, n_up)  # the first update builds or loads the solvers
+    per_step = {
+        "qp_build": _stats(qp_b[1:]),
+        "qp_solve": _stats(qp_s[1:]),
+        "qp_result": _stats(qp_result[1:]),
+        "dart_step": _stats(dart[1:]),
+        "state_readout": _stats(state_t[1:n]),
+        "contact_readout": _stats(contacts_t[: n - 1]),
+        "loop_other": _stats(other[plain]),
+        "step_total": _stats(total[plain]),
+    }
+    per_update = {
+        "me_g": _stats(me[up]),
+        "instance_build": _stats(build[up]),
+        "references": _stats(references[up]),
+        "instance_rest": _stats((build - references)[up]),
+        "preview_solve": _stats(main_solve[up]),
+        "rescue_solve": _stats(rescue_solve[up][rescue_solve[up] > 0]),
+        "update_other": _stats((update_total - me - build - main_solve - rescue_solve)[up]),
+        "update_total": _stats(update_total[up]),
+    }
+    simulated = float(log.t_s[-1]) if len(log.t_s) else 0.0
+    return {
+        "controller": controller_name, "solver": solver_name,
+        "scenario": "quick" if quick_scenario else "paper", "steps": n, "updates": n_up,
+        "simulated_s": simulated, "fell": bool(log.fell), "fall_reason": log.fall_reason,
+        "rescues": int(sum(1 for f in log.control.fallback if str(f).startswith("rescue"))),
+        "shifted": int(sum(1 for f in log.control.fallback if f == "shifted")),
+        "real_time_factor": log.real_time_factor, "wall_s": wall,
+        "per_step": per_step, "per_update": per_update,
+        "mean_ms_per_simulated_ms": {
+            "qp": float(np.mean(qp_tot[1:]) * 1e3), "dart": float(np.mean(dart[1:]) * 1e3),
+            "readout": float((np.mean(state_t[1:n]) + np.mean(contacts_t[: n - 1])) * 1e3),
+            "loop_other": float(np.mean(other) * 1e3),
+            "preview": float(np.sum(update_total[up]) / max(n - n_sub, 1) * 1e3),
+        },
+    }
 
 
 def _lean_loop(duration_s: float) -> dict:
@@ -106,6 +368,22 @@ def _logged_loop(duration_s: float) -> dict:
     }
 
 
+def format_walk_table(walk: dict) -> str:
+    """Text table of the walking profile (ms): p50, p99, max per stage."""
+    lines = [f"walk {walk['controller']} ({walk['solver']}, {walk['scenario']} scenario, "
+             f"{walk['simulated_s']:.2f} s, {walk['updates']} updates, rescues {walk['rescues']}, "
+             f"shifted {walk['shifted']}, fell {walk['fell']})",
+             f"{'':8s} {'stage':22s} {'p50':>8s} {'p99':>8s} {'max':>8s}"]
+    for group in ("per_step", "per_update"):
+        for key, value in walk[group].items():
+            lines.append(f"{group[4:]:8s} {key:22s} {value['p50_ms']:8.3f} "
+                         f"{value['p99_ms']:8.3f} {value['max_ms']:8.3f}")
+    share = walk["mean_ms_per_simulated_ms"]
+    lines.append("mean wall ms per simulated ms: " + ", ".join(f"{k} {v:.3f}" for k, v in share.items()))
+    lines.append(f"walk real-time factor {walk['real_time_factor']:.2f}")
+    return "\n".join(lines)
+
+
 def format_table(results: dict) -> str:
     """Text table of the per-step timings (ms) and RTFs."""
     lines = [f"{'loop':8s} {'component':22s} {'median':>8s} {'p90':>8s} {'max':>8s}"]
@@ -116,6 +394,8 @@ def format_table(results: dict) -> str:
                 lines.append(f"{loop:8s} {key:22s} {value['median_ms']:8.3f} "
                              f"{value['p90_ms']:8.3f} {value['max_ms']:8.3f}")
         lines.append(f"{loop:8s} {'real-time factor':22s} {res['real_time_factor']:8.2f}")
+    if "walk" in results:
+        lines.append(format_walk_table(results["walk"]))
     qp = results["lean"]["qp_total"]["median_ms"]
     rtf = results["lean"]["real_time_factor"]
     lines.append(f"targets: QP <= 0.5 ms median: {'met' if qp <= 0.5 else 'MISSED'} "
@@ -134,6 +414,10 @@ def main(argv: list[str] | None = None) -> int:
         "lean": _lean_loop(duration),
         "logged": _logged_loop(duration),
     }
+    walk_s = 0.3 if args.quick else args.walk_duration
+    if walk_s > 0:
+        results["walk"] = _walk_profile(walk_s, args.walk_controller, args.walk_solver,
+                                        args.walk_quick_scenario, args.cprofile)
     print(format_table(results))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=2))
