@@ -112,7 +112,12 @@ class PreviewDecision:
 
 def build_instance(scenario: Scenario, config: ControllerConfig, settings: PreviewSettings,
                    state: PreviewState, dt_s: float | None = None) -> PreviewInstance:
-    """The preview instance the controller faces at ``state.t_s`` (FORMULATION section 8)."""
+    """The preview instance the controller faces at ``state.t_s`` (FORMULATION section 8).
+
+    Built by the trusted constructor (:meth:`PreviewInstance.trusted`: the loop's measured
+    state, model terms and scenario references are valid by construction; the scalar and Eq. 1
+    checks stay); the instance is the one ``PreviewInstance(...)`` would validate and build.
+    """
     dt = scenario.dt_s if dt_s is None else dt_s
     n = settings.n_steps
     t = state.t_s + dt * np.arange(1, n + 1)
@@ -120,7 +125,7 @@ def build_instance(scenario: Scenario, config: ControllerConfig, settings: Previ
     e0ref, ed0ref, edd0ref = (x[0] for x in hand_reference(scenario, np.array([state.t_s])))
     a0 = desired_acceleration(state.k_s2, state.c_s1, state.e_m, state.ed_m_s, e0ref, ed0ref, edd0ref)
     f = hand_force(scenario, t, settings.force_scale, settings.force_shift_s)
-    return PreviewInstance(
+    return PreviewInstance.trusted(
         dt_s=dt, n_steps=n, mass_kg=settings.mass_kg, com_height_m=settings.com_height_m,
         chat0=state.chat, e0_m=state.e_m, ed0_m_s=state.ed_m_s, edd0_m_s2=state.edd_m_s2, a0_m_s2=a0,
         f0_n=state.f_n, me_kg=state.me_kg, g_s1=state.g_s1, eref_m=eref, edref_m_s=edref,

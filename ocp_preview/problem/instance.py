@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field, replace
+from dataclasses import MISSING, dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
@@ -170,8 +170,6 @@ class PreviewInstance:
         eig = np.linalg.eigvalsh(me)
         if eig[0] <= 0.0:
             raise InvalidInputError("Me", f"must be positive definite, smallest eigenvalue {eig[0]:.3g} kg")
-        if not isinstance(self.weights, Weights):
-            raise InvalidInputError("weights", f"expected Weights, got {type(self.weights).__name__}")
         s(self, "kbar_s2", as_float("Kbar", self.kbar_s2))
         s(self, "cbar_s1", as_float("Cbar", self.cbar_s1))
         try:
@@ -180,6 +178,13 @@ class PreviewInstance:
             raise InvalidInputError(
                 "fec_mode", f"expected one of {[m.value for m in FecMode]}, got {self.fec_mode!r}"
             ) from None
+        self._check_configuration()
+        self._check_vertical_margin()
+
+    def _check_configuration(self) -> None:
+        """Weights and bounds types, and the C_max dt bound (scalar checks; kept by ``trusted``)."""
+        if not isinstance(self.weights, Weights):
+            raise InvalidInputError("weights", f"expected Weights, got {type(self.weights).__name__}")
         if self.bounds is not None:
             if not isinstance(self.bounds, GainBounds):
                 raise InvalidInputError("bounds", f"expected GainBounds or None, got {self.bounds!r}")
@@ -192,6 +197,10 @@ class PreviewInstance:
                     f"C_max dt = {self.bounds.c_max * self.dt_s:.3g} must be <= 1 for the explicit hand "
                     f"integrator of Eq. 10 (C_max <= {1.0 / self.dt_s:.6g} 1/s at dt = {self.dt_s} s)",
                 )
+
+    def _check_vertical_margin(self) -> None:
+        """Eq. 1 needs M g - F_z > 0 on the whole horizon and now (a model condition, not a
+        type check: the trusted constructor keeps it)."""
         margin = self.mass_kg * self.gravity_m_s2 - self.f_n[:, 2]
         bad = np.flatnonzero(margin <= 0.0)
         if bad.size:
@@ -201,6 +210,46 @@ class PreviewInstance:
             )
         if self.mass_kg * self.gravity_m_s2 - self.f0_n[2] <= 0.0:
             raise InfeasibleModelError("F0[2]", "M g - F0_z must be > 0 (Eq. 1)")
+
+    @classmethod
+    def trusted(cls, **values: Any) -> PreviewInstance:
+        """The library's own fast constructor, for instances built inside a loop from data that is
+        already valid by construction (the receding-horizon preview: a measured state whose q, v the
+        whole-body QP checks every step, Me, G from the model, references and forces from a
+        validated scenario; slices of a validated instance).
+
+        Same fields and defaults as the validated constructor and the same instance: arrays are
+        copied to read-only float arrays, scalars converted, ``fec_mode`` made a ``FecMode``; the
+        scalar checks stay (weights and bounds types, the C_max dt bound, the Eq. 1 margin M g - F_z
+        > 0). Skipped: the shape and finiteness scans of the arrays and the Me symmetry and
+        positive-definiteness test. User input (files, the CLI, tests) goes through
+        ``PreviewInstance(...)``.
+        """
+        inst = object.__new__(cls)
+        s = object.__setattr__
+        for name, (default, factory) in _DEFAULTS.items():
+            if name in values:
+                value = values[name]
+            elif factory is not MISSING:
+                value = factory()
+            elif default is not MISSING:
+                value = default
+            else:
+                raise TypeError(f"PreviewInstance.trusted() missing field {name!r}")
+            if name in _ARRAY_FIELDS:
+                value = np.array(value, dtype=float)
+                value.setflags(write=False)
+            elif name in _FLOAT_FIELDS:
+                value = float(value)
+            s(inst, name, value)
+        unknown = set(values) - set(_DEFAULTS)
+        if unknown:
+            raise TypeError(f"PreviewInstance.trusted() got unknown fields {sorted(unknown)}")
+        s(inst, "n_steps", int(inst.n_steps))
+        s(inst, "fec_mode", FecMode(inst.fec_mode))
+        inst._check_configuration()
+        inst._check_vertical_margin()
+        return inst
 
     # ------------------------------------------------------------------ derived data
     @property
@@ -216,8 +265,11 @@ class PreviewInstance:
         if not 1 <= n_steps <= self.n_steps:
             raise InvalidInputError("n_steps", f"must be in [1, {self.n_steps}], got {n_steps}")
         rows = slice(0, n_steps)
-        return replace(self, n_steps=n_steps, eref_m=self.eref_m[rows], edref_m_s=self.edref_m_s[rows],
-                       eddref_m_s2=self.eddref_m_s2[rows], f_n=self.f_n[rows], pref_m=self.pref_m[rows])
+        # a slice of a validated instance is valid: the trusted constructor (same instance as replace)
+        values = {name: getattr(self, name) for name in _DEFAULTS}
+        values.update(n_steps=n_steps, eref_m=self.eref_m[rows], edref_m_s=self.edref_m_s[rows],
+                      eddref_m_s2=self.eddref_m_s2[rows], f_n=self.f_n[rows], pref_m=self.pref_m[rows])
+        return PreviewInstance.trusted(**values)
 
     def with_changes(self, **changes: Any) -> PreviewInstance:
         """A validated copy with some fields replaced (``dataclasses.replace``)."""
@@ -247,6 +299,13 @@ class PreviewInstance:
         kwargs["weights"] = Weights.from_dict(d["weights"])
         kwargs["bounds"] = GainBounds.from_dict(d["bounds"])
         return cls(**kwargs)
+
+
+#: Field -> (default, default factory) of PreviewInstance (MISSING where none), for ``trusted``.
+_DEFAULTS: dict[str, tuple[Any, Any]] = {f.name: (f.default, f.default_factory) for f in fields(PreviewInstance)}
+_ARRAY_FIELDS = frozenset({"chat0", "e0_m", "ed0_m_s", "edd0_m_s2", "a0_m_s2", "f0_n", "me_kg", "g_s1",
+                           "eref_m", "edref_m_s", "eddref_m_s2", "f_n", "pref_m"})
+_FLOAT_FIELDS = frozenset({"dt_s", "mass_kg", "com_height_m", "gravity_m_s2", "kbar_s2", "cbar_s1"})
 
 
 def load_instance(path: str | os.PathLike) -> PreviewInstance:
