@@ -8,6 +8,7 @@ every reference holds its final position with zero velocity and acceleration.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -201,8 +202,17 @@ def footsteps(sc: Scenario) -> list[Footstep]:
     return placements
 
 
+@functools.lru_cache(maxsize=64)
 def _support_points(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
-    """Knot times (s) and ZMP reference knots (m) of the piecewise-linear p_bar."""
+    """Knot times (s) and ZMP reference knots (m) of the piecewise-linear p_bar (read-only arrays,
+    computed once per scenario: the preview asks for them every update)."""
+    times, points = _support_points_uncached(sc)
+    times.setflags(write=False)
+    points.setflags(write=False)
+    return times, points
+
+
+def _support_points_uncached(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
     c = sc.sole_centre_offset_m
     mid0 = np.array([c, 0.0])
     times = [0.0, sc.t_first_s]
@@ -268,8 +278,9 @@ def _s5(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return pos, vel, acc
 
 
+@functools.lru_cache(maxsize=64)
 def walked_distance_m(sc: Scenario) -> float:
-    """D_x = p_bar_x(T_end) - p_bar_x(0)."""
+    """D_x = p_bar_x(T_end) - p_bar_x(0) (computed once per scenario)."""
     p = zmp_reference(sc, np.array([0.0, sc.t_end_s]))
     return float(p[1, 0] - p[0, 0])
 
