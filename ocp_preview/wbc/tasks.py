@@ -12,6 +12,7 @@ All quantities are in the world frame, read from a Pinocchio ``Data`` on which
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -54,11 +55,19 @@ class TaskRows:
     weight: float | np.ndarray
 
 
-def _vec3(name: str, x: np.ndarray) -> np.ndarray:
-    x = np.asarray(x, dtype=float)
-    if x.shape != (3,) or not np.all(np.isfinite(x)):
-        raise InvalidInputError(name, f"expected a finite (3,) array, got {x!r}")
+def _vec(name: str, x: np.ndarray, size: int) -> np.ndarray:
+    """``x`` as a float array of shape (size,), all finite (checked element by element in Python:
+    for 3 or 6 numbers that is several times cheaper than a numpy reduction, and these checks run
+    for every reference of every 1 kHz step)."""
+    if type(x) is not np.ndarray or x.dtype != np.float64:
+        x = np.asarray(x, dtype=float)
+    if x.shape != (size,) or not all(map(math.isfinite, x.tolist())):
+        raise InvalidInputError(name, f"expected a finite ({size},) array, got {x!r}")
     return x
+
+
+def _vec3(name: str, x: np.ndarray) -> np.ndarray:
+    return _vec(name, x, 3)
 
 
 @dataclass(frozen=True)
@@ -90,7 +99,7 @@ class HandReference:
             object.__setattr__(self, name, _vec3(f"HandReference.{name}", getattr(self, name)))
         for name in ("stiffness", "damping"):
             value = float(getattr(self, name))
-            if not np.isfinite(value):
+            if not math.isfinite(value):
                 raise InvalidInputError(f"HandReference.{name}", f"must be finite, got {value}")
             object.__setattr__(self, name, value)
 
@@ -106,10 +115,7 @@ class FrameReference:
 
     def __post_init__(self) -> None:
         for name in ("velocity", "acceleration"):
-            x = np.asarray(getattr(self, name), dtype=float)
-            if x.shape != (6,) or not np.all(np.isfinite(x)):
-                raise InvalidInputError(f"FrameReference.{name}", f"expected finite (6,), got {x!r}")
-            object.__setattr__(self, name, x)
+            object.__setattr__(self, name, _vec(f"FrameReference.{name}", getattr(self, name), 6))
 
 
 class ComTask:
