@@ -97,3 +97,52 @@ def test_build_instance_is_the_validated_instance(rng):
                                  rng.normal(size=3), rng.normal(size=3), 50.0, 14.0, me, 0.1 * rng.normal(size=(3, 3)))
             inst = build_instance(sc, controller(name), settings, state)
             _assert_same_instance(inst, PreviewInstance(**_values(inst)))
+
+
+class _ReferenceMovingAverage:
+    """The moving average before issue 12 (a validity scan and a mean per sample)."""
+
+    def __init__(self, window: int, dim: int) -> None:
+        self._buf = np.full((window, dim), np.nan)
+        self._k = 0
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        self._buf[self._k % len(self._buf)] = x
+        self._k += 1
+        valid = np.isfinite(self._buf[:, 0])
+        if valid.all():
+            return self._buf.mean(axis=0)
+        if not valid.any():
+            return np.full(self._buf.shape[1], np.nan)
+        return self._buf[valid].mean(axis=0)
+
+
+@pytest.mark.parametrize("window, dim", [(1, 2), (3, 4), (10, 2), (10, 3)])
+def test_moving_average_is_bitwise_the_plain_mean(rng, window, dim):
+    from ocp_preview.sim.zmp import MovingAverage
+
+    new, old = MovingAverage(window, dim), _ReferenceMovingAverage(window, dim)
+    for k in range(400):
+        x = rng.normal(size=dim) * 10.0 ** rng.integers(-3, 4)
+        if rng.random() < 0.15 or 100 <= k < 100 + 2 * window:  # gaps, and a gap longer than the window
+            x[0] = np.nan if rng.random() < 0.8 else np.inf
+        np.testing.assert_array_equal(new(x), old(x))
+
+
+def test_reference_checks_reject_what_they_rejected():
+    from ocp_preview.wbc.tasks import ComReference, FrameReference, HandReference
+
+    z = np.zeros(3)
+    ok = ComReference([0.0, 0.1, 0.5], (0, 0, 0), z)
+    assert ok.position.dtype == np.float64 and ok.velocity.shape == (3,)
+    assert ComReference(z, z, z).position is z  # float arrays are not copied
+    for bad in ([0.0, np.nan, 0.0], [0.0, 0.0, np.inf], [0.0, 0.0], [[0.0, 0.0, 0.0]], ["a", 0, 0]):
+        with pytest.raises((InvalidInputError, ValueError)):
+            ComReference(bad, z, z)
+    with pytest.raises(InvalidInputError, match="HandReference.stiffness"):
+        HandReference(z, z, z, np.nan, 1.0)
+    import pinocchio as pin
+
+    with pytest.raises(InvalidInputError, match="FrameReference.acceleration"):
+        FrameReference(pin.SE3.Identity(), np.zeros(6), np.array([0, 0, 0, 0, 0, np.nan]))
+    assert FrameReference(pin.SE3.Identity(), [0] * 6, np.zeros(6)).velocity.dtype == np.float64

@@ -16,6 +16,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ocp_preview.errors import InvalidInputError
@@ -50,24 +52,35 @@ def zmp_from_contacts(
 
 class MovingAverage:
     """Causal moving average of the last ``window`` samples of a vector signal; samples whose
-    first component is NaN (no contact) are skipped."""
+    first component is NaN (no contact) are skipped.
+
+    Per sample: one row write, O(1) bookkeeping of which slots hold a valid sample, and one sum
+    over the window (the same ``sum / count`` numpy's ``mean`` computes, so the numbers are those
+    of the plain mean of the valid samples; a running sum would drift from them).
+    """
 
     def __init__(self, window: int, dim: int) -> None:
         if window < 1:
             raise InvalidInputError("window", f"must be >= 1, got {window}")
         self._buf = np.full((window, dim), np.nan)
+        self._valid = [False] * window
+        self._n_valid = 0
         self._k = 0
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Push one sample, return the current average (NaN until a finite sample arrived)."""
-        self._buf[self._k % len(self._buf)] = x
+        window = len(self._valid)
+        slot = self._k % window
+        self._buf[slot] = x
         self._k += 1
-        valid = np.isfinite(self._buf[:, 0])
-        if valid.all():
-            return self._buf.mean(axis=0)
-        if not valid.any():
+        valid = math.isfinite(self._buf[slot, 0])
+        self._n_valid += valid - self._valid[slot]
+        self._valid[slot] = valid
+        if self._n_valid == window:
+            return np.add.reduce(self._buf, axis=0) / window
+        if self._n_valid == 0:
             return np.full(self._buf.shape[1], np.nan)
-        return self._buf[valid].mean(axis=0)
+        return self._buf[np.isfinite(self._buf[:, 0])].mean(axis=0)
 
 
 def _alpha(mass_kg: float, fec_z_n: float, g_mps2: float) -> float:
