@@ -188,20 +188,37 @@ class WbcSolveError(SolverError):
                          f"{result.iterations} iterations")
 
 
+#: skew(r).reshape(9) = r @ _SKEW_MAP: the cross-product matrix by one product with +-1 / 0
+#: entries (exact: every entry is +-r_k).
+_SKEW_MAP = np.zeros((3, 9))
+_SKEW_MAP[2, 1], _SKEW_MAP[1, 2] = -1.0, 1.0
+_SKEW_MAP[2, 3], _SKEW_MAP[0, 5] = 1.0, -1.0
+_SKEW_MAP[1, 6], _SKEW_MAP[0, 7] = -1.0, 1.0
+
+_SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+
+
 def _skew_batch(r: np.ndarray) -> np.ndarray:
     """(k, 3) -> (k, 3, 3) cross-product matrices."""
-    out = np.zeros((r.shape[0], 3, 3))
-    out[:, 0, 1], out[:, 0, 2] = -r[:, 2], r[:, 1]
-    out[:, 1, 0], out[:, 1, 2] = r[:, 2], -r[:, 0]
-    out[:, 2, 0], out[:, 2, 1] = -r[:, 1], r[:, 0]
-    return out
+    return (r @ _SKEW_MAP).reshape(-1, 3, 3)
+
+
+@dataclass
+class _TaskLayout:
+    """Row buffers of the stacked cost tasks for one set of tasks (the weights are constant)."""
+
+    A: np.ndarray  # (m, nv) task Jacobians
+    b: np.ndarray  # (m,) desired task accelerations minus drifts
+    w: np.ndarray  # (m,) weights
+    slices: tuple[slice, ...]  # rows of each task, in stacking order
 
 
 class _ModeQP:
-    """Preallocated proxsuite problem for one contact mode."""
+    """Preallocated proxsuite problem for one contact mode: the constant structure (friction
+    rows, force regularisation, zero blocks) is written once; each step updates the values."""
 
     def __init__(self, nv: int, n_act: int, contacts: tuple[str, ...], n_points: int,
-                 params: WbcParams) -> None:
+                 params: WbcParams, points_per_contact: tuple[int, ...] = ()) -> None:
         self.contacts = contacts
         self.n_f = 3 * n_points
         self.n = nv + self.n_f
@@ -224,6 +241,24 @@ class _ModeQP:
         self.lo[n_act:] = np.tile([-1e20, -1e20, -1e20, -1e20, params.fz_min_n], n_points)
         diag = np.arange(self.n)
         self.reg = np.where(diag < nv, params.reg_vdot, params.reg_force)
+        # P = [[tasks + posture + reg_vdot, 0], [0, reg_force I]]: the force block is constant
+        self.P_diag = self.P.reshape(-1)[:: self.n + 1]  # a view of P's diagonal
+        self.P_diag[nv:] = self.reg[nv:]
+        self.reg_vdot = self.reg[:nv].copy()
+        # contact blocks: rows of A / b, of Jc and of the points, per contact (in mode order)
+        counts = points_per_contact or (n_points // max(len(contacts), 1),) * len(contacts)
+        self.Jc = np.zeros((self.n_f, nv))
+        self.points = np.zeros((n_points, 3))
+        starts = np.concatenate([[0], np.cumsum(counts)]).astype(int)
+        self.blocks = tuple(
+            (slice(6 + 6 * k, 12 + 6 * k), self.Jc[3 * starts[k]: 3 * starts[k + 1]].reshape(-1, 3, nv),
+             self.points[starts[k]: starts[k + 1]])
+            for k in range(len(contacts))
+        )
+        self.frames = tuple(c for c, m in zip(contacts, counts, strict=True) for _ in range(m))
+        self.Jc_top_t = self.Jc[:, :6].T  # views used every step
+        self.Jc_act_t = self.Jc[:, 6:].T
+        self.layouts: dict[tuple[int, ...], _TaskLayout] = {}
         self.qp = proxsuite.proxqp.dense.QP(self.n, self.n_eq, self.n_in)
         self.qp.settings.eps_abs = params.eps_abs
         self.qp.settings.eps_rel = 0.0
@@ -299,34 +334,44 @@ class WholeBodyQP:
         self._modes: dict[tuple[str, ...], _ModeQP] = {}
         self._zero_nv = np.zeros(nv)
         self._lower = np.tril_indices(nv, -1)
-        self._posture_diag = (np.arange(6, nv), np.arange(6, nv))
+        self._H = np.zeros((nv, nv))
+        self._contact_set = frozenset(self.contact_ids)
 
     def _mode(self, contacts: tuple[str, ...]) -> _ModeQP:
         mode = self._modes.get(contacts)
         if mode is None:
-            n_points = sum(len(self.contact_local[c]) for c in contacts)
-            mode = _ModeQP(self.model.nv, self.n_act, contacts, n_points, self.params)
+            counts = tuple(len(self.contact_local[c]) for c in contacts)
+            mode = _ModeQP(self.model.nv, self.n_act, contacts, sum(counts), self.params, counts)
             self._modes[contacts] = mode
         return mode
 
     def _validate(self, q: np.ndarray, v: np.ndarray, inp: WbcInput) -> None:
-        if q.shape != (self.model.nq,) or not np.all(np.isfinite(q)):
+        if q.shape != (self.model.nq,) or not np.isfinite(q).all():
             raise InvalidInputError("q", f"expected finite ({self.model.nq},), got {q.shape}")
-        if v.shape != (self.model.nv,) or not np.all(np.isfinite(v)):
+        if v.shape != (self.model.nv,) or not np.isfinite(v).all():
             raise InvalidInputError("v", f"expected finite ({self.model.nv},), got {v.shape}")
         for c in inp.contacts:
-            if c not in self.contact_ids:
+            if c not in self._contact_set:
                 raise InvalidInputError("WbcInput.contacts", f"unknown contact frame {c!r}")
         for c in self.contact_ids:
             if c not in inp.contacts and c not in inp.swing:
                 raise InvalidInputError("WbcInput.swing", f"no reference for free sole {c!r}")
 
-    def solve(self, q: np.ndarray, v: np.ndarray, inp: WbcInput) -> WbcResult:
-        """Solve one control step; raises :class:`WbcSolveError` if proxsuite does not solve."""
-        t0 = time.perf_counter()
-        q = np.asarray(q, dtype=float)
-        v = np.asarray(v, dtype=float)
-        self._validate(q, v, inp)
+    def _layout(self, mode: _ModeQP, rows: list[TaskRows]) -> _TaskLayout:
+        """The task-row buffers of this mode for this stack of tasks (keyed by the row counts)."""
+        key = tuple(len(r.b) for r in rows)
+        layout = mode.layouts.get(key)
+        if layout is None:
+            ends = np.cumsum(key)
+            slices = tuple(slice(int(e) - m, int(e)) for e, m in zip(ends, key, strict=True))
+            w = np.concatenate([np.full(len(r.b), r.weight) for r in rows])
+            layout = _TaskLayout(np.zeros((int(ends[-1]), self.model.nv)), np.zeros(int(ends[-1])), w, slices)
+            mode.layouts[key] = layout
+        return layout
+
+    def _build(self, q: np.ndarray, v: np.ndarray, inp: WbcInput) -> _ModeQP:
+        """Evaluate the model at (q, v) and write the QP of this step into its mode's buffers
+        (``self._H``, ``self._h``: symmetric mass matrix and nonlinear effects)."""
         model, data, nv = self.model, self.data, self.model.nv
         contacts = tuple(c for c in self.contact_ids if c in inp.contacts)
         mode = self._mode(contacts)
@@ -334,38 +379,36 @@ class WholeBodyQP:
         pin.computeAllTerms(model, data, q, v)
         pin.centerOfMass(model, data, q, v, self._zero_nv)  # data.acom[0] = Jcom_dot v
         pin.updateFramePlacements(model, data)
-        H = data.M.copy()  # crba fills the upper triangle only
+        H = self._H
+        np.copyto(H, data.M)  # crba fills the upper triangle only
         H[self._lower] = H.T[self._lower]
-        h = data.nle
+        h = self._h = data.nle
 
-        # contact kinematics: 6D sole Jacobians and point Jacobians (vectorised per foot)
-        Jc_blocks, points_world, frames = [], [], []
+        # contact kinematics: 6D sole Jacobians and point Jacobians (vectorised per foot), written
+        # into the mode's Jc and point buffers
         A, b = mode.A, mode.b
-        for k, c in enumerate(contacts):
+        damping = self.params.sole_damping_per_s
+        for c, (rows, Jp, points) in zip(contacts, mode.blocks, strict=True):
             fid = self.contact_ids[c]
             J6 = pin.getFrameJacobian(model, data, fid, LWA)
             drift6 = pin.getFrameClassicalAcceleration(model, data, fid, LWA).vector
             oMf = data.oMf[fid]
             r = self.contact_local[c] @ oMf.rotation.T  # (n_p, 3) lever arms, world
-            Jp = J6[None, :3, :] - _skew_batch(r) @ J6[3:]  # (n_p, 3, nv)
-            Jc_blocks.append(Jp.reshape(-1, nv))
-            points_world.append(r + oMf.translation)
-            frames.extend([c] * len(r))
-            rows = slice(6 + 6 * k, 12 + 6 * k)
+            np.subtract(J6[None, :3, :], _skew_batch(r) @ J6[3:], out=Jp)  # (n_p, 3, nv)
+            np.add(r, oMf.translation, out=points)
             A[rows, :nv] = J6
-            b[rows] = -drift6 - self.params.sole_damping_per_s * (J6 @ v)
-        Jc = np.vstack(Jc_blocks) if Jc_blocks else np.zeros((0, nv))
+            b[rows] = -drift6 - damping * (J6 @ v)
 
         # dynamics: unactuated rows (equality) and actuated rows (torque limits)
         A[:6, :nv] = H[:6]
-        A[:6, nv:] = -Jc[:, :6].T
-        b[:6] = -h[:6]
+        np.negative(mode.Jc_top_t, out=A[:6, nv:])
+        np.negative(h[:6], out=b[:6])
         n_act = self.n_act
         C = mode.C
         C[:n_act, :nv] = H[6:]
-        C[:n_act, nv:] = -Jc[:, 6:].T
-        mode.lo[:n_act] = -self.tau_max - h[6:]
-        mode.up[:n_act] = self.tau_max - h[6:]
+        np.negative(mode.Jc_act_t, out=C[:n_act, nv:])
+        np.subtract(-self.tau_max, h[6:], out=mode.lo[:n_act])
+        np.subtract(self.tau_max, h[6:], out=mode.up[:n_act])
 
         # cost: stacked weighted task rows + analytic posture (identity) block + regularisation
         rows: list[TaskRows] = [
@@ -379,28 +422,40 @@ class WholeBodyQP:
         for c, ref in inp.swing.items():
             if c not in contacts:
                 rows.append(self.swing_tasks[c].rows(model, data, v, ref))
-        A_t = np.vstack([r.A for r in rows])
-        b_t = np.concatenate([r.b for r in rows])
-        w_t = np.concatenate([np.full(len(r.b), r.weight) for r in rows])
-        Aw = A_t.T * w_t
-        P = mode.P
-        P[:] = 0.0
-        P[:nv, :nv] = Aw @ A_t
-        g = mode.g
-        g[:] = 0.0
-        g[:nv] = -Aw @ b_t
+        layout = self._layout(mode, rows)
+        A_t, b_t = layout.A, layout.b
+        for r, sl in zip(rows, layout.slices, strict=True):
+            A_t[sl] = r.A
+            b_t[sl] = r.b
+        Aw = A_t.T * layout.w
+        P = mode.P  # off-diagonal blocks and the force diagonal never change
+        np.matmul(Aw, A_t, out=P[:nv, :nv])
+        g = mode.g  # g[nv:] stays 0
+        np.negative(Aw @ b_t, out=g[:nv])
         posture = self.posture_task.rows(q, v)
-        P[self._posture_diag] += posture.weight
+        diag = mode.P_diag
+        diag[6:nv] += posture.weight
         g[6:nv] -= posture.weight * posture.b  # weight: (nv - 6,) per joint
-        P[np.diag_indices(mode.n)] += mode.reg
+        diag[:nv] += mode.reg_vdot
+        return mode
+
+    def solve(self, q: np.ndarray, v: np.ndarray, inp: WbcInput) -> WbcResult:
+        """Solve one control step; raises :class:`WbcSolveError` if proxsuite does not solve."""
+        t0 = time.perf_counter()
+        q = np.asarray(q, dtype=float)
+        v = np.asarray(v, dtype=float)
+        self._validate(q, v, inp)
+        mode = self._build(q, v, inp)
         t1 = time.perf_counter()
 
         mode.solve()
         t2 = time.perf_counter()
+        nv = self.model.nv
+        H, h, Jc = self._H, self._h, mode.Jc
         res = mode.qp.results
         x = np.array(res.x)
         vdot, f = x[:nv], x[nv:]
-        tau = H[6:] @ vdot + h[6:] - Jc[:, 6:].T @ f
+        tau = H[6:] @ vdot + h[6:] - mode.Jc_act_t @ f
         residual = H @ vdot + h - Jc.T @ f
         residual[6:] -= tau
         status = res.info.status
@@ -408,10 +463,10 @@ class WholeBodyQP:
             tau=tau,
             vdot=vdot,
             contact_forces=f.reshape(-1, 3),
-            contact_points=np.vstack(points_world) if points_world else np.zeros((0, 3)),
-            contact_frames=tuple(frames),
+            contact_points=mode.points.copy(),
+            contact_frames=mode.frames,
             status=status.name,
-            solved=status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED,
+            solved=status == _SOLVED,
             iterations=int(res.info.iter),
             solve_time_s=t2 - t1,
             proxsuite_time_s=float(res.info.solve_time) * 1e-6,
