@@ -12,6 +12,7 @@ the robot is the one pushing up, so :meth:`DartSimulator.contacts` flips forces 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import dartpy as dart
@@ -19,7 +20,7 @@ import numpy as np
 import pinocchio as pin
 
 from ocp_preview.sim.base import ContactMeasurement, SimState
-from ocp_preview.sim.dart_state import DartStateMap, dart_to_pin, pin_to_dart
+from ocp_preview.sim.dart_state import DartStateMap, dart_to_pin_unchecked, pin_to_dart
 
 GROUND_NAME = "ground"
 
@@ -115,8 +116,11 @@ class DartSimulator:
         self._world.getConstraintSolver().setCollisionDetector(
             dart.collision.DARTCollisionDetector()
         )
-        self._forces = np.zeros(skel.getNumDofs())
+        self._forces = np.zeros(skel.getNumDofs())  # the 6 root entries stay 0
         self._zero3 = np.zeros(3)
+        self._tau_index = self._map.pin_v_index - 6
+        if sorted(self._map.dart_index.tolist()) != list(range(6, self._map.nv)):
+            raise ValueError("state map: the actuated joints must cover every non-root DART dof")
 
     @property
     def dt_s(self) -> float:
@@ -156,17 +160,16 @@ class DartSimulator:
             raise ValueError(f"tau: expected shape ({self._map.nv - 6},), got {tau.shape}")
         if hand_force.shape != (3,):
             raise ValueError(f"hand_force: expected shape (3,), got {hand_force.shape}")
-        if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(hand_force))):
+        if not (np.isfinite(tau).all() and all(map(math.isfinite, hand_force.tolist()))):
             raise ValueError("tau/hand_force: non-finite values")
-        self._forces[:] = 0.0
-        self._forces[self._map.dart_index] = tau[self._map.pin_v_index - 6]
+        self._forces[self._map.dart_index] = tau[self._tau_index]  # every actuated dof (checked at init)
         self._skel.setForces(self._forces)
         self._hand.setExtForce(hand_force, self._zero3, False, True)
         self._world.step()
 
     def state(self) -> SimState:
         """Measured state (Pinocchio convention) after the last step."""
-        q, v = dart_to_pin(self._map, self._skel.getPositions(), self._skel.getVelocities())
+        q, v = dart_to_pin_unchecked(self._map, self._skel.getPositions(), self._skel.getVelocities())
         return SimState(t_s=float(self._world.getTime()), q=q, v=v)
 
     def dart_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -201,14 +204,15 @@ class DartSimulator:
         body names only if ``with_bodies`` (slower)."""
         contacts = self._world.getLastCollisionResult().getContacts()
         n = len(contacts)
-        points = np.empty((n, 3))
-        forces = np.empty((n, 3))
-        for i, contact in enumerate(contacts):
-            points[i] = contact.point
-            forces[i] = contact.force
         if n:
+            points = np.array([contact.point for contact in contacts], dtype=float)
+            forces = np.array([contact.force for contact in contacts], dtype=float)
             flip = forces[:, 2] < 0.0
-            forces[flip] *= -1.0
+            if flip.any():
+                forces[flip] *= -1.0
+        else:
+            points = np.empty((0, 3))
+            forces = np.empty((0, 3))
         bodies = None
         if with_bodies:
             names = []

@@ -109,6 +109,14 @@ def dart_to_pin(
     for name, arr in (("positions", positions), ("velocities", velocities)):
         if arr.shape != (state_map.nv,):
             raise ValueError(f"{name}: expected shape ({state_map.nv},), got {arr.shape}")
+    return dart_to_pin_unchecked(state_map, positions, velocities)
+
+
+def dart_to_pin_unchecked(
+    state_map: DartStateMap, positions: np.ndarray, velocities: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`dart_to_pin` for float arrays of the right shape (the simulator's own read-out,
+    every step): the same numbers without the argument checks."""
     R_world_base = pin.exp3(positions[:3])
     q = np.empty(state_map.nq)
     v = np.empty(state_map.nv)
