@@ -146,3 +146,37 @@ def test_reference_checks_reject_what_they_rejected():
     with pytest.raises(InvalidInputError, match="FrameReference.acceleration"):
         FrameReference(pin.SE3.Identity(), np.zeros(6), np.array([0, 0, 0, 0, 0, np.nan]))
     assert FrameReference(pin.SE3.Identity(), [0] * 6, np.zeros(6)).velocity.dtype == np.float64
+
+
+def test_hand_operational_space_single_pass_is_the_previous_result(rng):
+    """computeJointJacobiansTimeVariation fills data.J: dropping the separate computeJointJacobians
+    pass leaves Me, J, Jd v, G bitwise unchanged."""
+    import pinocchio as pin
+
+    from ocp_preview.robots.icub import load_icub
+    from ocp_preview.wbc.operational_space import hand_operational_space
+
+    r = load_icub()
+    m = r.model
+    fid = m.getFrameId(r.right_hand_frame)
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    for _ in range(5):
+        q = pin.integrate(m, r.q_nominal, 0.1 * rng.normal(size=m.nv))
+        v = rng.normal(size=m.nv)
+        new = hand_operational_space(m, m.createData(), q, v, r.right_hand_frame)
+        d = m.createData()
+        pin.forwardKinematics(m, d, q, v, np.zeros(m.nv))
+        pin.computeJointJacobians(m, d, q)
+        pin.computeJointJacobiansTimeVariation(m, d, q, v)
+        pin.updateFramePlacements(m, d)
+        H = pin.crba(m, d, q)
+        H = np.triu(H) + np.triu(H, 1).T
+        J = pin.getFrameJacobian(m, d, fid, lwa)[:3]
+        Jdot = pin.getFrameJacobianTimeVariation(m, d, fid, lwa)[:3]
+        HinvJt = np.linalg.solve(H[6:, 6:], J[:, 6:].T)
+        me = np.linalg.inv(J[:, 6:] @ HinvJt)
+        me = 0.5 * (me + me.T)
+        np.testing.assert_array_equal(new.Me, me)
+        np.testing.assert_array_equal(new.J, J)
+        np.testing.assert_array_equal(new.G, Jdot[:, 6:] @ (HinvJt @ me))
+        np.testing.assert_array_equal(new.Jdot_v, pin.getFrameClassicalAcceleration(m, d, fid, lwa).linear)

@@ -75,8 +75,9 @@ def hand_operational_space(
         raise ValueError("fixed_base=True needs a free-flyer model with actuated joints")
     fid = model.getFrameId(frame_name)
     lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-    pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
-    pin.computeJointJacobians(model, data, q)
+    pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))  # data.a: drift accelerations
+    # one pass for the joint Jacobians and their time variation (it fills data.J too, so a
+    # separate computeJointJacobians would recompute the same J)
     pin.computeJointJacobiansTimeVariation(model, data, q, v)
     pin.updateFramePlacements(model, data)
     H = pin.crba(model, data, q)
