@@ -21,7 +21,9 @@ QP, the hand operational-space terms, the instance build and the scenario refere
   the scenario references and the rest: validation, Eq. 4 now), preview solve, rescue, and
   ``update_total`` as the loop logs it (``WalkLog.preview_solve_s``).
 
-The first update (solver build or load) is excluded. ``--cprofile FILE`` also writes a cProfile
+The first update (solver build or load) is excluded. Each stage's p50 is also given relative to
+the DART step's p50 (C++ work this code does not change), a figure that survives a loaded
+machine better than milliseconds. ``--cprofile FILE`` also writes a cProfile
 of the walk (proportions are meaningful on a loaded machine, absolute times are not).
 
 Prints a table and writes JSON (``--out``). Timings depend on the machine load (2 shared cores).
@@ -291,6 +293,11 @@ def _walk_profile(duration_s: float, controller_name: str, solver_name: str, qui
         "update_other": _stats((update_total - me - build - main_solve - rescue_solve)[up]),
         "update_total": _stats(update_total[up]),
     }
+    # DART's step is C++ work this project does not change: stage p50 / DART p50 is a
+    # load-robust figure to compare runs on a shared machine
+    dart_p50 = per_step["dart_step"]["p50_ms"]
+    relative = {f"{group}.{key}": value["p50_ms"] / dart_p50
+                for group, stages in (("step", per_step), ("update", per_update)) for key, value in stages.items()}
     simulated = float(log.t_s[-1]) if len(log.t_s) else 0.0
     return {
         "controller": controller_name, "solver": solver_name,
@@ -299,7 +306,7 @@ def _walk_profile(duration_s: float, controller_name: str, solver_name: str, qui
         "rescues": int(sum(1 for f in log.control.fallback if str(f).startswith("rescue"))),
         "shifted": int(sum(1 for f in log.control.fallback if f == "shifted")),
         "real_time_factor": log.real_time_factor, "wall_s": wall,
-        "per_step": per_step, "per_update": per_update,
+        "per_step": per_step, "per_update": per_update, "p50_relative_to_dart_step": relative,
         "mean_ms_per_simulated_ms": {
             "qp": float(np.mean(qp_tot[1:]) * 1e3), "dart": float(np.mean(dart[1:]) * 1e3),
             "readout": float((np.mean(state_t[1:n]) + np.mean(contacts_t[: n - 1])) * 1e3),
@@ -373,11 +380,12 @@ def format_walk_table(walk: dict) -> str:
     lines = [f"walk {walk['controller']} ({walk['solver']}, {walk['scenario']} scenario, "
              f"{walk['simulated_s']:.2f} s, {walk['updates']} updates, rescues {walk['rescues']}, "
              f"shifted {walk['shifted']}, fell {walk['fell']})",
-             f"{'':8s} {'stage':22s} {'p50':>8s} {'p99':>8s} {'max':>8s}"]
+             f"{'':8s} {'stage':22s} {'p50':>8s} {'p99':>8s} {'max':>8s} {'p50/dart':>9s}"]
+    relative = walk["p50_relative_to_dart_step"]
     for group in ("per_step", "per_update"):
         for key, value in walk[group].items():
             lines.append(f"{group[4:]:8s} {key:22s} {value['p50_ms']:8.3f} "
-                         f"{value['p99_ms']:8.3f} {value['max_ms']:8.3f}")
+                         f"{value['p99_ms']:8.3f} {value['max_ms']:8.3f} {relative[f'{group[4:]}.{key}']:9.2f}")
     share = walk["mean_ms_per_simulated_ms"]
     lines.append("mean wall ms per simulated ms: " + ", ".join(f"{k} {v:.3f}" for k, v in share.items()))
     lines.append(f"walk real-time factor {walk['real_time_factor']:.2f}")
