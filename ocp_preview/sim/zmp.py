@@ -37,8 +37,12 @@ def zmp_from_contacts(
 
     ``points``, ``forces``: (n, 3) world-frame contact points (m) and forces on the robot (N).
     """
-    points = np.asarray(points, dtype=float).reshape(-1, 3)
-    forces = np.asarray(forces, dtype=float).reshape(-1, 3)
+    points = np.asarray(points, dtype=float)
+    forces = np.asarray(forces, dtype=float)
+    if points.ndim != 2 or points.shape[1:] != (3,):  # (n, 3) arrays, the simulator's, pass as they are
+        points = points.reshape(-1, 3)
+    if forces.ndim != 2 or forces.shape[1:] != (3,):
+        forces = forces.reshape(-1, 3)
     if points.shape != forces.shape:
         raise InvalidInputError("forces", f"shape {forces.shape} != points {points.shape}")
     fz = forces[:, 2].sum()
