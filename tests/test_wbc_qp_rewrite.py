@@ -202,3 +202,14 @@ def test_results_do_not_alias_the_buffers(icub):
     wbc.solve(q2, v2, inp2)
     for k, value in kept.items():
         np.testing.assert_array_equal(getattr(first, k), value, err_msg=k)
+
+
+def test_a_task_weight_change_is_not_cached_away(icub):
+    """The task-row layout is cached per mode; a changed task weight must reach the QP."""
+    r, cfg = icub
+    rng = np.random.default_rng(11)
+    wbc = WholeBodyQP(r.model, cfg)
+    q, v, inp = _case(r, rng, r.sole_frames)
+    _assert_build_matches(wbc, q, v, inp)
+    wbc.hand_task.weight = 3.0 * wbc.hand_task.weight
+    _assert_build_matches(wbc, q, v, inp)

@@ -258,7 +258,7 @@ class _ModeQP:
         self.frames = tuple(c for c, m in zip(contacts, counts, strict=True) for _ in range(m))
         self.Jc_top_t = self.Jc[:, :6].T  # views used every step
         self.Jc_act_t = self.Jc[:, 6:].T
-        self.layouts: dict[tuple[int, ...], _TaskLayout] = {}
+        self.layouts: dict[tuple, _TaskLayout] = {}
         self.qp = proxsuite.proxqp.dense.QP(self.n, self.n_eq, self.n_in)
         self.qp.settings.eps_abs = params.eps_abs
         self.qp.settings.eps_rel = 0.0
@@ -358,14 +358,19 @@ class WholeBodyQP:
                 raise InvalidInputError("WbcInput.swing", f"no reference for free sole {c!r}")
 
     def _layout(self, mode: _ModeQP, rows: list[TaskRows]) -> _TaskLayout:
-        """The task-row buffers of this mode for this stack of tasks (keyed by the row counts)."""
-        key = tuple(len(r.b) for r in rows)
+        """The task-row buffers of this mode for this stack of tasks, keyed by each task's row count
+        and weight (a task whose weight changes gets a new layout; at most 32 kept per mode)."""
+        key = tuple((len(r.b), r.weight if isinstance(r.weight, float) else np.asarray(r.weight).tobytes())
+                    for r in rows)
         layout = mode.layouts.get(key)
         if layout is None:
-            ends = np.cumsum(key)
-            slices = tuple(slice(int(e) - m, int(e)) for e, m in zip(ends, key, strict=True))
+            counts = [len(r.b) for r in rows]
+            ends = np.cumsum(counts)
+            slices = tuple(slice(int(e) - m, int(e)) for e, m in zip(ends, counts, strict=True))
             w = np.concatenate([np.full(len(r.b), r.weight) for r in rows])
             layout = _TaskLayout(np.zeros((int(ends[-1]), self.model.nv)), np.zeros(int(ends[-1])), w, slices)
+            if len(mode.layouts) >= 32:
+                mode.layouts.clear()
             mode.layouts[key] = layout
         return layout
 
