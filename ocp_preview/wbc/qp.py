@@ -333,7 +333,7 @@ class WholeBodyQP:
                                 if p.null_space_joints else None)
         self._modes: dict[tuple[str, ...], _ModeQP] = {}
         self._zero_nv = np.zeros(nv)
-        self._lower = np.tril_indices(nv, -1)
+        self._lower = np.tril(np.ones((nv, nv), dtype=bool), -1)  # strict lower triangle mask
         self._H = np.zeros((nv, nv))
         self._contact_set = frozenset(self.contact_ids)
 
@@ -386,7 +386,7 @@ class WholeBodyQP:
         pin.updateFramePlacements(model, data)
         H = self._H
         np.copyto(H, data.M)  # crba fills the upper triangle only
-        H[self._lower] = H.T[self._lower]
+        np.copyto(H, data.M.T, where=self._lower)
         h = self._h = data.nle
 
         # contact kinematics: 6D sole Jacobians and point Jacobians (vectorised per foot), written
