@@ -142,8 +142,7 @@ def run_sweep(
     if len(set(keys)) != len(keys):
         dup = next(k for k in keys if keys.count(k) > 1)
         raise InvalidInputError("case.key", f"duplicate case key {dup!r}")
-    out = Path(out_dir)
-    (out / "cases").mkdir(parents=True, exist_ok=True)
+    out = Path(out_dir)  # created with the first case file
     outcomes: dict[str, CaseOutcome] = {}
     todo: list[Case] = []
     for c in cases:

@@ -1,5 +1,5 @@
-"""Benchmark of the 1 kHz whole-body control + DART loop (issue 3 targets: QP <= 0.5 ms median,
-RTF >= 1) and the per-stage profile of the walking loop (issue 12).
+"""Benchmark of the 1 kHz whole-body control + DART loop (targets: QP <= 0.5 ms median, RTF >= 1)
+and the per-stage profile of the walking loop.
 
 Two measurements on the iCub standing with a 5 N lateral hand bump (K = 50 s^-2):
 
@@ -44,6 +44,8 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from ocp_preview.argparsing import OneLineParser, positive_float
+from ocp_preview.io import checked_output, json_safe, write_json_atomic
 from ocp_preview.robots.icub import load_icub
 from ocp_preview.robots.icub.control import icub_wbc_config
 from ocp_preview.scenario.scenario import ForceEvent
@@ -55,8 +57,8 @@ from ocp_preview.wbc.tasks import ComReference, HandReference
 
 def build_parser() -> argparse.ArgumentParser:
     """Command-line options."""
-    parser = argparse.ArgumentParser(prog="wbc-bench", description=__doc__.splitlines()[0])
-    parser.add_argument("--duration", type=float, default=2.0,
+    parser = OneLineParser(prog="ocp-preview bench-wbc", description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=positive_float, default=2.0,
                         help="simulated seconds per measurement (default: %(default)s)")
     parser.add_argument("--quick", action="store_true", help="0.5 s per measurement")
     parser.add_argument("--out", type=Path, default=Path("results/wbc_bench.json"),
@@ -414,6 +416,7 @@ def format_table(results: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark, print the table, write JSON; returns 0."""
     args = build_parser().parse_args(argv)
+    checked_output(args.out)
     duration = 0.5 if args.quick else args.duration
     results = {
         "duration_s": duration,
@@ -427,8 +430,7 @@ def main(argv: list[str] | None = None) -> int:
         results["walk"] = _walk_profile(walk_s, args.walk_controller, args.walk_solver,
                                         args.walk_quick_scenario, args.cprofile)
     print(format_table(results))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=2))
+    write_json_atomic(args.out, json_safe(results))
     print(f"wrote {args.out}")
     return 0
 

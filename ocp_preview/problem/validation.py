@@ -9,10 +9,34 @@ import numpy as np
 from ocp_preview.errors import InvalidInputError
 
 
+def _text_in(value: object) -> object | None:
+    """The first string (or bytes) inside nested lists / tuples / object arrays, else None."""
+    if isinstance(value, (str, bytes)):
+        return value
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind in "biuf":
+            return None
+        if value.dtype.kind in "USa":
+            return value.flat[0] if value.size else None
+        value = value.tolist()
+    if isinstance(value, (list, tuple)):
+        for v in value:
+            t = _text_in(v)
+            if t is not None:
+                return t
+    return None
+
+
 def as_array(field: str, value: object, shape: Sequence[int]) -> np.ndarray:
-    """Convert to a read-only float array of exactly ``shape``, all finite."""
+    """Convert to a read-only float array of exactly ``shape``, all finite. Numbers only: a numeric
+    string ("0.01") is refused like any text, as ``as_float`` does."""
+    text = _text_in(value)
+    if text is not None:
+        raise InvalidInputError(field, f"expected numbers of shape {tuple(shape)}, got the text {text!r}")
     try:
         arr = np.array(value, dtype=float)
+    except OverflowError:
+        raise InvalidInputError(field, "a number is too large for a float (over 1.8e308)") from None
     except (TypeError, ValueError) as exc:
         raise InvalidInputError(field, f"expected numbers of shape {tuple(shape)}: {exc}") from None
     if arr.shape != tuple(shape):
@@ -28,13 +52,14 @@ def as_array(field: str, value: object, shape: Sequence[int]) -> np.ndarray:
 
 def as_float(field: str, value: object, *, low: float | None = None, high: float | None = None,
              low_open: bool = False) -> float:
-    """A finite float in [low, high] (or (low, high] with ``low_open``)."""
-    if isinstance(value, bool):
+    """A finite float in [low, high] (or (low, high] with ``low_open``). Numbers only: text, even
+    numeric ("0.01"), is refused, as ``as_int`` refuses "150"."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise InvalidInputError(field, f"expected a number, got {value!r}")
     try:
-        x = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise InvalidInputError(field, f"expected a number, got {value!r}") from None
+        x = float(value)
+    except OverflowError:
+        raise InvalidInputError(field, "too large for a float (over 1.8e308)") from None
     if not np.isfinite(x):
         raise InvalidInputError(field, f"must be finite, got {x}")
     if low is not None and (x <= low if low_open else x < low):
@@ -53,5 +78,5 @@ def as_int(field: str, value: object, *, low: int) -> int:
         raise InvalidInputError(field, f"expected an integer >= {low}, got {value!r}")
     n = int(value)
     if n < low:
-        raise InvalidInputError(field, f"must be an integer >= {low}, got {n}")
+        raise InvalidInputError(field, f"must be an integer >= {low}, got {n if abs(n) < 10**18 else 'a huge number'}")
     return n

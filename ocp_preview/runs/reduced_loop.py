@@ -1,4 +1,4 @@
-"""Receding-horizon preview on the reduced plant (issue 2 item 7).
+"""Receding-horizon preview on the reduced plant.
 
 Me and G are those of the robot at its nominal standing posture (frozen for the whole run, as the
 reduced plant has no joints); the CoM height is the scenario's.
@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import MISSING, dataclass, fields
+from typing import Any
 
 import numpy as np
 
 from ocp_preview.control.controllers import ControllerConfig
 from ocp_preview.control.preview import PreviewController, PreviewDecision, PreviewSettings, PreviewState
-from ocp_preview.io import save_npz_atomic
+from ocp_preview.io import load_npz, save_npz_atomic
 from ocp_preview.models.balance import com_step, zmp
 from ocp_preview.problem.cost import preview_hand_for
 from ocp_preview.problem.instance import PreviewInstance
@@ -71,10 +72,17 @@ class RunLog:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> RunLog:
-        with np.load(path, allow_pickle=False) as d:
-            kw = {f.name: d[f.name] for f in fields(cls) if f.name in d}
+        """Read a run written by ``save`` (fields added since may be absent); errors name the file
+        (missing, corrupt, or without a required key)."""
+        d = load_npz(path, "run log", [f.name for f in fields(cls) if required_field(f)])
+        kw = {f.name: d[f.name] for f in fields(cls) if f.name in d}
         kw["controller"] = str(kw["controller"])
         return cls(**kw)
+
+
+def required_field(f: Any) -> bool:
+    """A dataclass field without a default (a run file must hold it)."""
+    return f.default is MISSING and f.default_factory is MISSING
 
 
 def preview_state(s: ReducedState, me_kg: np.ndarray, g_s1: np.ndarray) -> PreviewState:

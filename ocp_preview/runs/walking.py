@@ -31,9 +31,9 @@ import pinocchio as pin
 from ocp_preview.control.controllers import ControllerConfig
 from ocp_preview.control.preview import PreviewController, PreviewDecision, PreviewSettings, PreviewState
 from ocp_preview.errors import InvalidInputError
-from ocp_preview.io import save_npz_atomic
+from ocp_preview.io import load_npz, save_npz_atomic
 from ocp_preview.models.balance import com_step
-from ocp_preview.runs.reduced_loop import RunLog, decision_row, predicted_first_step
+from ocp_preview.runs.reduced_loop import RunLog, decision_row, predicted_first_step, required_field
 from ocp_preview.scenario.scenario import Scenario, hand_force, hand_reference, zmp_reference
 from ocp_preview.scenario.swing import foot_reference
 from ocp_preview.sim.base import Simulator
@@ -137,10 +137,12 @@ class WalkLog:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> WalkLog:
-        with np.load(path, allow_pickle=False) as d:
-            ctrl = {f.name: d[f"control_{f.name}"] for f in fields(RunLog) if f"control_{f.name}" in d}
-            ctrl["controller"] = str(ctrl["controller"])
-            rest = {f.name: d[f.name] for f in fields(cls) if f.name != "control"}
+        """Read a walk written by ``save``; errors name the file (missing, corrupt, missing key)."""
+        keys = [f"control_{f.name}" for f in fields(RunLog) if required_field(f)]
+        d = load_npz(path, "walk log", keys + [f.name for f in fields(cls) if f.name != "control"])
+        ctrl = {f.name: d[f"control_{f.name}"] for f in fields(RunLog) if f"control_{f.name}" in d}
+        ctrl["controller"] = str(ctrl["controller"])
+        rest = {f.name: d[f.name] for f in fields(cls) if f.name != "control"}
         rest["fell"] = bool(rest["fell"])
         rest["fall_reason"] = str(rest["fall_reason"])
         rest["wall_time_s"] = float(rest["wall_time_s"])
