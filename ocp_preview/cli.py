@@ -1,7 +1,9 @@
 """Command line: ``ocp-preview solve | compare | export-instance | study | bench | replay``.
 
 Errors in user input print one line naming the field and exit with status 2; no output file is
-written on error (files are written to a temporary name, then renamed). Robot-specific commands
+written on error (files are written to a temporary name, then renamed), and no output ever goes
+over an input of the command or onto a non-regular file (``ocp_preview.io.checked_output``, checked
+before any work). Ctrl-C prints one line and exits with status 130 (finished results are kept). Robot-specific commands
 (export-instance, study, bench) reach the robot models through ``ocp_preview.studies`` and
 ``ocp_preview.bench``, so the library itself stays robot-agnostic.
 """
@@ -14,9 +16,9 @@ from pathlib import Path
 
 from threadpoolctl import threadpool_limits
 
-from ocp_preview.argparsing import EXIT_INPUT_ERROR, EXIT_SOLVER_FAILED, OneLineParser
+from ocp_preview.argparsing import EXIT_INPUT_ERROR, EXIT_SOLVER_FAILED, OneLineParser, positive_int
 from ocp_preview.errors import OcpPreviewError
-from ocp_preview.io import write_json_atomic
+from ocp_preview.io import checked_output, input_scope, write_json_atomic
 from ocp_preview.problem.instance import load_instance, save_instance
 from ocp_preview.solvers.base import SolveResult
 from ocp_preview.solvers.nelder_mead import NelderMeadOptions
@@ -41,10 +43,15 @@ def _solver(name: str, nm_budget: int):
     return make_solver(name)
 
 
+#: Exit status after Ctrl-C (128 + SIGINT, as shells report it).
+EXIT_INTERRUPTED = 130
+
+
 def cmd_solve(args: argparse.Namespace) -> int:
+    checked_output(args.output, [args.instance])
     inst = load_instance(args.instance)
     res = _solver(args.solver, args.nm_budget).solve(inst)
-    write_json_atomic(args.output, res.to_dict())
+    write_json_atomic(args.output, res.to_dict(), [args.instance])
     print(f"{res.solver}: cost {res.cost:.10g}, status {res.status}, {res.iterations} iterations, "
           f"{res.solve_time_s * 1e3:.1f} ms -> {args.output}")
     if not res.success:
@@ -54,41 +61,60 @@ def cmd_solve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _relative_gap(cost: float, best: float) -> float:
+    """cost / best - 1, defined when the best cost is 0 (0 for the best itself, else inf)."""
+    if cost == best:
+        return 0.0
+    return (cost - best) / abs(best) if best != 0.0 else float("inf")
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
+    """The table; exit status 3 if any solver did not converge (its row says which)."""
+    if args.output:
+        checked_output(args.output, [args.instance])
     inst = load_instance(args.instance)
     results: list[SolveResult] = []
     for name in args.solvers:
         results.append(_solver(name, args.nm_budget).solve(inst))
-    best = min(r.cost for r in results)
+    finite = [r.cost for r in results if r.success and r.cost == r.cost] or [r.cost for r in results]
+    best = min(finite)
     print(f"N = {inst.n_steps}, fec_mode = {inst.fec_mode.value}, bounds = "
           f"{'none' if inst.bounds is None else inst.bounds.to_dict()}")
     print(f"{'solver':<14} {'cost':>16} {'cost/best-1':>12} {'status':<22} {'iter':>6} {'evals':>7} {'time':>10}")
     for r in results:
-        print(f"{r.solver:<14} {r.cost:16.10g} {r.cost / best - 1:12.3e} {r.status:<22} {r.iterations:6d} "
-              f"{r.evaluations:7d} {r.solve_time_s * 1e3:8.1f}ms")
+        print(f"{r.solver:<14} {r.cost:16.10g} {_relative_gap(r.cost, best):12.3e} {r.status:<22} "
+              f"{r.iterations:6d} {r.evaluations:7d} {r.solve_time_s * 1e3:8.1f}ms")
     if args.output:
-        write_json_atomic(args.output, {"results": [r.to_dict() for r in results]})
+        write_json_atomic(args.output, {"results": [r.to_dict() for r in results]}, [args.instance])
+    failed = [r for r in results if not r.success]
+    if failed:
+        print("warning: did not converge: " + ", ".join(f"{r.solver} (status {r.status})" for r in failed),
+              file=sys.stderr)
+        return EXIT_SOLVER_FAILED
     return 0
 
 
 def cmd_export(args: argparse.Namespace) -> int:
     from ocp_preview.studies.export_instance import export_instance
 
+    checked_output(args.output)
     inst = export_instance(args.controller, args.time, args.horizon, args.solver, quick=args.quick)
     save_instance(inst, args.output)
     print(f"instance of {args.controller} at t = {args.time} s (N = {inst.n_steps}) -> {args.output}")
     return 0
 
 
-def cmd_study(args: argparse.Namespace, rest: list[str]) -> int:
+def cmd_study(args: argparse.Namespace) -> int:
+    """Every argument after the study's name (``--help`` included) goes to the study's parser."""
     import importlib
 
-    return importlib.import_module(STUDIES[args.name]).main(rest)
+    return importlib.import_module(STUDIES[args.name]).main(list(args.study_args))
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
     from ocp_preview.replay import Recording, load_urdf_models, replay_html
 
+    checked_output(args.html, [args.run] + ([args.urdf] if args.urdf else []))
     rec = Recording.load(args.run)
     urdf, packages = args.urdf, list(args.package_dir)
     if urdf is None:  # the iCub of example-robot-data, with its meshes
@@ -115,6 +141,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from ocp_preview.bench import solvers as bench
     from ocp_preview.robots.icub import icub_reduced_terms
 
+    checked_output(args.output)
     terms = icub_reduced_terms()
     horizons = (25, 50) if args.quick else tuple(args.horizons)
     print(bench.format_header())
@@ -135,24 +162,25 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("instance", type=Path)
     s.add_argument("--solver", choices=SOLVER_NAMES, default="ipopt")
     s.add_argument("-o", "--output", type=Path, required=True, help="solution JSON")
-    s.add_argument("--nm-budget", type=int, default=2000, help="Nelder-Mead evaluation budget")
+    s.add_argument("--nm-budget", type=positive_int, default=2000, help="Nelder-Mead evaluation budget")
 
     c = sub.add_parser("compare", help="solve one instance with several solvers, print a table")
     c.add_argument("instance", type=Path)
     c.add_argument("--solvers", nargs="+", choices=SOLVER_NAMES, default=list(SOLVER_NAMES))
-    c.add_argument("--nm-budget", type=int, default=2000)
+    c.add_argument("--nm-budget", type=positive_int, default=2000, help="Nelder-Mead evaluation budget")
     c.add_argument("-o", "--output", type=Path)
 
     e = sub.add_parser("export-instance", help="the instance a controller faces at a time of the default loop")
     e.add_argument("--controller", default="C3")
     e.add_argument("--time", type=float, required=True, help="t_k (s)")
-    e.add_argument("--horizon", type=int, default=150)
+    e.add_argument("--horizon", type=positive_int, default=150)
     e.add_argument("--solver", default="ipopt", help="solver used in the loop up to that time")
     e.add_argument("--quick", action="store_true", help="use the quick scenario")
     e.add_argument("-o", "--output", type=Path, required=True)
 
-    st = sub.add_parser("study", help="run a study (further arguments go to the study; see --help there)")
+    st = sub.add_parser("study", help="run a study (ocp-preview study NAME --help: the study's options)")
     st.add_argument("name", choices=tuple(STUDIES))
+    st.add_argument("study_args", nargs=argparse.REMAINDER, metavar="...", help="the study's options")
 
     r = sub.add_parser("replay", help="3D replay of a recorded DART run (npz with q) as a self-contained HTML file")
     r.add_argument("run", type=Path, help="recorded run (.npz: t_s, q, hand_force, com, zmp; see ocp_preview.replay)")
@@ -160,7 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--urdf", type=Path, help="robot URDF (default: the iCub of example-robot-data)")
     r.add_argument("--package-dir", action="append", default=[], help="folder that resolves package:// meshes")
     r.add_argument("--stick", action="store_true", help="stick figure instead of the meshes (smaller file)")
-    r.add_argument("--max-frames", type=int, default=400, help="animation frames at most (even decimation)")
+    r.add_argument("--max-frames", type=positive_int, default=400, help="animation frames at most (even decimation)")
 
     for name, what in (("bench-fast", "the real-time solver vs IPOPT (arguments: bench-fast --help)"),
                        ("bench-wbc", "whole-body QP + DART step timings (arguments: bench-wbc --help)")):
@@ -168,9 +196,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="IPOPT / Nelder-Mead benchmark table + JSON")
     b.add_argument("--quick", action="store_true", help="N in {25, 50}, short chain (smoke test)")
-    b.add_argument("--horizons", type=int, nargs="+", default=[25, 50, 100, 150])
-    b.add_argument("--chain", type=int, default=8, help="receding instances per N")
-    b.add_argument("--nm-budget", type=int, default=2000)
+    b.add_argument("--horizons", type=positive_int, nargs="+", default=[25, 50, 100, 150])
+    b.add_argument("--chain", type=positive_int, default=8, help="receding instances per N")
+    b.add_argument("--nm-budget", type=positive_int, default=2000, help="Nelder-Mead evaluation budget")
     b.add_argument("-o", "--output", default="out/bench_solvers.json")
     return p
 
@@ -179,10 +207,10 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     parser = build_parser()
     args, rest = parser.parse_known_args(argv)
-    if rest and args.command not in ("study", "bench-fast", "bench-wbc"):
+    if rest and args.command not in ("bench-fast", "bench-wbc"):
         parser.error(f"unrecognized arguments: {' '.join(rest)}")
     try:
-        with threadpool_limits(1):
+        with threadpool_limits(1), input_scope():
             if args.command == "solve":
                 return cmd_solve(args)
             if args.command == "compare":
@@ -190,15 +218,27 @@ def main(argv: list[str] | None = None) -> int:
             if args.command == "export-instance":
                 return cmd_export(args)
             if args.command == "study":
-                return cmd_study(args, rest)
+                return cmd_study(args)
             if args.command == "replay":
                 return cmd_replay(args)
             if args.command in ("bench-fast", "bench-wbc"):
                 return cmd_bench_other(args, rest)
             return cmd_bench(args)
     except OcpPreviewError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_INPUT_ERROR
+    except OSError as exc:  # a file the command could not read or write (full disk, permissions)
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"error: {where}{exc.strerror or _one_line(exc)}", file=sys.stderr)
+        return EXIT_INPUT_ERROR
+    except KeyboardInterrupt:
+        print("error: interrupted (Ctrl-C); finished results are kept, --resume continues a study",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
 
 
 if __name__ == "__main__":

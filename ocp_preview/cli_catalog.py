@@ -24,6 +24,7 @@ from unittest import mock
 
 import numpy as np
 
+from ocp_preview.io import write_text_atomic
 from ocp_preview.problem.examples import random_instance
 from ocp_preview.scenario.scenario import Scenario
 
@@ -174,6 +175,38 @@ def _good_file(folder: Path) -> Path:
     return p
 
 
+def _raw_edit(name: str, transform: Callable[[str], str]) -> Callable[[Path], Path]:
+    """An instance file whose JSON text is the good instance's, edited as text."""
+    def write(folder: Path) -> Path:
+        p = folder / name
+        p.write_text(transform(json.dumps(good_instance_dict())))
+        return p
+
+    return write
+
+
+def _recording(folder: Path) -> Path:
+    """A small valid recording (a two-joint stand-in robot is not needed: only the file matters)."""
+    p = folder / "run.npz"
+    n = 3
+    np.savez(p, t_s=np.arange(n) * 0.01, q=np.zeros((n, 39)), hand_force_n=np.zeros((n, 3)),
+             com_m=np.zeros((n, 3)), zmp_m=np.zeros((n, 2)))
+    return p
+
+
+def _truncated_npz(folder: Path) -> Path:
+    p = _recording(folder)
+    data = p.read_bytes()
+    p.write_bytes(data[: len(data) // 2])
+    return p
+
+
+def _a_file(folder: Path) -> Path:
+    p = folder / "a_file"
+    p.write_text("not a folder\n")
+    return p
+
+
 def cases() -> list[BadInput]:
     """Every bad input the end-to-end test and the catalog exercise."""
     return [
@@ -209,9 +242,18 @@ def cases() -> list[BadInput]:
         _raw_instance_case("binary", "not UTF-8", "inst.json", _write("inst.json", b"\xff\xfe\x00\x81")),
         _raw_instance_case("not-object", "JSON list, not an object", "inst.json", _write("inst.json", "[1, 2]")),
         _raw_instance_case("directory", "a directory instead of a file", "a_folder.json", _directory),
-        _raw_instance_case("missing-file", "no such file", "nope.json", lambda f: f / "nope.json"),
-        _raw_instance_case("permission", "permission denied", "inst.json",
-                           _write("inst.json", json.dumps(good_instance_dict())), simulate_permission=True),
+        _instance_case("huge-integer", "M = an integer literal of 400 digits", "M", _set("M", 10**400)),
+        _instance_case("huge-integer-array", "F[1][0] = an integer of 400 digits", "F",
+                       _set_item("F", (1, 0), -10**400)),
+        _raw_instance_case("huge-integer-text", "an integer literal of 5000 digits", "inst.json",
+                           _write("inst.json", "{\"N\": " + "9" * 5000 + "}")),
+        _raw_instance_case("deep-json", "JSON nested 100000 deep", "inst.json",
+                           _write("inst.json", "[" * 100000 + "]" * 100000)),
+        _raw_instance_case("duplicate-key", "the key dt twice", "dt",
+                           _raw_edit("inst.json", lambda t: t.replace('{', '{"dt": 0.02, ', 1))),
+        _raw_instance_case("numeric-string", "dt = \"0.01\" (text, not a number)", "dt",
+                           _raw_edit("inst.json", lambda t: t.replace('"dt": 0.01', '"dt": "0.01"', 1))),
+        _instance_case("numeric-string-array", "Me[0][0] = \"1.0\" (text)", "Me", _set_item("Me", (0, 0), "1.0")),
         _names_case("solver", "unknown solver name", "--solver",
                     lambda f: ["solve", str(_good_file(f)), "--solver", "gurobi", "-o", str(f / "out.json")]),
         _names_case("solvers", "unknown solver in compare", "--solvers",
@@ -224,9 +266,37 @@ def cases() -> list[BadInput]:
         _names_case("output-dir", "output path is a directory", "a_folder.json",
                     lambda f: ["solve", str(_good_file(f)), "--solver", "closed-form", "-o", str(_directory(f))],
                     outputs=()),
-        _names_case("nm-budget", "Nelder-Mead budget 0", "max_evaluations",
+        _names_case("nm-budget", "Nelder-Mead budget 0", "--nm-budget",
                     lambda f: ["solve", str(_good_file(f)), "--solver", "nelder-mead", "--nm-budget", "0",
                                "-o", str(f / "out.json")]),
+        _names_case("bench-chain", "bench --chain 0", "--chain",
+                    lambda f: ["bench", "--chain", "0", "-o", str(f / "out.json")]),
+        _names_case("bench-nm-budget", "bench --nm-budget 0", "--nm-budget",
+                    lambda f: ["bench", "--nm-budget", "0", "-o", str(f / "out.json")]),
+        _names_case("bench-fast-horizons", "bench-fast --horizons abc", "--horizons",
+                    lambda f: ["bench-fast", "--horizons", "abc", "-o", str(f / "out.json")]),
+        _names_case("bench-wbc-duration", "bench-wbc --duration -1", "--duration",
+                    lambda f: ["bench-wbc", "--duration", "-1", "--out", str(f / "out.json")]),
+        _names_case("replay-max-frames", "replay --max-frames 0", "--max-frames",
+                    lambda f: ["replay", str(_recording(f)), "--html", str(f / "out.json"), "--stick",
+                               "--max-frames", "0"]),
+        _names_case("replay-truncated", "replay of a truncated npz", "run.npz",
+                    lambda f: ["replay", str(_truncated_npz(f)), "--html", str(f / "out.json"), "--stick"]),
+        _names_case("replay-corrupt", "replay of a file that is not an npz", "run.npz",
+                    lambda f: ["replay", str(_write("run.npz", b"PK\x03\x04 garbage")(f)), "--html",
+                               str(f / "out.json"), "--stick"]),
+        _names_case("replay-html-is-input", "replay X.npz --html X.npz", "run.npz",
+                    lambda f: ["replay", str(_recording(f)), "--html", str(f / "run.npz"), "--stick"], outputs=()),
+        _names_case("solve-output-is-input", "solve same.json -o same.json", "good.json",
+                    lambda f: ["solve", str(_good_file(f)), "--solver", "closed-form", "-o", str(f / "good.json")],
+                    outputs=()),
+        _names_case("output-device", "-o onto a device node (/dev/null)", "/dev/null",
+                    lambda f: ["solve", str(_good_file(f)), "--solver", "closed-form", "-o", "/dev/null"], outputs=()),
+        _names_case("study-out-file", "study --out an existing file", "a_file",
+                    lambda f: ["study", "reduced", "--quick", "--horizon", "20", "--no-progress",
+                               "--out", str(_a_file(f))], outputs=()),
+        _names_case("study-abbreviation", "study option abbreviated (--ou)", "--ou",
+                    lambda f: ["study", "reduced", "--ou", str(f / "study")], outputs=("study",)),
         _names_case("export-time", "export time NaN", "time",
                     lambda f: ["export-instance", "--controller", "C1", "--time", "nan", "--quick",
                                "--horizon", "10", "-o", str(f / "out.json")]),
@@ -285,8 +355,7 @@ def main(argv: list[str] | None = None) -> int:
             msg = " / ".join(ans.lines).replace(tmp + os.sep, "").replace("|", "\\|")
         rows.append(f"| {case.name} | {case.kind}: {case.description} | {ans.status} | `{msg}` |")
     text = "\n".join(rows) + "\n"
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
+    write_text_atomic(args.out, text)
     print(text)
     return 0
 

@@ -1,11 +1,11 @@
-"""Benchmark of the fast solver (issue 4): time and cost gap to IPOPT, cold / warm / real-time iteration.
+"""Benchmark of the fast solver: time and cost gap to IPOPT, cold / warm / real-time iteration.
 
 Instances: a receding chain of the default closed loop (C3 on the reduced plant, consecutive
 control steps from ``t_start_s``, inside the lateral force event), captured at the largest
 horizon and truncated for the shorter ones (same states; the loop itself needs N >= 150). On every
 instance, interleaved: IPOPT cold (its optimum is the reference cost), IPOPT warm (previous IPOPT
 solution shifted), fast cold, fast warm (previous fast solution shifted), fatrop warm (the fast
-solver's fatrop engine, the starting point of issue 4) and the real-time iteration (RTI: previous
+solver's fatrop engine, the solver it replaced) and the real-time iteration (RTI: previous
 RTI result shifted, one Newton iteration); each warm / RTI chain starts with a cold solve of the
 first instance, which the table leaves out. Times are wall clock of ``solve`` (single BLAS thread);
 the compiled library is built before timing. The exponent of time vs N is a least-squares fit of
@@ -29,8 +29,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from ocp_preview.argparsing import OneLineParser, positive_float, positive_int, positive_int_list
 from ocp_preview.bench.solvers import instance_chain
-from ocp_preview.io import write_json_atomic
+from ocp_preview.io import checked_output, write_json_atomic
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.solvers.base import SolveResult, shift_solution
 from ocp_preview.solvers.fast import FastOptions, FastSolver
@@ -190,10 +191,11 @@ def print_closed_loop(cl: dict) -> None:
 
 # ---------------------------------------------------------------------- entry point
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m ocp_preview.bench.fast_solver", description=__doc__.splitlines()[0])
-    p.add_argument("--horizons", default="25,50,100,150,300", help="comma-separated N values")
-    p.add_argument("--chain", type=int, default=16, help="instances per chain (default 16)")
-    p.add_argument("--t-start", type=float, default=2.3, help="first captured control time (s)")
+    p = OneLineParser(prog="ocp-preview bench-fast", description=__doc__.splitlines()[0])
+    p.add_argument("--horizons", type=positive_int_list, default=[25, 50, 100, 150, 300],
+                   help="comma-separated N values (default 25,50,100,150,300)")
+    p.add_argument("--chain", type=positive_int, default=16, help="instances per chain (default 16)")
+    p.add_argument("--t-start", type=positive_float, default=2.3, help="first captured control time (s)")
     p.add_argument("--quick", action="store_true", help="N in {25, 50}, 5 instances, quick scenario")
     p.add_argument("--closed-loop", action="store_true", help="add the four-controller closed-loop comparison")
     p.add_argument("-o", "--output", default="out/bench_fast_solver.json", help="JSON output")
@@ -202,7 +204,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    horizons = [25, 50] if args.quick else [int(x) for x in args.horizons.split(",")]
+    checked_output(args.output)
+    horizons = [25, 50] if args.quick else list(args.horizons)
     length = 5 if args.quick else args.chain
     t_start = 1.0 if args.quick else args.t_start
     rows: list[FastBenchRow] = []

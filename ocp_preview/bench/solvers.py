@@ -1,4 +1,4 @@
-"""Benchmark of the preview OCP solvers on instances of the default closed loop (issue 2 item 11).
+"""Benchmark of the preview OCP solvers on instances of the default closed loop.
 
 For each horizon N, the instances are a receding chain that C3 faces during the lateral force
 event (consecutive control steps of the reduced closed loop). Measured: IPOPT cold (from
