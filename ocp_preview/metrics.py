@@ -15,11 +15,16 @@ from ocp_preview.scenario.scenario import Scenario, hand_force
 def cumulated_error(error: np.ndarray, dt_s: float) -> np.ndarray:
     """E(t_k) = sum_{j <= k} |error_j| dt over control steps (same unit as error times s).
 
-    Non-finite samples (a measured ZMP with no contact force) contribute nothing; count them
-    with ``np.isfinite`` where that matters.
+    An undefined sample (NaN: a measured ZMP with no contact force) is not an error of zero: the
+    cumulated error is undefined (NaN) from that sample on. ``undefined_samples`` counts them;
+    ``summarise`` reports the count beside each metric.
     """
-    e = np.abs(np.asarray(error, dtype=float))
-    return np.cumsum(np.where(np.isfinite(e), e, 0.0)) * dt_s
+    return np.cumsum(np.abs(np.asarray(error, dtype=float))) * dt_s
+
+
+def undefined_samples(error: np.ndarray) -> int:
+    """How many samples of an error series are undefined (non-finite)."""
+    return int((~np.isfinite(np.asarray(error, dtype=float))).sum())
 
 
 def normalised(cumulated: Mapping[str, np.ndarray], reference: str = "C1") -> dict[str, np.ndarray]:
@@ -27,6 +32,8 @@ def normalised(cumulated: Mapping[str, np.ndarray], reference: str = "C1") -> di
     if reference not in cumulated:
         raise KeyError(f"normalisation needs the reference run {reference!r}")
     scale = float(cumulated[reference][-1])
+    if np.isnan(scale):  # the reference has undefined samples: every normalised error is undefined
+        return {k: np.full(np.shape(v), np.nan) for k, v in cumulated.items()}
     if not scale > 0:
         raise ValueError(f"reference run {reference!r} has zero cumulated error: cannot normalise")
     return {k: np.asarray(v) / scale for k, v in cumulated.items()}
@@ -105,6 +112,8 @@ def summarise(logs: dict[str, RunLog], scenario: Scenario, kbar_s2: float) -> di
         rows[k] = {
             "hand_normalised": float(hand_n[k][-1]), "balance_normalised": float(bal_n[k][-1]),
             "hand_cumulated_m_s": float(hand_cum[k][-1]), "balance_cumulated_m_s": float(bal_cum[k][-1]),
+            "hand_undefined_samples": undefined_samples(v.hand_error_m[1:]),
+            "balance_undefined_samples": undefined_samples(v.zmp_error_m[1:]),
             "max_hand_error_m": float(np.nanmax(v.hand_error_m)),
             "max_zmp_error_m": float(np.nanmax(v.zmp_error_m)),
             "mean_K_under_force": mean_k[k], "K_range": [float(v.k_s2.min()), float(v.k_s2.max())],

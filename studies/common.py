@@ -1,15 +1,30 @@
-"""What the studies share: output folders and the --resume config check."""
+"""What the studies share: output folders and the --resume checks."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
+from ocp_preview.errors import InvalidInputError
+from ocp_preview.io import checked_output_dir
+
 
 def prepare_out_dir(out: str | Path) -> Path:
-    p = Path(out)
-    p.mkdir(parents=True, exist_ok=True)
-    return p
+    """The checked output folder (``ocp_preview.io.checked_output_dir``: not empty, not an existing
+    file, not an input). Not created here: the writers create it with the first file, so a study
+    refused before its first result leaves no empty folder behind."""
+    return checked_output_dir(out)
+
+
+def out_folder(text: str) -> Path:
+    """argparse type of ``--out``: the folder checked as ``prepare_out_dir`` does, so that an
+    empty name or an existing file is refused before any work, in one line naming ``--out``."""
+    import argparse
+
+    try:
+        return checked_output_dir(text)
+    except InvalidInputError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def same_config(path: Path, config: dict) -> bool:
@@ -18,5 +33,13 @@ def same_config(path: Path, config: dict) -> bool:
         return False
     try:
         return json.loads(path.read_text()) == json.loads(json.dumps(config))
-    except (OSError, json.JSONDecodeError):
+    except (OSError, ValueError):
         return False
+
+
+def check_resumed_controller(path: Path, expected: str, recorded: str) -> None:
+    """--resume: a run file must hold the run of the controller it is named after (the run file
+    records its controller); another controller's run is refused in one line."""
+    if recorded != expected:
+        raise InvalidInputError(str(path), f"holds the run of controller {recorded!r}, not {expected!r}; "
+                                "remove it or run without --resume")

@@ -1,4 +1,4 @@
-"""Study: iCub standing in DART under the whole-body QP, right hand pushed (issue 3).
+"""Study: iCub standing in DART under the whole-body QP, right hand pushed.
 
 1. Default run: the robot stands while its right hand holds its nominal point in front of the
    body with K = 50 s^-2, C = 2 sqrt(K); the default hand force events of FORMULATION.md
@@ -20,7 +20,6 @@ force_sweep.png. Headless (matplotlib Agg). ``--quick``: about 1 s simulated per
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -28,6 +27,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from ocp_preview.argparsing import OneLineParser, positive_float, positive_int
+from ocp_preview.io import json_safe, save_npz_atomic, write_json_atomic
+from ocp_preview.plots import save_figure
 from ocp_preview.robots.icub import IcubRobot, load_icub
 from ocp_preview.robots.icub.control import icub_wbc_config
 from ocp_preview.scenario.scenario import ForceEvent
@@ -39,30 +41,31 @@ from ocp_preview.sim.standing import (
     default_force_events,
     run_standing,
 )
+from ocp_preview.studies.common import out_folder, prepare_out_dir
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Command-line options of the study."""
-    parser = argparse.ArgumentParser(
-        prog="icub-standing",
+    parser = OneLineParser(
+        prog="ocp-preview study icub-standing",
         description="iCub standing in DART, hand impedance under hand force events.",
     )
-    parser.add_argument("--out", type=Path, default=Path("results/icub_standing"),
+    parser.add_argument("--out", type=out_folder, default="results/icub_standing",
                         help="output directory (default: %(default)s)")
     parser.add_argument("--quick", action="store_true",
                         help="about 1 s simulated per part (CI smoke run)")
-    parser.add_argument("--stiffness", type=float, default=50.0,
+    parser.add_argument("--stiffness", type=positive_float, default=50.0,
                         help="hand stiffness K of the default run, s^-2 (default: %(default)s)")
-    parser.add_argument("--duration", type=float, default=6.0,
+    parser.add_argument("--duration", type=positive_float, default=6.0,
                         help="default run length, s (default: %(default)s)")
-    parser.add_argument("--k-values", type=float, nargs="+",
+    parser.add_argument("--k-values", type=positive_float, nargs="+",
                         default=[20.0, 50.0, 100.0, 200.0, 500.0],
                         help="stiffness values of the K sweep, s^-2")
-    parser.add_argument("--force-start", type=float, default=10.0,
+    parser.add_argument("--force-start", type=positive_float, default=10.0,
                         help="first peak of the force sweep, N (default: %(default)s)")
-    parser.add_argument("--force-max", type=float, default=160.0,
+    parser.add_argument("--force-max", type=positive_float, default=160.0,
                         help="largest peak tried by the force sweep, N (default: %(default)s)")
-    parser.add_argument("--bisections", type=int, default=3,
+    parser.add_argument("--bisections", type=positive_int, default=3,
                         help="bisection steps bracketing the largest survived force")
     parser.add_argument("--skip-sweeps", action="store_true", help="only the default run")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -120,10 +123,7 @@ def summarise(log: StandingLog, baseline_window_s: tuple[float, float]) -> dict:
 
 
 def _plot_default(log: StandingLog, out: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from ocp_preview.plots import plt
 
     t = log.t_s
     fig, ax = plt.subplots(figsize=(8, 3.5))
@@ -134,9 +134,7 @@ def _plot_default(log: StandingLog, out: Path) -> None:
     ax2.plot(t, np.linalg.norm(log.hand_force, axis=1), "k--", lw=0.8, label="|F|")
     ax2.set_ylabel("hand force [N]")
     ax.set_title("Right-hand position error")
-    fig.tight_layout()
-    fig.savefig(out / "hand_error.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, out / "hand_error.png")
 
     fig, axes = plt.subplots(3, 1, figsize=(8, 6), sharex=True)
     for i, name in enumerate("xyz"):
@@ -144,9 +142,7 @@ def _plot_default(log: StandingLog, out: Path) -> None:
         axes[i].set_ylabel(f"c_{name} - c*_{name} [mm]")
     axes[-1].set_xlabel("t [s]")
     axes[0].set_title("CoM deviation from its reference")
-    fig.tight_layout()
-    fig.savefig(out / "com.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, out / "com.png")
 
     hull = log.support_polygon
     fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
@@ -160,9 +156,7 @@ def _plot_default(log: StandingLog, out: Path) -> None:
     axes[0].legend(loc="upper right", fontsize=8)
     axes[0].set_title("Measured ZMP (contact forces) and support polygon bounds")
     axes[-1].set_xlabel("t [s]")
-    fig.tight_layout()
-    fig.savefig(out / "zmp.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, out / "zmp.png")
 
     fig, ax = plt.subplots(figsize=(5, 5))
     closed = np.vstack([hull, hull[:1]])
@@ -176,16 +170,11 @@ def _plot_default(log: StandingLog, out: Path) -> None:
     ax.set_ylabel("y [cm]")
     ax.legend(fontsize=8)
     ax.set_title("Top view")
-    fig.tight_layout()
-    fig.savefig(out / "zmp_support_polygon.png", dpi=120)
-    plt.close(fig)
+    save_figure(fig, out / "zmp_support_polygon.png")
 
 
 def _plot_sweeps(results: dict, out: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from ocp_preview.plots import plt
 
     ks = results.get("k_sweep", [])
     if ks:
@@ -197,9 +186,7 @@ def _plot_sweeps(results: dict, out: Path) -> None:
         ax.set_xlabel("K [s^-2] (C = 2 sqrt K)")
         ax.legend()
         ax.set_title("K sweep, default force events")
-        fig.tight_layout()
-        fig.savefig(out / "k_sweep.png", dpi=120)
-        plt.close(fig)
+        save_figure(fig, out / "k_sweep.png")
     fs = results.get("force_sweep", {})
     if fs:
         fig, ax = plt.subplots(figsize=(6, 4))
@@ -214,16 +201,11 @@ def _plot_sweeps(results: dict, out: Path) -> None:
         ax.set_ylabel("max ZMP shift [mm]")
         ax.set_title("Force sweep (x: fall)")
         ax.legend()
-        fig.tight_layout()
-        fig.savefig(out / "force_sweep.png", dpi=120)
-        plt.close(fig)
+        save_figure(fig, out / "force_sweep.png")
 
 
 def _write(results: dict, out: Path) -> None:
-    path = out / "results.json"
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(results, indent=2, default=float))
-    tmp.replace(path)
+    write_json_atomic(out / "results.json", json_safe(results))
 
 
 #: Fall criteria of the force sweep: the paper's balance criterion, and staying upright.
@@ -279,8 +261,7 @@ def _force_sweep(robot: IcubRobot, sim: DartSimulator, base: StandingRunConfig,
 def main(argv: list[str] | None = None) -> int:
     """Run the study; returns 0 on success."""
     args = build_parser().parse_args(argv)
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
+    out: Path = prepare_out_dir(args.out)
     progress = not args.no_progress
     robot = load_icub()
     sim = DartSimulator(robot.urdf_xml, robot.model, robot.right_hand_frame)
@@ -304,7 +285,7 @@ def main(argv: list[str] | None = None) -> int:
     log = _run(robot, sim, base, "default", progress)
     results["default_run"] = {"stiffness": base.stiffness, "damping": base.hand_damping,
                               **summarise(log, baseline)}
-    np.savez(out / "default_run.npz", **log.as_arrays())
+    save_npz_atomic(out / "default_run.npz", log.as_arrays())
     _write(results, out)
     _plot_default(log, out)
     print(f"  real-time factor {log.real_time_factor:.2f}; QP build/solve median "
@@ -318,7 +299,7 @@ def main(argv: list[str] | None = None) -> int:
         for K in k_values:
             config = replace(base, stiffness=float(K), damping=None)
             k_log = _run(robot, sim, config, f"K={K:g}", progress)
-            np.savez(out / f"k_sweep_K{K:g}.npz", **k_log.as_arrays())
+            save_npz_atomic(out / f"k_sweep_K{K:g}.npz", k_log.as_arrays())
             results["k_sweep"].append({"stiffness": float(K), **summarise(k_log, baseline)})
             _write(results, out)
         sweep: dict = {"stiffness": base.stiffness, "runs": {}, "largest_survived_n": {}}

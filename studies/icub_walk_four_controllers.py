@@ -25,6 +25,7 @@ from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
 from ocp_preview import plots
+from ocp_preview.argparsing import OneLineParser, positive_float, positive_int
 from ocp_preview.control.controllers import PAPER_CONTROLLERS, controller
 from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.io import json_safe, write_json_atomic
@@ -32,27 +33,27 @@ from ocp_preview.metrics import summarise
 from ocp_preview.runs.reduced_loop import RunLog
 from ocp_preview.runs.walking import COM_FEEDBACK, WalkingParams, WalkingRobot, WalkLog, run_walking
 from ocp_preview.scenario.scenario import Scenario, check_vertical_force
-from ocp_preview.solvers.registry import make_solver
-from ocp_preview.studies.common import prepare_out_dir, same_config
-from ocp_preview.studies.reduced_four_controllers import load_scenario, solver_for, write_figures
+from ocp_preview.solvers.registry import SOLVER_NAMES, make_solver
+from ocp_preview.studies.common import check_resumed_controller, out_folder, prepare_out_dir, same_config
+from ocp_preview.studies.reduced_four_controllers import FIGURES, load_scenario, solver_for, write_figures
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="ocp-preview study icub", description=__doc__.splitlines()[0])
+    p = OneLineParser(prog="ocp-preview study icub", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="short walk (2 steps, 2.4 s) for smoke tests")
-    p.add_argument("--out", default="out/icub_walk_four_controllers", help="output folder")
-    p.add_argument("--horizon", type=int, default=150, help="preview steps N (C4 needs N >= 150)")
-    p.add_argument("--solver", default="fast", help="solver for C3, C4: fast (default), ipopt, nelder-mead")
+    p.add_argument("--out", type=out_folder, default="out/icub_walk_four_controllers", help="output folder")
+    p.add_argument("--horizon", type=positive_int, default=150, help="preview steps N (C4 needs N >= 150)")
+    p.add_argument("--solver", default="fast", choices=SOLVER_NAMES, help="solver for C3, C4 (default fast)")
     p.add_argument("--rescue", choices=("ipopt", "none"), default="ipopt",
                    help="solver tried on the same instance when the main one fails (before the shifted fallback)")
-    p.add_argument("--nm-budget", type=int, default=300, help="Nelder-Mead evaluations per solve")
+    p.add_argument("--nm-budget", type=positive_int, default=300, help="Nelder-Mead evaluations per solve")
     p.add_argument("--controllers", nargs="+", default=list(PAPER_CONTROLLERS))
     p.add_argument("--com-feedback", choices=COM_FEEDBACK, default="measured-pv",
                    help="CoM state the preview reads (see ocp_preview.runs.walking)")
-    p.add_argument("--duration", type=float, help="simulated time (s), default the whole scenario")
+    p.add_argument("--duration", type=positive_float, help="simulated time (s), default the whole scenario")
     p.add_argument("--scenario", type=Path, help="scenario JSON (default: the paper's experiment)")
     p.add_argument("--reduced-dir", type=Path, help="a reduced study's --out, for side-by-side figures")
-    p.add_argument("--workers", type=int, default=1, help="controllers run in this many processes")
+    p.add_argument("--workers", type=positive_int, default=1, help="controllers run in this many processes")
     p.add_argument("--resume", action="store_true", help="keep finished runs with the same config")
     p.add_argument("--no-progress", action="store_true")
     return p
@@ -156,7 +157,8 @@ def main(argv: list[str] | None = None) -> int:
     todo, rows = [], {}
     for name in args.controllers:
         npz, cfg = runs_dir / f"{name}.npz", runs_dir / f"{name}.config.json"
-        if args.resume and npz.is_file() and same_config(cfg, config):
+        if args.resume and npz.is_file() and same_config(cfg, {**config, "controller": name}):
+            check_resumed_controller(npz, name, WalkLog.load(npz).control.controller)
             print(f"{name}: resumed from {npz}")
         else:
             todo.append(name)
@@ -168,14 +170,15 @@ def main(argv: list[str] | None = None) -> int:
             for fut in as_completed(futures):
                 name = futures[fut]
                 fut.result()
-                write_json_atomic(runs_dir / f"{name}.config.json", config)
+                write_json_atomic(runs_dir / f"{name}.config.json", {**config, "controller": name})
                 print(f"{name}: done", flush=True)
     else:
         for name in todo:
             run_one(name, scenario, args, runs_dir / f"{name}.npz", progress)
-            write_json_atomic(runs_dir / f"{name}.config.json", config)
+            write_json_atomic(runs_dir / f"{name}.config.json", {**config, "controller": name})
     wall = time.perf_counter() - t0
     icub, _, _, z0 = _icub_setup()
+    kbar_s2 = PreviewSettings(n_steps=args.horizon, mass_kg=icub.mass_kg, com_height_m=z0).kbar_s2  # as run_one
     logs = {name: WalkLog.load(runs_dir / f"{name}.npz") for name in args.controllers}
     rows = {name: quality(log, scenario, icub.mass_kg, z0) for name, log in logs.items()}
     control = _common_length({k: v.control for k, v in logs.items()})
@@ -183,21 +186,24 @@ def main(argv: list[str] | None = None) -> int:
           f"wall time {wall:.1f} s")
     summary = None
     if "C1" in control:
-        summary = summarise(control, scenario, 50.0)
+        summary = summarise(control, scenario, kbar_s2)
         from ocp_preview.studies.reduced_four_controllers import print_table
 
         print_table(summary)
     print_quality(rows)
-    figs = []
-    if summary is not None:
-        figs = write_figures(control, summary, scenario, 50.0, out)
-        if args.reduced_dir is not None:
-            figs.append(_compare_with_reduced(summary, args.reduced_dir, out))
+    planned = [] if summary is None else [*FIGURES, *(["fig2_reduced_vs_dart.png"] if args.reduced_dir else [])]
+    # results first: a figure that cannot be drawn (matplotlib set-up, full disk) loses no result
     write_json_atomic(out / "results.json", json_safe({
-        "quality": rows, "config": config, "wall_time_s": wall, "figures": [str(f) for f in figs],
+        "quality": rows, "config": config, "kbar_s2": kbar_s2, "wall_time_s": wall,
+        "figures": [str(out / f) for f in planned],
         **({"rows": summary["rows"], "claims": summary["claims"]} if summary else {}),
     }))
-    print(f"\nwrote {out / 'results.json'}, runs/*.npz" + (", " + ", ".join(f.name for f in figs) if figs else ""))
+    print(f"\nwrote {out / 'results.json'}, runs/*.npz")
+    if summary is not None:
+        figs = write_figures(control, summary, scenario, kbar_s2, out)
+        if args.reduced_dir is not None:
+            figs.append(_compare_with_reduced(summary, args.reduced_dir, out))
+        print("wrote " + ", ".join(f.name for f in figs))
     return 0
 
 
@@ -221,7 +227,7 @@ def _compare_with_reduced(summary: dict, reduced_dir: Path, out: Path) -> Path:
     """Bar chart of the final normalised errors, reduced closed loop vs full simulation."""
     import json
 
-    import matplotlib.pyplot as plt
+    from ocp_preview.plots import plt
 
     red = json.loads((reduced_dir / "results.json").read_text())["rows"]
     names = [n for n in summary["rows"] if n in red]

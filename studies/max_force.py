@@ -1,4 +1,4 @@
-"""Study: the largest hand force each controller withstands (issue 6 item 4d).
+"""Study: the largest hand force each controller withstands.
 
 Every force event of the scenario is scaled by s (the preview knows the scaled force exactly, the
 plant feels it); a run withstands s if the ZMP (Eq. 1 with the true transmitted force) stays inside

@@ -20,6 +20,7 @@ from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
 from ocp_preview import plots
+from ocp_preview.argparsing import OneLineParser, positive_int
 from ocp_preview.control.controllers import PAPER_CONTROLLERS, controller
 from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.io import json_safe, write_json_atomic
@@ -30,18 +31,18 @@ from ocp_preview.scenario.scenario import Scenario, check_vertical_force, suppor
 from ocp_preview.scenario.scenario import load_scenario as read_scenario
 from ocp_preview.solvers.ipopt import IpoptOptions
 from ocp_preview.solvers.nelder_mead import NelderMeadOptions
-from ocp_preview.solvers.registry import make_solver
-from ocp_preview.studies.common import prepare_out_dir, same_config
+from ocp_preview.solvers.registry import SOLVER_NAMES, make_solver
+from ocp_preview.studies.common import check_resumed_controller, out_folder, prepare_out_dir, same_config
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="ocp-preview study reduced", description=__doc__.splitlines()[0])
+    p = OneLineParser(prog="ocp-preview study reduced", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="short walk (2 steps, 2.4 s) for smoke tests")
-    p.add_argument("--out", default="out/reduced_four_controllers", help="output folder")
-    p.add_argument("--horizon", type=int, default=150,
+    p.add_argument("--out", type=out_folder, default="out/reduced_four_controllers", help="output folder")
+    p.add_argument("--horizon", type=positive_int, default=150,
                    help="preview steps N (default 150; C4 needs N >= 150 to be stable)")
-    p.add_argument("--solver", default="ipopt", help="solver for C3, C4: ipopt, nelder-mead, fast")
-    p.add_argument("--nm-budget", type=int, default=2000, help="Nelder-Mead evaluations per solve")
+    p.add_argument("--solver", default="ipopt", choices=SOLVER_NAMES, help="solver for C3, C4")
+    p.add_argument("--nm-budget", type=positive_int, default=2000, help="Nelder-Mead evaluations per solve")
     p.add_argument("--baselines", action="store_true",
                    help="also run C1 and C2 with w_p = 1e7 (fairer baselines, beyond the paper)")
     p.add_argument("--scenario", type=Path, help="scenario JSON (default: the paper's experiment)")
@@ -73,24 +74,32 @@ def print_table(summary: dict) -> None:
               f"{r['max_hand_error_m'] * 1e3:8.1f}mm {r['max_zmp_error_m'] * 1e3:10.1f}mm "
               f"{r['mean_K_under_force']:10.1f} {r['solve_time_median_s'] * 1e3:8.2f}ms "
               f"{r['solver_failures']:6d}")
+        undefined = r.get("balance_undefined_samples", 0) + r.get("hand_undefined_samples", 0)
+        if undefined:
+            print(f"{'':<10} {undefined} undefined error samples (e.g. no contact: no measured ZMP): "
+                  "the cumulated errors are undefined (nan)")
     if summary["claims"]:
         print("\npaper's claims (FORMULATION section 6):")
         for c in summary["claims"]:
             print(f"  [{'holds' if c['holds'] else 'FAILS'}] {c['claim']}: {c['evidence']}")
 
 
+#: The figures ``write_figures`` draws (Figs. 2-5), in order.
+FIGURES = ("fig2_cumulated_errors.png", "fig3_hand_force.png", "fig4_gains.png", "fig5_lateral_zmp.png")
+
+
 def write_figures(logs: dict[str, RunLog], summary: dict, scenario: Scenario, kbar_s2: float,
                   out: Path) -> list[Path]:
     t = logs["C1"].t_s
+    f2, f3, f4, f5 = (out / f for f in FIGURES)
     return [
         plots.fig2_cumulated_errors(t[1:], {k: v.hand_m for k, v in logs.items()}, logs["C1"].hand_ref_m,
-                                    summary["hand_norm"], summary["balance_norm"], out / "fig2_cumulated_errors.png"),
-        plots.fig3_hand_force(t, logs["C1"].force_n, out / "fig3_hand_force.png"),
+                                    summary["hand_norm"], summary["balance_norm"], f2),
+        plots.fig3_hand_force(t, logs["C1"].force_n, f3),
         plots.fig4_gains(t[:-1], {k: v.k_s2 for k, v in logs.items()}, {k: v.c_s1 for k, v in logs.items()},
-                         kbar_s2, out / "fig4_gains.png"),
+                         kbar_s2, f4),
         plots.fig5_lateral_zmp(t, {k: v.zmp_m[:, 1] for k, v in logs.items()}, logs["C1"].zmp_ref_m[:, 1],
-                               support_y_limits(scenario, t), out / "fig5_lateral_zmp.png",
-                               [e.t_center_s for e in scenario.force_events]),
+                               support_y_limits(scenario, t), f5, [e.t_center_s for e in scenario.force_events]),
     ]
 
 
@@ -112,8 +121,10 @@ def main(argv: list[str] | None = None) -> int:
     with threadpool_limits(1):
         for name in names:
             npz, cfg = runs_dir / f"{name}.npz", runs_dir / f"{name}.config.json"
-            if args.resume and npz.is_file() and same_config(cfg, config):
+            run_config = {**config, "controller": name}
+            if args.resume and npz.is_file() and same_config(cfg, run_config):
                 logs[name] = RunLog.load(npz)
+                check_resumed_controller(npz, name, logs[name].controller)
                 print(f"{name}: resumed from {npz}")
                 continue
             bar = tqdm(total=scenario.n_control_steps, desc=name, disable=args.no_progress, file=sys.stderr)
@@ -121,18 +132,20 @@ def main(argv: list[str] | None = None) -> int:
                                  on_step=lambda _k, b=bar: b.update())
             bar.close()
             log.save(npz)
-            write_json_atomic(cfg, config)
+            write_json_atomic(cfg, run_config)
             logs[name] = log
     wall = time.perf_counter() - t_start
     summary = summarise(logs, scenario, settings.kbar_s2)
     print(f"\nreduced closed loop, N = {settings.n_steps}, dt = {scenario.dt_s} s, T_end = {scenario.t_end_s:g} s, "
           f"solver for C3/C4: {args.solver}, wall time {wall:.1f} s")
     print_table(summary)
-    figs = write_figures(logs, summary, scenario, settings.kbar_s2, out)
+    # results first: a figure that cannot be drawn (matplotlib set-up, full disk) loses no result
     write_json_atomic(out / "results.json", json_safe({"rows": summary["rows"], "claims": summary["claims"],
                                                        "config": config, "wall_time_s": wall,
-                                                       "figures": [str(f) for f in figs]}))
-    print(f"\nwrote {out / 'results.json'}, runs/*.npz and " + ", ".join(f.name for f in figs))
+                                                       "figures": [str(out / f) for f in FIGURES]}))
+    print(f"\nwrote {out / 'results.json'} and runs/*.npz")
+    figs = write_figures(logs, summary, scenario, settings.kbar_s2, out)
+    print("wrote " + ", ".join(f.name for f in figs))
     return 0
 
 

@@ -18,9 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from ocp_preview.argparsing import OneLineParser
+from ocp_preview.argparsing import OneLineParser, positive_int  # noqa: F401 (studies import it from here)
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.solvers.registry import SOLVER_NAMES
+from ocp_preview.studies.common import out_folder
 from ocp_preview.sweeps import Case, CaseOutcome, run_sweep
 
 #: Default horizon (C4 needs N >= 150: FORMULATION section 6).
@@ -28,22 +29,11 @@ N_DEFAULT = 150
 DEFAULT_SOLVER = "fast" if "fast" in SOLVER_NAMES else "ipopt"
 
 
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1."""
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {n}")
-    return n
-
-
 def base_parser(prog: str, description: str, default_out: str) -> argparse.ArgumentParser:
     """Options every robustness study takes."""
     p = OneLineParser(prog=prog, description=description)
     p.add_argument("--quick", action="store_true", help="short walk and few cases (smoke test, < 60 s)")
-    p.add_argument("--out", default=default_out, help="output folder")
+    p.add_argument("--out", type=out_folder, default=default_out, help="output folder")
     p.add_argument("--resume", action="store_true", help="keep finished cases with the same parameters")
     p.add_argument("--workers", type=positive_int, default=1,
                    help="local processes (default 1: the machine is shared; see ocp_preview.sweeps for Dask/Ray)")
@@ -169,8 +159,10 @@ def run_metrics(log: Any, sc: Any, kbar_s2: float) -> dict[str, Any]:
     force_on = np.linalg.norm(hand_force(sc, t[:-1]), axis=1) > 1e-3
     worst = int(np.nanargmin(margins)) if np.isfinite(margins).any() else 0
     return {
-        "hand_cumulated_m_s": float(np.nansum(log.hand_error_m[1:]) * dt),
-        "balance_cumulated_m_s": float(np.nansum(log.zmp_error_m[1:]) * dt),
+        # an undefined sample (no measured ZMP) makes the cumulated error undefined, counted below
+        "hand_cumulated_m_s": float(np.sum(log.hand_error_m[1:]) * dt),
+        "balance_cumulated_m_s": float(np.sum(log.zmp_error_m[1:]) * dt),
+        "balance_undefined_samples": int((~np.isfinite(log.zmp_error_m[1:])).sum()),
         "max_hand_error_m": float(np.nanmax(log.hand_error_m)),
         "max_zmp_error_m": float(np.nanmax(log.zmp_error_m)) if np.isfinite(log.zmp_error_m).any() else float("nan"),
         "min_support_margin_m": float(margins[worst]),

@@ -1,4 +1,4 @@
-"""Study: the preview's force estimate is wrong (issue 6 item 4a).
+"""Study: the preview's force estimate is wrong.
 
 The reduced plant feels the scenario's true hand force; the preview of C2, C3 and C4 knows it
 scaled by ``force_scale`` (0.5 .. 1.5) or shifted in time by ``force_shift_s`` (-0.2 .. +0.2 s; > 0:

@@ -1,4 +1,4 @@
-"""Study: how the preview horizon N and the control period dt change C2, C3, C4 (issue 6 item 4b).
+"""Study: how the preview horizon N and the control period dt change C2, C3, C4.
 
 Two sweeps on the reduced loop: N at dt = 0.01 s, and dt at the default preview length
 N dt = 1.5 s (so N = 1.5 / dt). The scenario's dt is the control and preview period; the gain

@@ -1,4 +1,4 @@
-"""Study: the hand vs balance trade-off as the weight ratio r = w_e / w_p sweeps (issue 6 item 4c).
+"""Study: the hand vs balance trade-off as the weight ratio r = w_e / w_p sweeps.
 
 The coupled, gain-optimising preview (C3 / C4's form) with w_e = sqrt(1e13 r), w_p = sqrt(1e13 / r)
 (w_eh = 10, w_ph = 1): r = 10 is exactly C3 (1e7, 1e6), r = 0.1 exactly C4 (1e6, 1e7); the sweep
@@ -119,6 +119,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _figure(rows: list[dict], path: Path) -> Path:
+    from ocp_preview import plots
     from ocp_preview.plots import plt  # Agg backend set there
 
     fig, ax = plt.subplots(figsize=(7, 5))
@@ -146,11 +147,7 @@ def _figure(rows: list[dict], path: Path) -> Path:
            title="hand vs balance trade-off")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return plots.save_figure(fig, path)
 
 
 if __name__ == "__main__":
