@@ -32,11 +32,13 @@ from typing import Any
 import numpy as np
 
 from ocp_preview.errors import InvalidInputError
-from ocp_preview.io import save_npz_atomic
+from ocp_preview.io import load_npz, save_npz_atomic, write_text_atomic
 from ocp_preview.problem.validation import as_array
 
 #: Length of the force arrow per newton (m / N).
 FORCE_SCALE_M_PER_N = 0.02
+#: Longest force arrow drawn (m): larger forces keep their direction, the arrow is capped.
+MAX_ARROW_M = 2.0
 #: Aliases accepted when reading a run log saved by the DART loops (their field names).
 _ALIASES = {"hand_force_n": ("hand_force",), "com_m": ("com",), "zmp_m": ("zmp_filtered", "zmp_raw")}
 
@@ -86,15 +88,7 @@ class Recording:
         """Read a recording, or a run log with the same content under the DART loops' names
         (``hand_force``, ``com``, ``zmp_filtered``); errors name the file and the missing key."""
         p = Path(path)
-        if p.is_dir():
-            raise InvalidInputError(str(p), "is a directory, expected a recorded run (.npz)")
-        if not p.is_file():
-            raise InvalidInputError(str(p), "recorded run not found")
-        try:
-            with np.load(p, allow_pickle=False) as d:
-                data = {k: d[k] for k in d.files}
-        except (OSError, ValueError) as exc:
-            raise InvalidInputError(str(p), f"not a readable .npz recording ({exc})") from None
+        data = load_npz(p, "recorded run")
         kw: dict[str, Any] = {}
         for f in fields(cls):
             keys = (f.name, *_ALIASES.get(f.name, ()))
@@ -117,7 +111,9 @@ class Recording:
                    np.asarray(zmp if zmp is not None else get("zmp_raw")), hand_frame)
 
     def decimated(self, max_frames: int) -> Recording:
-        """Every k-th sample so that at most ``max_frames`` remain (the last one kept)."""
+        """Every k-th sample so that at most ``max_frames`` (>= 1) remain (the last one kept)."""
+        if isinstance(max_frames, bool) or not isinstance(max_frames, (int, np.integer)) or max_frames < 1:
+            raise InvalidInputError("max_frames", f"expected an integer >= 1, got {max_frames!r}")
         n = self.t_s.shape[0]
         if n <= max_frames:
             return self
@@ -197,6 +193,8 @@ class StaticSceneWindow:
         from meshcat.servers.tree import SceneTree
 
         self.tree = SceneTree()
+        #: where the camera looks (meshcat's z-up world, m); None: meshcat's default (the origin)
+        self.camera_target: np.ndarray | None = None
 
     def send(self, command: Any) -> None:
         import umsgpack
@@ -227,10 +225,18 @@ class StaticSceneWindow:
             raise InvalidInputError("meshcat command", f"unsupported in a static scene: {kind!r}")
 
     def get_scene(self) -> str:
-        from meshcat.servers.tree import walk
-        from meshcat.servers.zmqserver import VIEWER_ROOT, create_command
+        """The HTML page. Commands run synchronously and in order (``ocpCommand``): meshcat's own
+        static page wraps each in an asynchronous ``fetch`` whose completion order is arbitrary,
+        so a static transform could land after the animation it should precede."""
+        import base64
 
-        commands = []
+        from meshcat.servers.tree import walk
+        from meshcat.servers.zmqserver import VIEWER_ROOT
+
+        def create_command(packed: bytes) -> str:
+            return f'ocpCommand("{base64.b64encode(packed).decode()}");\n'
+
+        commands, animations = [], []
         for node in walk(self.tree):
             if node.object is not None:
                 commands.append(create_command(node.object))
@@ -238,11 +244,21 @@ class StaticSceneWindow:
             if node.transform is not None:
                 commands.append(create_command(node.transform))
             if node.animation is not None:
-                commands.append(create_command(node.animation))
+                animations.append(create_command(node.animation))
+        # animations last, as a live viewer receives them: the animation (stored at the root, which
+        # the walk visits first) must bind after every object and static transform it animates; the
+        # static transforms sent after it would otherwise override its first frame
+        commands.extend(animations)
+        if self.camera_target is not None:  # this meshcat has no command for the orbit target
+            x, y, z = (float(v) for v in self.camera_target)
+            commands.append(f"\nviewer.controls.target.set({x!r}, {z!r}, {-y!r});\nviewer.controls.update();\n")
         script = Path(VIEWER_ROOT, "main.min.js").read_text()
         return ("<!DOCTYPE html>\n<html>\n<head><meta charset=utf-8><title>ocp-preview replay</title></head>\n<body>\n"
                 "<div id=\"meshcat-pane\"></div>\n<script>\n" + script + "\n</script>\n<script>\n"
                 "var viewer = new MeshCat.Viewer(document.getElementById(\"meshcat-pane\"));\n"
+                "function ocpCommand(b64) {\n  var s = atob(b64), a = new Uint8Array(s.length);\n"
+                "  for (var i = 0; i < s.length; i++) a[i] = s.charCodeAt(i);\n"
+                "  viewer.handle_command_bytearray(a);\n}\n"
                 + "".join(commands) + "\n</script>\n<style>body {margin: 0;} #meshcat-pane {width: 100vw; "
                 "height: 100vh; overflow: hidden;}</style>\n</body>\n</html>\n")
 
@@ -270,19 +286,90 @@ def load_urdf_models(urdf: str | os.PathLike, package_dirs: list[str], visuals: 
     return model, visual
 
 
+def collada_up_axis(path: str | os.PathLike) -> np.ndarray:
+    """Rotation (3 x 3) from a mesh file's own axes to a z-up mesh frame.
+
+    A Collada file declares its up axis (``<asset><up_axis>``, default ``Y_UP``): its vertices are
+    meant to be turned so that axis points up. URDF visual origins place z-up mesh frames;
+    meshcat's loader (three.js, y-up) and Pinocchio's geometry (coal) read the raw vertices and
+    ignore the declaration, so a ``Y_UP`` file (the iCub's meshes) would be drawn turned by a
+    quarter turn about x (the legs along the ground, the head above the torso). Other formats
+    (STL, OBJ) have no up axis: identity.
+    """
+    import re
+
+    p = Path(path)
+    if p.suffix.lower() != ".dae":
+        return np.eye(3)
+    try:
+        head = p.read_text(errors="replace")[:20000]
+    except OSError:
+        return np.eye(3)
+    m = re.search(r"<up_axis>\s*([XYZ])_UP\s*</up_axis>", head)
+    axis = m.group(1) if m else "Y"  # the Collada default
+    if axis == "Y":  # y up -> z up: a quarter turn about x
+        return np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    if axis == "X":  # x up -> z up: a quarter turn about y
+        return np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    return np.eye(3)
+
+
+def _diffuse_rgb(path: str | os.PathLike) -> tuple[float, float, float] | None:
+    """The first diffuse colour of a Collada file's effects (0..1), or None."""
+    import re
+
+    try:
+        text = Path(path).read_text(errors="replace")
+    except OSError:
+        return None
+    m = re.search(r"<diffuse>\s*<color[^>]*>\s*([0-9.eE+-]+)\s+([0-9.eE+-]+)\s+([0-9.eE+-]+)", text)
+    return (float(m.group(1)), float(m.group(2)), float(m.group(3))) if m else None
+
+
+def _pinocchio_mesh(geom: Any) -> tuple[Any, Any] | None:
+    """(meshcat geometry, material) of a visual geometry loaded as a triangle mesh by Pinocchio
+    (coal BVH: its vertices in the mesh file's axes and its triangles), or None otherwise.
+
+    The replay draws Pinocchio's own triangles rather than letting meshcat's Collada loader
+    re-read the file: that loader drops some of the iCub's materials (the thighs, shanks, feet
+    and arms were not drawn at all) and one mesh (the chest) entirely.
+    """
+    import meshcat.geometry as mg
+
+    bvh = geom.geometry
+    if not (hasattr(bvh, "num_tris") and hasattr(bvh, "tri_indices") and bvh.num_tris > 0):
+        return None
+    vertices = np.asarray(bvh.vertices(), dtype=float)
+    faces = np.array([[bvh.tri_indices(i)[k] for k in range(3)] for i in range(bvh.num_tris)], dtype=np.uint32)
+    rgba = np.asarray(geom.meshColor, dtype=float)
+    rgb = _diffuse_rgb(geom.meshPath) if geom.meshPath else None
+    if rgb is None:
+        rgb = tuple(rgba[:3]) if np.any(rgba[:3] > 0) else (0.6, 0.6, 0.65)
+    color = int(255 * rgb[0]) * 65536 + int(255 * rgb[1]) * 256 + int(255 * rgb[2])
+    material = mg.MeshPhongMaterial(color=color, side=2)  # double-sided: open meshes stay visible
+    return mg.TriangularMeshGeometry(vertices, faces), material
+
+
 def _arrow_pose(origin: np.ndarray, vector: np.ndarray, scale: float) -> tuple[np.ndarray, list[float]]:
     """(rigid transform, scale) taking a unit-height cylinder along +y (meshcat's axis), centred
     at its origin, to a shaft from ``origin`` along ``vector`` of length scale |vector|.
 
     meshcat animations carry position and quaternion only, so the length is a separate ``scale``
-    property track (a zero-length arrow is shrunk to nothing).
+    property track (a zero-length arrow is shrunk to nothing). The length is capped at
+    ``MAX_ARROW_M``; the direction is computed without overflow (any finite vector).
     """
-    length = scale * float(np.linalg.norm(vector))
+    v = np.asarray(vector, dtype=float)
+    big = float(np.max(np.abs(v))) if v.size else 0.0
     t = np.eye(4)
     t[:3, 3] = origin
+    if not big > 0.0:
+        return t, [1e-6, 1e-6, 1e-6]
+    y = v / big
+    norm = float(np.linalg.norm(y))
+    y /= norm
+    length = min(MAX_ARROW_M, scale * big * norm)
     if length < 1e-9:
         return t, [1e-6, 1e-6, 1e-6]
-    y = np.asarray(vector, dtype=float) / np.linalg.norm(vector)
     helper = np.array([1.0, 0.0, 0.0]) if abs(y[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
     x = np.cross(y, helper)
     x /= np.linalg.norm(x)
@@ -290,6 +377,26 @@ def _arrow_pose(origin: np.ndarray, vector: np.ndarray, scale: float) -> tuple[n
     t[:3, 0], t[:3, 1], t[:3, 2] = x, y, z
     t[:3, 3] = origin + 0.5 * length * y
     return t, [1.0, length, 1.0]
+
+
+def _frame_camera(vis: Any, low: np.ndarray, high: np.ndarray) -> None:
+    """Aim meshcat's camera at the box the robot's joints sweep (world frame, m), from the front
+    right and slightly above, far enough to see all of it (vertical field of view 75 deg).
+
+    meshcat's camera node ``/Cameras/default/rotated`` is three.js's y-up world (the scene root
+    turns meshcat's z-up world into it): a world point (x, y, z) is (x, z, -y) there, for the
+    camera position as for the orbit target (``StaticSceneWindow.camera_target``)."""
+    low = np.asarray(low, dtype=float)
+    high = np.asarray(high, dtype=float)
+    low[2] = min(low[2], 0.0)  # the feet and the ground
+    centre = 0.5 * (low + high)
+    radius = 0.5 * float(np.linalg.norm(high - low))
+    distance = max(1.0, 1.25 * radius / np.tan(np.radians(75.0) / 2.0))
+    view = np.array([0.75, -0.6, 0.28])
+    offset = distance * view / np.linalg.norm(view)
+    eye = centre + offset
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [eye[0], eye[2], -eye[1]])
+    vis.window.camera_target = centre
 
 
 def _translation(p: np.ndarray) -> np.ndarray:
@@ -320,7 +427,9 @@ def replay_html(recording: Recording, model: Any, visual_model: Any | None, path
     data = model.createData()
     hand_id = model.getFrameId(recording.hand_frame)
 
-    robot_nodes: list[tuple[str, Any]] = []  # (meshcat path, () -> transform or (transform, scale))
+    # (meshcat path, () -> transform or (transform, scale)); meshes: their constant meshScale
+    robot_nodes: list[tuple[str, Any]] = []
+    mesh_scale: dict[str, np.ndarray] = {}
     if visual_model is not None:
         from pinocchio.visualize import MeshcatVisualizer
 
@@ -329,8 +438,17 @@ def replay_html(recording: Recording, model: Any, visual_model: Any | None, path
         viz.loadViewerModel(rootNodeName="robot")
         vdata = viz.visual_data
         for i, geom in enumerate(visual_model.geometryObjects):
-            robot_nodes.append((viz.getViewerNodeName(geom, pin.GeometryType.VISUAL),
-                                lambda i=i: vdata.oMg[i].homogeneous))
+            # oMg = oMi(parent joint) * geometry placement (the placement is relative to the
+            # joint, not to the frame: pin.updateGeometryPlacements composes it), then the mesh
+            # file's own up axis (collada_up_axis), which meshcat's loader ignores
+            name = viz.getViewerNodeName(geom, pin.GeometryType.VISUAL)
+            up = np.eye(4)
+            up[:3, :3] = collada_up_axis(geom.meshPath) if geom.meshPath else np.eye(3)
+            robot_nodes.append((name, lambda i=i, up=up: vdata.oMg[i].homogeneous @ up))
+            mesh = _pinocchio_mesh(geom)
+            if mesh is not None:
+                vis[name].set_object(*mesh)
+            mesh_scale[name] = np.asarray(geom.meshScale, dtype=float).copy()
 
         def update(q: np.ndarray) -> None:
             pin.forwardKinematics(model, data, q)
@@ -360,43 +478,48 @@ def replay_html(recording: Recording, model: Any, visual_model: Any | None, path
     flat = np.eye(4)
     flat[:3, :3] = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
+    def poses(k: int) -> list[tuple[str, np.ndarray, list[float] | None]]:
+        """(node, rigid transform, scale track or None) of every animated node at frame k."""
+        update(rec.q[k])
+        out: list[tuple[str, np.ndarray, list[float] | None]] = []
+        for node, placement in robot_nodes:
+            pose = placement()
+            out.append((node, pose[0], list(pose[1])) if isinstance(pose, tuple) else (node, pose, None))
+        hand = data.oMf[hand_id].translation.copy()
+        zmp_known = bool(np.all(np.isfinite(rec.zmp_m[k])))
+        shaft, length = _arrow_pose(hand, rec.hand_force_n[k], FORCE_SCALE_M_PER_N)
+        out += [
+            ("markers/com", _translation(rec.com_m[k]), None),
+            ("markers/com_ground", _translation(np.r_[rec.com_m[k, :2], 0.0]), None),
+            ("markers/zmp", _translation(np.r_[np.nan_to_num(rec.zmp_m[k]), 0.001]) @ flat,
+             [1.0] * 3 if zmp_known else [1e-6] * 3),
+            ("markers/force", shaft, length),
+            ("markers/force_tip", shaft @ _translation([0.0, 0.5 * length[1], 0.0]),
+             [1.0] * 3 if length[1] > 1e-6 else [1e-6] * 3),
+        ]
+        return out
+
+    # the static scene is the first frame (what a viewer shows before, or without, the animation);
+    # a static transform carries the scale (meshScale of a mesh), which animation tracks keep
+    for node, pose, scale in poses(0):
+        s = mesh_scale.get(node) if scale is None else np.asarray(scale, dtype=float)
+        vis[node].set_transform(pose if s is None else pose @ np.diag(np.r_[s, 1.0]))
     fps = max(1, int(round((rec.t_s.shape[0] - 1) / max(rec.t_s[-1] - rec.t_s[0], 1e-9)))) if rec.t_s.size > 1 else 30
     anim = Animation(default_framerate=fps)
+    lows, highs = [], []
     for k in range(rec.t_s.shape[0]):
-        update(rec.q[k])
-        hand = data.oMf[hand_id].translation.copy()
-        f = rec.hand_force_n[k]
+        frame_poses = poses(k)
+        joints = np.array([data.oMi[j].translation for j in range(1, model.njoints)])
+        lows.append(joints.min(axis=0))
+        highs.append(joints.max(axis=0))
         with anim.at_frame(vis, k) as frame:
-            for node, placement in robot_nodes:
-                pose = placement()
-                if isinstance(pose, tuple):
-                    frame[node].set_transform(pose[0])
-                    frame[node].set_property("scale", "vector3", pose[1])
-                else:
-                    frame[node].set_transform(pose)
-            frame["markers/com"].set_transform(_translation(rec.com_m[k]))
-            frame["markers/com_ground"].set_transform(_translation(np.r_[rec.com_m[k, :2], 0.0]))
-            zmp_known = bool(np.all(np.isfinite(rec.zmp_m[k])))
-            frame["markers/zmp"].set_transform(_translation(np.r_[np.nan_to_num(rec.zmp_m[k]), 0.001]) @ flat)
-            frame["markers/zmp"].set_property("scale", "vector3", [1.0] * 3 if zmp_known else [1e-6] * 3)
-            shaft, length = _arrow_pose(hand, f, FORCE_SCALE_M_PER_N)
-            frame["markers/force"].set_transform(shaft)
-            frame["markers/force"].set_property("scale", "vector3", length)
-            frame["markers/force_tip"].set_transform(_translation(hand + FORCE_SCALE_M_PER_N * f))
-            frame["markers/force_tip"].set_property("scale", "vector3", [1.0] * 3 if length[1] > 1e-6 else [1e-6] * 3)
+            for node, pose, scale in frame_poses:
+                frame[node].set_transform(pose)
+                if scale is not None:
+                    frame[node].set_property("scale", "vector3", scale)
+    _frame_camera(vis, np.min(lows, axis=0), np.max(highs, axis=0))
     vis.set_animation(anim, play=True, repetitions=1)
     html = vis.static_html()
     if title:
         html = html.replace("<title>ocp-preview replay</title>", f"<title>{title}</title>", 1)
-    out = Path(path)
-    if out.is_dir():
-        raise InvalidInputError(str(out), "output path is a directory, expected a file name")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp")
-    try:
-        tmp.write_text(html)
-        os.replace(tmp, out)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return out
+    return write_text_atomic(path, html)

@@ -21,8 +21,7 @@ pytest.importorskip("meshcat")
 
 
 def _commands(html: str) -> list[dict]:
-    return [umsgpack.unpackb(base64.b64decode(b)) for b in re.findall(r'data:application/octet-binary;base64,'
-                                                                       r'([A-Za-z0-9+/=]+)"', html)]
+    return [umsgpack.unpackb(base64.b64decode(b)) for b in re.findall(r'ocpCommand\("([A-Za-z0-9+/=]+)"\)', html)]
 
 
 @pytest.fixture(scope="module")
@@ -166,3 +165,135 @@ def test_replay_of_a_dart_walk(tmp_path: Path) -> None:
     assert cli_main(["replay", str(npz), "--html", str(out)]) == 0
     (anim,) = [c for c in _commands(out.read_text()) if c["type"] == "set_animation"]
     assert len(anim["animations"]) > 20
+
+
+# ------------------------------------------------------------------ geometry and framing (issue 13)
+def _bent_icub_recording(n: int = 3):
+    """The iCub in a bent posture (knees, elbows, head turned), held for n samples."""
+    from ocp_preview.robots.icub import load_icub
+
+    r = load_icub()
+    q = r.q_nominal.copy()
+    rng = np.random.default_rng(13)
+    q[7:] += rng.uniform(-0.3, 0.3, r.model.nq - 7)
+    q = np.clip(q, r.model.lowerPositionLimit, r.model.upperPositionLimit)
+    f = np.zeros((n, 3))
+    f[:, 1] = 20.0
+    rec = Recording(np.arange(n) * 0.05, np.tile(q, (n, 1)), f, np.zeros((n, 3)), np.zeros((n, 2)),
+                    r.right_hand_frame)
+    return r, rec
+
+
+def _expected_placements(visual, model, q):
+    """Where each mesh must be: Pinocchio's oMg, turned by the mesh file's declared up axis."""
+    import pinocchio as pin
+
+    from ocp_preview.replay import collada_up_axis
+
+    data, vdata = model.createData(), pin.GeometryData(visual)
+    pin.forwardKinematics(model, data, q)
+    pin.updateGeometryPlacements(model, data, visual, vdata)
+    out = {}
+    for i, g in enumerate(visual.geometryObjects):
+        m = vdata.oMg[i].homogeneous.copy()
+        m[:3, :3] = m[:3, :3] @ collada_up_axis(g.meshPath)
+        out[g.name] = m
+    return out, data
+
+
+def test_static_scene_is_the_first_frame_and_meshes_keep_their_scale(tmp_path: Path) -> None:
+    """Without a browser: every mesh's static transform is its first animation frame (before, the
+    static scene held the meshes' placements relative to their joints, i.e. the robot in pieces
+    wherever the animation was not applied), and the animation is the last command."""
+    from ocp_preview.replay import load_urdf_models, replay_html
+    from ocp_preview.robots.icub.urdf import example_robot_data_dir, icub_urdf_path
+
+    r, rec = _bent_icub_recording()
+    model, visual = load_urdf_models(icub_urdf_path(), [str(example_robot_data_dir().parent)])
+    out = replay_html(rec, model, visual, tmp_path / "bent.html")
+    cmds = _commands(out.read_text())
+    assert cmds[-1]["type"] == "set_animation"
+    expected, _ = _expected_placements(visual, model, rec.q[0])
+    static = {c["path"]: np.array(c["matrix"]).reshape(4, 4).T for c in cmds if c["type"] == "set_transform"}
+    for name, m in expected.items():
+        got = static[f"/meshcat/robot/visuals/{name}"]
+        assert np.allclose(got, m, atol=1e-6), name
+
+
+@pytest.mark.skipif(__import__("shutil").which("chromium") is None, reason="needs chromium (apt-get install chromium)")
+def test_replay_in_headless_chromium_puts_each_mesh_on_its_frame_and_frames_the_robot(tmp_path: Path) -> None:
+    """The HTML rendered by Chromium: each mesh's world transform (read back from three.js) is
+    Pinocchio's placement, each mesh's drawn extent is Pinocchio's triangles placed there, the
+    robot is assembled (every joint sits on its parent's mesh), and the camera frames the robot."""
+    from browser_probe import probe, screenshot, world_pose
+
+    from ocp_preview.replay import load_urdf_models, replay_html
+    from ocp_preview.robots.icub.urdf import example_robot_data_dir, icub_urdf_path
+
+    r, rec = _bent_icub_recording()
+    model, visual = load_urdf_models(icub_urdf_path(), [str(example_robot_data_dir().parent)])
+    html = replay_html(rec, model, visual, tmp_path / "bent.html")
+    seen = probe(html)
+    expected, data = _expected_placements(visual, model, rec.q[0])
+    boxes = {}
+    for g in visual.geometryObjects:
+        node = f"/meshcat/robot/visuals/{g.name}"
+        rot, pos = world_pose(seen["nodes"][node])
+        m = expected[g.name]
+        assert np.allclose(pos, m[:3, 3], atol=1e-5), (g.name, pos, m[:3, 3])
+        assert np.allclose(rot, m[:3, :3], atol=1e-5), g.name
+        lo, hi = (np.array(v) for v in seen["boxes"][node])
+        assert np.all(np.isfinite(lo)), f"{g.name} is not drawn"
+        corners = np.array([[(lo, hi)[i >> k & 1][k] for k in range(3)] for i in range(8)])
+        world = np.array([world_pose(_col(c))[1] for c in corners])
+        drawn = np.array([world.min(axis=0), world.max(axis=0)])
+        # three.js bounds an object by its local box moved to the world (Box3.setFromObject)
+        v = np.asarray(g.geometry.vertices())
+        local = np.array([[(v.min(axis=0), v.max(axis=0))[i >> k & 1][k] for k in range(3)] for i in range(8)])
+        w = local @ m[:3, :3].T + m[:3, 3]
+        assert np.allclose(drawn, [w.min(axis=0), w.max(axis=0)], atol=1e-3), g.name
+        boxes.setdefault(g.parentJoint, []).append(drawn)
+    # assembled: the joints lie on (within 4 cm of) a mesh of their parent's body; the floating
+    # base's mesh is a small part of the pelvis (the hips and the torso hang off it) and a small
+    # shoulder cylinder ends 10 cm short of its child joint: 90 % (with the meshes turned the
+    # wrong way, thighs, shanks and forearms miss their joints by 10-17 cm)
+    gaps = {}
+    for j in range(2, model.njoints):
+        parent = model.parents[j]
+        if parent <= 1 or parent not in boxes:
+            continue
+        p = data.oMi[j].translation
+        gaps[model.names[j]] = min(np.linalg.norm(np.maximum(0.0, np.maximum(b[0] - p, p - b[1])))
+                                   for b in boxes[parent])
+    far = {k: round(float(v), 3) for k, v in gaps.items() if v >= 0.04}
+    assert len(gaps) > 20 and len(far) <= 0.1 * len(gaps), far
+    # framed: every vertex of the robot on screen, the robot at least 40 % of the view's height
+    lo, hi = (np.array(v) for v in seen["view"])
+    assert np.all(lo >= -1.0) and np.all(hi <= 1.0), (lo, hi)
+    assert hi[1] - lo[1] > 0.8, (lo, hi)
+    png = screenshot(html, tmp_path / "bent.png")
+    assert png.is_file() and png.stat().st_size > 10_000
+
+
+def _col(p_three):
+    """A translation-only three.js matrix (column-major elements) at the point p_three."""
+    m = np.eye(4)
+    m[:3, 3] = p_three
+    return m.T.ravel().tolist()
+
+
+def test_a_huge_hand_force_is_drawn_capped(tmp_path: Path) -> None:
+    from ocp_preview.replay import MAX_ARROW_M, replay_html
+    from ocp_preview.robots.icub import load_icub
+
+    r = load_icub()
+    n = 3
+    f = np.zeros((n, 3))
+    f[1] = [1e300, 1e300, 0.0]
+    rec = Recording(np.arange(n) * 0.01, np.tile(r.q_nominal, (n, 1)), f, np.zeros((n, 3)), np.zeros((n, 2)),
+                    r.right_hand_frame)
+    out = replay_html(rec, r.model, None, tmp_path / "huge.html")
+    (anim,) = [c for c in _commands(out.read_text()) if c["type"] == "set_animation"]
+    clip = {a["path"]: a["clip"] for a in anim["animations"]}["/meshcat/markers/force"]
+    lengths = [k["value"][1] for tr in clip["tracks"] if tr["name"] == ".scale" for k in tr["keys"]]
+    assert max(lengths) == pytest.approx(MAX_ARROW_M)
