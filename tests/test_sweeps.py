@@ -85,6 +85,22 @@ def test_dask_executor_if_installed(tmp_path: Path) -> None:
     assert [o.status for o in out.values()] == ["ok", "ok", "ok", "ok", "error"]
 
 
+def test_ray_executor_on_a_local_cluster(tmp_path: Path) -> None:
+    """The Ray adapter on a local two-CPU cluster: results come back through the futures, a
+    failing case is recorded, and --resume-style reruns keep finished cases."""
+    ray = pytest.importorskip("ray")
+    from ocp_preview.sweeps import RayExecutor
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
+    try:
+        out = run_sweep(_cases(bad="c4"), PAYLOAD, tmp_path, executor=RayExecutor())
+        assert [o.status for o in out.values()] == ["ok", "ok", "ok", "ok", "error"]
+        again = run_sweep(_cases(bad="c4"), PAYLOAD, tmp_path, executor=RayExecutor(), resume=True)
+        assert [o.status for o in again.values()] == ["resumed"] * 4 + ["error"]
+    finally:
+        ray.shutdown()
+
+
 class _FailingForC4:
     """Solver double: delegates to a real solver, raises ``error`` for C4's instances (w_p = 1e7)."""
 
