@@ -214,7 +214,7 @@ class _Fake:
         from ocp_preview.solvers.base import SolveResult
 
         n = inst.n_steps
-        return SolveResult(solver=self.name, status="converged" if self.success else "max_iter",
+        return SolveResult(solver=self.name, status="converged" if self.success else "max_iterations",
                            success=self.success, cost=self.cost, k_s2=np.full(n, 50.0), c_s1=np.full(n, 14.0),
                            u_m_s3=np.zeros((n, 2)), iterations=3, evaluations=3, solve_time_s=1e-3)
 
