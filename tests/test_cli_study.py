@@ -33,9 +33,12 @@ def test_cli_solve_compare_export(tmp_path, capsys):
     assert cli_main(["solve", str(inst), "--solver", "ipopt", "-o", str(sol)]) == 0
     d = json.loads(sol.read_text())
     assert d["solver"] == "ipopt" and len(d["K"]) == 6 and d["status"] == "converged"
-    assert cli_main(["compare", str(inst), "--nm-budget", "300"]) == 0
-    table = capsys.readouterr().out
-    assert "nelder-mead" in table and "closed-form" in table
+    # Nelder-Mead stops at its 300-evaluation budget: compare says so and exits 3
+    assert cli_main(["compare", str(inst), "--nm-budget", "300"]) == 3
+    captured = capsys.readouterr()
+    assert "nelder-mead" in captured.out and "closed-form" in captured.out
+    assert "did not converge: nelder-mead" in captured.err
+    assert cli_main(["compare", str(inst), "--solvers", "ipopt", "fast"]) == 0
     exported = tmp_path / "exp.json"
     assert cli_main(["export-instance", "--controller", "C2", "--time", "0.3", "--quick", "--horizon", "40",
                      "-o", str(exported)]) == 0
