@@ -17,13 +17,15 @@ from pathlib import Path
 from threadpoolctl import threadpool_limits
 
 from ocp_preview.argparsing import EXIT_INPUT_ERROR, EXIT_SOLVER_FAILED, OneLineParser, positive_int
-from ocp_preview.errors import OcpPreviewError
+from ocp_preview.errors import InvalidInputError, OcpPreviewError
 from ocp_preview.io import checked_output, input_scope, write_json_atomic
 from ocp_preview.problem.instance import load_instance, save_instance
 from ocp_preview.solvers.base import SolveResult
 from ocp_preview.solvers.nelder_mead import NelderMeadOptions
 from ocp_preview.solvers.registry import SOLVER_NAMES, make_solver
 
+#: Solvers of the paper's unconstrained scheme: they refuse instances with constraints (issue 10).
+UNCONSTRAINED_SOLVERS = ("closed-form", "nelder-mead")
 #: Studies: name -> module with ``main(argv)`` (each parses its own options).
 STUDIES = {
     "reduced": "ocp_preview.studies.reduced_four_controllers",
@@ -74,12 +76,22 @@ def cmd_compare(args: argparse.Namespace) -> int:
         checked_output(args.output, [args.instance])
     inst = load_instance(args.instance)
     results: list[SolveResult] = []
+    refused = []
     for name in args.solvers:
+        if inst.constraints is not None and name in UNCONSTRAINED_SOLVERS:
+            refused.append(name)  # the paper's unconstrained scheme (issue 10)
+            continue
         results.append(_solver(name, args.nm_budget).solve(inst))
+    if not results:
+        raise InvalidInputError("constraints", f"every requested solver ({', '.join(refused)}) is the paper's "
+                                "unconstrained scheme; add ipopt or fast")
     finite = [r.cost for r in results if r.success and r.cost == r.cost] or [r.cost for r in results]
     best = min(finite)
     print(f"N = {inst.n_steps}, fec_mode = {inst.fec_mode.value}, bounds = "
-          f"{'none' if inst.bounds is None else inst.bounds.to_dict()}")
+          f"{'none' if inst.bounds is None else inst.bounds.to_dict()}"
+          + ("" if inst.constraints is None else ", hard ZMP/DCM constraints"))
+    for name in refused:
+        print(f"{name}: skipped (the paper's unconstrained scheme does not hold the constraints)")
     print(f"{'solver':<14} {'cost':>16} {'cost/best-1':>12} {'status':<22} {'iter':>6} {'evals':>7} {'time':>10}")
     for r in results:
         print(f"{r.solver:<14} {r.cost:16.10g} {_relative_gap(r.cost, best):12.3e} {r.status:<22} "
@@ -98,7 +110,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     from ocp_preview.studies.export_instance import export_instance
 
     checked_output(args.output)
-    inst = export_instance(args.controller, args.time, args.horizon, args.solver, quick=args.quick)
+    inst = export_instance(args.controller, args.time, args.horizon, args.solver, quick=args.quick,
+                           constraints=args.constraints, zmp_margin_m=args.zmp_margin)
     save_instance(inst, args.output)
     print(f"instance of {args.controller} at t = {args.time} s (N = {inst.n_steps}) -> {args.output}")
     return 0
@@ -176,6 +189,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--horizon", type=positive_int, default=150)
     e.add_argument("--solver", default="ipopt", help="solver used in the loop up to that time")
     e.add_argument("--quick", action="store_true", help="use the quick scenario")
+    e.add_argument("--constraints", action="store_true",
+                   help="add the hard ZMP-in-support and terminal DCM constraints of the horizon (issue 10)")
+    e.add_argument("--zmp-margin", type=float, default=0.005, help="margin (m) of the constraints")
     e.add_argument("-o", "--output", type=Path, required=True)
 
     st = sub.add_parser("study", help="run a study (ocp-preview study NAME --help: the study's options)")

@@ -120,6 +120,7 @@ def summarise(logs: dict[str, RunLog], scenario: Scenario, kbar_s2: float) -> di
             "solve_time_median_s": float(np.median(v.solve_time_s)),
             "solve_time_p95_s": float(np.percentile(v.solve_time_s, 95)),
             "solver_failures": int((~v.success).sum()), "fallbacks": int((v.fallback != "").sum()),
+            "infeasible_previews": int((np.char.find(v.status.astype(str), "infeasible") >= 0).sum()),
         }
     claims = []
     if all(c in logs for c in PAPER_CONTROLLERS):

@@ -9,12 +9,19 @@ from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.robots.icub import icub_reduced_terms
 from ocp_preview.runs.reduced_loop import run_reduced
 from ocp_preview.scenario.scenario import Scenario
+from ocp_preview.scenario.support import DEFAULT_ZMP_MARGIN_M, preview_constraints
 from ocp_preview.solvers.registry import make_solver
 
 
 def export_instance(name: str, t_s: float, n_steps: int = 150, solver: str = "ipopt",
-                    quick: bool = False) -> PreviewInstance:
-    """Run ``name`` on the default (or quick) scenario up to ``t_s`` and return its instance there."""
+                    quick: bool = False, constraints: bool = False,
+                    zmp_margin_m: float = DEFAULT_ZMP_MARGIN_M) -> PreviewInstance:
+    """Run ``name`` on the default (or quick) scenario up to ``t_s`` and return its instance there.
+
+    ``constraints``: add the scenario's support polygons of the horizon (Eq. C1) and the terminal
+    DCM constraint (Eq. C3) on the support at t + N dt, shrunk by ``zmp_margin_m`` (issue 10); the
+    loop up to ``t_s`` itself runs the controller as configured.
+    """
     sc = Scenario.quick() if quick else Scenario()
     if not 0.0 <= t_s < sc.t_end_s:
         raise InvalidInputError("time", f"must be in [0, {sc.t_end_s:g}) s, got {t_s}")
@@ -22,4 +29,7 @@ def export_instance(name: str, t_s: float, n_steps: int = 150, solver: str = "ip
     settings = PreviewSettings(n_steps=n_steps, mass_kg=terms.mass_kg, com_height_m=sc.com_height_m)
     _, captured = run_reduced(controller(name), sc, settings, make_solver(solver), terms.me_kg, terms.g_s1,
                               capture_times_s=[t_s])
-    return captured[0]
+    inst = captured[0]
+    if constraints:
+        inst = inst.with_changes(constraints=preview_constraints(sc, t_s, n_steps, inst.dt_s, zmp_margin_m))
+    return inst

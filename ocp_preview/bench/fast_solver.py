@@ -198,7 +198,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t-start", type=positive_float, default=2.3, help="first captured control time (s)")
     p.add_argument("--quick", action="store_true", help="N in {25, 50}, 5 instances, quick scenario")
     p.add_argument("--closed-loop", action="store_true", help="add the four-controller closed-loop comparison")
-    p.add_argument("-o", "--output", default="out/bench_fast_solver.json", help="JSON output")
+    p.add_argument("--constraints", action="store_true",
+                   help="issue 10: fast vs IPOPT with the hard ZMP / terminal DCM constraints off and on "
+                        "(ocp_preview.bench.constrained; default horizons 50,100,150,300)")
+    p.add_argument("--zmp-margin", type=float, default=0.005, help="margin (m) of the constraints")
+    p.add_argument("-o", "--output", default=None, help="JSON output (default out/bench_fast_solver.json, "
+                   "with --constraints out/bench_fast_constrained.json)")
     return p
 
 
@@ -208,6 +213,14 @@ def main(argv: list[str] | None = None) -> int:
     horizons = [25, 50] if args.quick else list(args.horizons)
     length = 5 if args.quick else args.chain
     t_start = 1.0 if args.quick else args.t_start
+    if args.constraints:
+        from ocp_preview.bench.constrained import main_constrained
+
+        if not args.quick and args.horizons == build_parser().get_default("horizons"):
+            horizons = [50, 100, 150, 300]
+        return main_constrained(horizons, length, t_start, args.quick, args.zmp_margin,
+                                args.output or "out/bench_fast_constrained.json")
+    args.output = args.output or "out/bench_fast_solver.json"
     rows: list[FastBenchRow] = []
     from ocp_preview.robots.icub import icub_reduced_terms  # the entry point picks the robot, as the CLI does
 

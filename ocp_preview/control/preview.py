@@ -19,6 +19,10 @@ decision records what happened):
 
 The decision keeps the primary result and the rescue result (both statuses and times):
 ``solve_time_s`` is their sum. A solver exception is never swallowed.
+
+With ``PreviewSettings.constraints`` (issue 10) a preview found infeasible (status INFEASIBLE)
+follows the same policy and is counted in the run summaries (``infeasible_previews``); the
+closed form of step 4 is unconstrained (Eq. 14 cannot hold the constraints).
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ from ocp_preview.errors import InvalidInputError
 from ocp_preview.models.hand import desired_acceleration
 from ocp_preview.problem.instance import GainBounds, PreviewInstance
 from ocp_preview.scenario.scenario import Scenario, hand_force, hand_reference, zmp_reference
+from ocp_preview.scenario.support import preview_constraints
 from ocp_preview.solvers.base import Solver, SolveResult, shift_solution
 from ocp_preview.solvers.closed_form import ClosedFormSolver
 
@@ -64,7 +69,12 @@ class PreviewSettings:
     N = 100, FORMULATION section 6); mass_kg: robot mass; com_height_m: LIP height z (m);
     kbar_s2, cbar_s1: gain references; bounds: gain bounds (None: unconstrained);
     force_scale, force_shift_s: the preview's estimate of the hand force is the scenario's
-    force scaled and delayed by these (1, 0: perfectly known force)."""
+    force scaled and delayed by these (1, 0: perfectly known force).
+    constraints: add the hard constraints of issue 10 to every instance (the scenario's support
+    polygons of the horizon shrunk by zmp_margin_m, Eq. C1, and with terminal_dcm the terminal DCM
+    in the support at t + N dt, Eq. C3). C1 and C2 then solve their fixed-gain problem (K, C fixed
+    at Kbar, Cbar by equal bounds) with the controller's solver (ipopt or fast) instead of the
+    unconstrained Eq. 14."""
 
     n_steps: int = 150
     mass_kg: float = 28.364
@@ -75,6 +85,9 @@ class PreviewSettings:
     force_scale: float = 1.0
     force_shift_s: float = 0.0
     gravity_m_s2: float = 9.81
+    constraints: bool = False
+    zmp_margin_m: float = 0.005
+    terminal_dcm: bool = True
 
     def __post_init__(self) -> None:
         if isinstance(self.n_steps, bool) or not isinstance(self.n_steps, int) or self.n_steps < 1:
@@ -125,13 +138,18 @@ def build_instance(scenario: Scenario, config: ControllerConfig, settings: Previ
     e0ref, ed0ref, edd0ref = (x[0] for x in hand_reference(scenario, np.array([state.t_s])))
     a0 = desired_acceleration(state.k_s2, state.c_s1, state.e_m, state.ed_m_s, e0ref, ed0ref, edd0ref)
     f = hand_force(scenario, t, settings.force_scale, settings.force_shift_s)
+    bounds, constraints = settings.bounds, None
+    if settings.constraints:
+        constraints = preview_constraints(scenario, state.t_s, n, dt, settings.zmp_margin_m, settings.terminal_dcm)
+        if not config.optimise_gains:  # C1, C2: the fixed gains as equal bounds
+            bounds = GainBounds(settings.kbar_s2, settings.kbar_s2, settings.cbar_s1, settings.cbar_s1)
     return PreviewInstance.trusted(
         dt_s=dt, n_steps=n, mass_kg=settings.mass_kg, com_height_m=settings.com_height_m,
         chat0=state.chat, e0_m=state.e_m, ed0_m_s=state.ed_m_s, edd0_m_s2=state.edd_m_s2, a0_m_s2=a0,
         f0_n=state.f_n, me_kg=state.me_kg, g_s1=state.g_s1, eref_m=eref, edref_m_s=edref,
         eddref_m_s2=eddref, f_n=f, pref_m=zmp_reference(scenario, t), weights=config.weights,
         kbar_s2=settings.kbar_s2, cbar_s1=settings.cbar_s1, fec_mode=config.fec_mode,
-        bounds=settings.bounds, gravity_m_s2=settings.gravity_m_s2,
+        bounds=bounds, gravity_m_s2=settings.gravity_m_s2, constraints=constraints,
     )
 
 
@@ -143,8 +161,9 @@ class PreviewController:
         self.config = config
         self.scenario = scenario
         self.settings = settings
-        self.solver: Solver = solver if config.optimise_gains else ClosedFormSolver()
-        self.rescue = rescue if config.optimise_gains else None
+        iterative = config.optimise_gains or settings.constraints  # Eq. 14 cannot hold the constraints
+        self.solver: Solver = solver if iterative else ClosedFormSolver()
+        self.rescue = rescue if iterative else None
         self._previous: SolveResult | None = None  # the last applied plan (shifted on every update)
         self._shifts = 0  # failures in a row since the last solved plan
 
@@ -168,7 +187,7 @@ class PreviewController:
             applied, fallback = warm, "shifted"
             self._previous, self._shifts = warm, self._shifts + 1
         else:
-            applied, fallback = ClosedFormSolver().solve(inst), "closed-form"
+            applied, fallback = ClosedFormSolver().solve(inst.with_changes(constraints=None)), "closed-form"
             self._previous, self._shifts = None, 0
         return PreviewDecision(applied.u_m_s3[0].copy(), float(applied.k_s2[0]), float(applied.c_s1[0]),
                                result, inst, fallback, rescued, applied)

@@ -64,3 +64,21 @@ def random_instance(
         g_s1=g, eref_m=eref, edref_m_s=edref, eddref_m_s2=eddref, f_n=f, pref_m=pref,
         weights=weights, kbar_s2=kbar, cbar_s1=cbar, fec_mode=FecMode(fec_mode), bounds=bounds,
     )
+
+
+def with_box_constraints(instance: PreviewInstance, half_size_m: tuple[float, float] = (0.05, 0.04),
+                         offset_m: tuple[float, float] = (0.0, 0.03), zmp_margin_m: float = 0.005,
+                         terminal: bool = True, at_rest: bool = True) -> PreviewInstance:
+    """The instance with Eq. C1 on rectangles centred at p_bar_i + ``offset_m`` (half sizes
+    ``half_size_m``) and, with ``terminal``, Eq. C3 on the last one. ``at_rest``: the CoM starts at
+    rest above p_bar_1, so that the initial DCM lies in the first polygon (a DCM outside the
+    polygons diverges: the instance would be infeasible). With the defaults p_bar lies 0.005 m
+    inside the shrunk rectangle's lower edge and the terminal DCM constraint is active."""
+    from ocp_preview.problem.constraints import PreviewConstraints, TerminalDcm
+
+    hx, hy = half_size_m
+    corners = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
+    polys = tuple(corners + instance.pref_m[i] + np.asarray(offset_m) for i in range(instance.n_steps))
+    cons = PreviewConstraints(zmp_margin_m, polys, TerminalDcm(polys[-1]) if terminal else None)
+    chat0 = np.vstack([instance.pref_m[0], np.zeros((2, 2))]) if at_rest else instance.chat0
+    return instance.with_changes(constraints=cons, chat0=chat0)

@@ -16,6 +16,7 @@ import numpy as np
 from ocp_preview.errors import InfeasibleModelError, InvalidInputError
 from ocp_preview.io import read_json_object, write_json_atomic
 from ocp_preview.models.hand import FecMode
+from ocp_preview.problem.constraints import PreviewConstraints
 from ocp_preview.problem.validation import as_array, as_float, as_int
 
 
@@ -122,6 +123,9 @@ class PreviewInstance:
     eref_m, edref_m_s, eddref_m_s2, f_n: hand reference and previewed hand force (N x 3);
     pref_m: ZMP reference (N x 2). kbar_s2, cbar_s1: gain references of the regularisation.
     bounds: gain bounds, None for the paper's unconstrained problem.
+    constraints: hard ZMP-in-support and terminal DCM constraints (issue 10,
+    :mod:`ocp_preview.problem.constraints`), None for none (the paper's problem); optional JSON
+    field ``constraints`` (absent or null: None).
     """
 
     dt_s: float
@@ -147,6 +151,7 @@ class PreviewInstance:
     fec_mode: FecMode = FecMode.COUPLED
     bounds: GainBounds | None = field(default_factory=GainBounds)
     gravity_m_s2: float = 9.81
+    constraints: PreviewConstraints | None = None
 
     def __post_init__(self) -> None:
         k = _JSON_KEYS
@@ -197,6 +202,13 @@ class PreviewInstance:
                     f"C_max dt = {self.bounds.c_max * self.dt_s:.3g} must be <= 1 for the explicit hand "
                     f"integrator of Eq. 10 (C_max <= {1.0 / self.dt_s:.6g} 1/s at dt = {self.dt_s} s)",
                 )
+        if self.constraints is not None:
+            if not isinstance(self.constraints, PreviewConstraints):
+                raise InvalidInputError("constraints", f"expected PreviewConstraints or None, got "
+                                        f"{type(self.constraints).__name__}")
+            if self.constraints.n_steps != self.n_steps:
+                raise InvalidInputError("constraints.support_polygons",
+                                        f"expected N = {self.n_steps} polygons, got {self.constraints.n_steps}")
 
     def _check_vertical_margin(self) -> None:
         """Eq. 1 needs M g - F_z > 0 on the whole horizon and now (a model condition, not a
@@ -268,7 +280,8 @@ class PreviewInstance:
         # a slice of a validated instance is valid: the trusted constructor (same instance as replace)
         values = {name: getattr(self, name) for name in _DEFAULTS}
         values.update(n_steps=n_steps, eref_m=self.eref_m[rows], edref_m_s=self.edref_m_s[rows],
-                      eddref_m_s2=self.eddref_m_s2[rows], f_n=self.f_n[rows], pref_m=self.pref_m[rows])
+                      eddref_m_s2=self.eddref_m_s2[rows], f_n=self.f_n[rows], pref_m=self.pref_m[rows],
+                      constraints=None if self.constraints is None else self.constraints.truncated(n_steps))
         return PreviewInstance.trusted(**values)
 
     def with_changes(self, **changes: Any) -> PreviewInstance:
@@ -287,6 +300,8 @@ class PreviewInstance:
             elif isinstance(v, FecMode):
                 v = v.value
             out[key] = v
+        if self.constraints is not None:  # optional field: files without it load as before
+            out["constraints"] = self.constraints.to_dict()
         return out
 
     @classmethod
@@ -294,10 +309,11 @@ class PreviewInstance:
         if not isinstance(d, dict):
             raise InvalidInputError("<instance>", f"expected a JSON object, got {type(d).__name__}")
         required = tuple(v for v in _JSON_KEYS.values())
-        _check_keys("", d, required, ())
+        _check_keys("", d, required, ("constraints",))
         kwargs = {attr: d[key] for attr, key in _JSON_KEYS.items()}
         kwargs["weights"] = Weights.from_dict(d["weights"])
         kwargs["bounds"] = GainBounds.from_dict(d["bounds"])
+        kwargs["constraints"] = PreviewConstraints.from_dict(d.get("constraints"))
         return cls(**kwargs)
 
 

@@ -44,6 +44,9 @@ cost gap to the optimum 5e-7 projected vs 2e-2 interior, whose cut steps stall a
 identical at N >= 100). Without a warm start the solve converges (the first call of a real-time
 loop).
 
+Instances with hard ZMP / terminal DCM constraints (issue 10) are solved by the constrained
+variant of the Newton engine, :mod:`ocp_preview.solvers.fast_constrained` (no fatrop, no RTI).
+
 Honest status. ``kkt_residual`` = max(|g|_inf (defects of the dynamics), |grad f + J' lam_g +
 lam_x|_inf / max(1, |grad f|_inf), complementarity / max(1, |grad f|_inf)) at the returned
 primal-dual point (for fatrop: the sign and the complementarity |lam| distance of its bound
@@ -99,7 +102,9 @@ class FastOptions:
     the initial gains are kept this fraction of the bound range inside the bounds;
     compile_oracle: build the compiled library (False: fatrop on the interpreted SX problem,
     several times slower); max_wall_time_s: wall-time limit of one solve (a first call's build
-    excluded); print_level: fatrop verbosity (0 silent).
+    excluded); print_level: fatrop verbosity (0 silent). With constraints (issue 10,
+    :mod:`ocp_preview.solvers.fast_constrained`): constrained_max_iter: Newton iterations;
+    constrained_slack_floor_cold_m / _warm_m: initial slacks are at least this (m).
     """
 
     tol: float = 1e-9
@@ -118,14 +123,18 @@ class FastOptions:
     compile_oracle: bool = True
     max_wall_time_s: float = 300.0
     print_level: int = 0
+    constrained_max_iter: int = 100
+    constrained_slack_floor_cold_m: float = 1e-2
+    constrained_slack_floor_warm_m: float = 1e-6
 
     def __post_init__(self) -> None:
         if not self.tol > 0:
             raise InvalidInputError("tol", f"must be > 0, got {self.tol}")
-        for name in ("max_iter", "newton_max_iter"):
+        for name in ("max_iter", "newton_max_iter", "constrained_max_iter"):
             if getattr(self, name) < 1:
                 raise InvalidInputError(name, f"must be >= 1, got {getattr(self, name)}")
-        for name in ("mu_init", "mu_min", "mu_init_cold", "fatrop_mu_init_cold", "max_wall_time_s"):
+        for name in ("mu_init", "mu_min", "mu_init_cold", "fatrop_mu_init_cold", "max_wall_time_s",
+                     "constrained_slack_floor_cold_m", "constrained_slack_floor_warm_m"):
             if not getattr(self, name) > 0:
                 raise InvalidInputError(name, f"must be > 0, got {getattr(self, name)}")
         if self.mu_min > self.mu_init:
@@ -291,6 +300,10 @@ class FastSolver:
 
     def _solve(self, instance: PreviewInstance, warm_start: SolveResult | None, timer: Timer) -> SolveResult:
         check_warm_start(instance, warm_start)
+        if instance.constraints is not None:  # hard ZMP / DCM constraints: the constrained engine (issue 10)
+            from ocp_preview.solvers.fast_constrained import solve_constrained
+
+            return solve_constrained(self, instance, warm_start, timer)
         ignored = None
         if warm_start is not None:
             arrays = [warm_start.k_s2, warm_start.c_s1, warm_start.u_m_s3]

@@ -22,9 +22,17 @@ import numpy as np
 
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.models.hand import FecMode
+from ocp_preview.problem.constraints import N_ROWS, N_ZMP_ROWS, check_constraints
 from ocp_preview.problem.cost import constant_gains
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.problem.symbolic import NW, NX, lifted_nlp, parameter_vector, state_rollout
+from ocp_preview.problem.symbolic_constraints import (
+    constrained_nlp,
+    constraint_vector,
+    inequality_bounds,
+    nlp_rows,
+    stagewise_rows,
+)
 from ocp_preview.solvers.base import (
     SolveResult,
     SolveStatus,
@@ -70,19 +78,32 @@ _IPOPT_STATUS = {
 }
 
 
+#: IPOPT outcomes that mean "no feasible point found" (with constraints: status INFEASIBLE).
+_INFEASIBLE_STATUSES = ("Infeasible_Problem_Detected", "Restoration_Failed", "Search_Direction_Becomes_Too_Small")
+
+
 class IpoptSolver:
-    """IPOPT (CasADi nlpsol) on the lifted NLP of Eq. 13; honours the gain bounds."""
+    """IPOPT (CasADi nlpsol) on the lifted NLP of Eq. 13; honours the gain bounds and, when the
+    instance has them, the hard constraints of Eqs. C1, C3 as general inequalities (issue 10).
+
+    With constraints, the result's ``extra`` holds ``stagewise_lam_h`` (N x N_ROWS multipliers,
+    warm start), ``constraint_slack_m`` (smallest slack, numpy check) and ``active_constraints``;
+    an IPOPT outcome meaning infeasibility (Infeasible_Problem_Detected, Restoration_Failed,
+    Search_Direction_Becomes_Too_Small) is reported as status INFEASIBLE with ``success=False``,
+    IPOPT's words in ``detail`` (iterations bounded by ``max_iter``, time by ``max_wall_time_s``).
+    """
 
     name = "ipopt"
 
     def __init__(self, options: IpoptOptions | None = None) -> None:
         self.options = options or IpoptOptions()
-        self._solvers: dict[tuple[int, FecMode, bool], ca.Function] = {}
+        self._solvers: dict[tuple[int, FecMode, bool, bool], ca.Function] = {}
 
-    def _solver(self, n_steps: int, fec_mode: FecMode, warm: bool) -> ca.Function:
-        key = (n_steps, fec_mode, warm)
+    def _solver(self, n_steps: int, fec_mode: FecMode, warm: bool, constrained: bool = False) -> ca.Function:
+        key = (n_steps, fec_mode, warm, constrained)
         if key not in self._solvers:
-            nlp = lifted_nlp(n_steps, fec_mode)
+            # with constraints: the stage inequalities of Eqs. C1, C3 appended to g (issue 10)
+            nlp = constrained_nlp(n_steps, fec_mode) if constrained else lifted_nlp(n_steps, fec_mode)
             o = self.options
             ipopt_opts = {
                 "tol": o.tol, "max_iter": o.max_iter, "print_level": o.print_level,
@@ -98,7 +119,7 @@ class IpoptSolver:
                     "warm_start_mult_bound_push": 1e-9,
                 })
             self._solvers[key] = ca.nlpsol(
-                f"ipopt_{n_steps}_{fec_mode.value}", "ipopt",
+                f"ipopt_{n_steps}_{fec_mode.value}{'_constrained' if constrained else ''}", "ipopt",
                 {"x": nlp.x, "p": nlp.p, "f": nlp.f, "g": nlp.g},
                 {"ipopt": ipopt_opts, "print_time": False, "error_on_fail": False},
             )
@@ -110,7 +131,8 @@ class IpoptSolver:
             n = instance.n_steps
             nlp = lifted_nlp(n, instance.fec_mode)
             warm = warm_start is not None and "stagewise_lam_x" in warm_start.extra
-            solver = self._solver(n, instance.fec_mode, warm)  # built once per (N, fec_mode, warm)
+            constrained = instance.constraints is not None
+            solver = self._solver(n, instance.fec_mode, warm, constrained)  # built once per key
             build_time_s = timer.now_s()
             if warm_start is not None:
                 k0, c0, u0 = warm_start.k_s2, warm_start.c_s1, warm_start.u_m_s3
@@ -128,9 +150,17 @@ class IpoptSolver:
             x0 = np.hstack([w0, state_rollout(instance, k0, c0, u0)]).ravel()
             p = parameter_vector(instance)
             args = {"x0": x0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": 0.0, "ubg": 0.0}
+            if constrained:
+                lbh, ubh = inequality_bounds(instance)
+                args.update(p=np.concatenate([p, constraint_vector(instance)]),
+                            lbg=np.concatenate([np.zeros(n * NX), lbh]), ubg=np.concatenate([np.zeros(n * NX), ubh]))
             if warm:
                 args["lam_x0"] = warm_start.extra["stagewise_lam_x"].ravel()
                 args["lam_g0"] = warm_start.extra["stagewise_lam_g"].ravel()
+                if constrained:
+                    lam_h = warm_start.extra.get("stagewise_lam_h")
+                    lam_h = np.zeros(n * N_ZMP_ROWS + N_ROWS - N_ZMP_ROWS) if lam_h is None else nlp_rows(lam_h)
+                    args["lam_g0"] = np.concatenate([args["lam_g0"], lam_h])
             with reraise_interrupt():
                 sol = solver(**args)
             stats = solver.stats()
@@ -140,14 +170,22 @@ class IpoptSolver:
             iters = stats.get("iterations", {})
             inf_pr = iters.get("inf_pr", [np.inf])[-1] if iters else np.inf
             inf_du = iters.get("inf_du", [np.inf])[-1] if iters else np.inf
+            lam_g = np.asarray(sol["lam_g"]).ravel()
             extra = {
                 "stagewise_lam_x": np.asarray(sol["lam_x"]).reshape(n, NW + NX),
-                "stagewise_lam_g": np.asarray(sol["lam_g"]).reshape(n, NX),
+                "stagewise_lam_g": lam_g[: n * NX].reshape(n, NX),
                 "lifted_x": blocks, "build_time_s": build_time_s,
                 "inf_pr": float(inf_pr), "inf_du": float(inf_du),
             }
             detail = str(stats["return_status"])
             status = _IPOPT_STATUS.get(detail, SolveStatus.NUMERICAL_FAILURE)
+            if constrained:
+                # CasADi's sign convention (lam <= 0 on an active lower bound h >= 0), as the fast solver's
+                extra["stagewise_lam_h"] = stagewise_rows(lam_g[n * NX:], n)
+                chk = check_constraints(instance, k, c, u)
+                extra.update(constraint_slack_m=chk.worst_m, active_constraints=chk.n_active)
+                if detail in _INFEASIBLE_STATUSES:
+                    status = SolveStatus.INFEASIBLE
             success = bool(stats["success"]) and status is SolveStatus.CONVERGED
             margin = support_margin_n(instance, blocks[:, NW:])
             if status is SolveStatus.CONVERGED and not margin > 0.0:

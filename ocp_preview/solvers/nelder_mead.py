@@ -4,6 +4,8 @@ scipy's ``adaptive`` Nelder-Mead (Gao and Han 2012) is used: measured far better
 classic coefficients in 2N = 50 dimensions. Bounds are honoured by scipy (clipping of the
 simplex). The evaluation budget, a wall-time limit and the tolerances are explicit options; on
 the time limit the best vertex seen is returned (TIME_LIMIT). Ctrl-C raises KeyboardInterrupt.
+Unconstrained by design (the paper's scheme): an instance with hard constraints (issue 10) is
+refused with ``InvalidInputError`` on the field ``constraints``; solve it with ipopt or fast.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import numpy as np
 import scipy.optimize
 
 from ocp_preview.errors import InfeasibleModelError, InvalidInputError
+from ocp_preview.problem.constraints import refuse_constraints
 from ocp_preview.problem.cost import constant_gains
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.problem.optimal_jerks import reduced_cost
@@ -57,6 +60,7 @@ class NelderMeadSolver:
 
     def _solve(self, instance: PreviewInstance, warm_start: SolveResult | None, timer: Timer) -> SolveResult:
         check_warm_start(instance, warm_start)
+        refuse_constraints(instance, "nelder-mead")  # unconstrained by design (issue 10)
         n = instance.n_steps
         opts = self.options
         if warm_start is not None:

@@ -102,7 +102,12 @@ def _symmetric_from_lower(m: ca.SX) -> ca.SX:
 @lru_cache(maxsize=4)
 def riccati_steps(fec_mode: FecMode) -> tuple[ca.Function, ca.Function]:
     """(backward, forward) Riccati stage functions with A, B of the stage sparsity."""
-    stage = newton_stage_function(FecMode(fec_mode))
+    return riccati_steps_for(newton_stage_function(FecMode(fec_mode)))
+
+
+def riccati_steps_for(stage: ca.Function) -> tuple[ca.Function, ca.Function]:
+    """(backward, forward) Riccati stage functions for the block sparsity of ``stage`` (outputs as
+    :func:`newton_stage_function`'s; the constrained stage of issue 10 has a denser h_xx)."""
     a = ca.SX.sym("a", stage.sparsity_out(1))
     b = ca.SX.sym("b", stage.sparsity_out(2))
     p_mat = ca.SX.sym("P", NX, NX)
@@ -181,7 +186,17 @@ def newton_functions(n_steps: int, fec_mode: FecMode) -> list[ca.Function]:
     x0 = pg[NP_GLOBAL - NX:]
     xp = ca.horzcat(x0, xs[:, : n - 1])
     lam = ca.reshape(lam_g, NX, n)
-    g, a, b, gw, gx, h_ww, h_wxp, h_xpxp, h_xx = stage.map(n)(xp, ws, xs, lam, ps, pg)
+    blocks = stage.map(n)(xp, ws, xs, lam, ps, pg)
+    step, lam_new, min_pivot = riccati_solve(n, stage, backward, forward, blocks, dgrad, dhess, delta)
+    return [ca.Function("newton_step", [v, lam_g, p, dgrad, dhess, delta], [step, lam_new, min_pivot],
+                        ["x", "lam_g", "p", "dgrad", "dhess", "delta"], ["dx", "lam_g_new", "min_pivot"])]
+
+
+def riccati_solve(n: int, stage: ca.Function, backward: ca.Function, forward: ca.Function, blocks: list[ca.MX],
+                  dgrad: ca.MX, dhess: ca.MX, delta: ca.MX) -> tuple[ca.MX, ca.MX, ca.MX]:
+    """(dx, lam_g_new, min_pivot) of the quadratic subproblem from the mapped stage blocks
+    (g, a, b, gw, gx, h_ww, h_wxp, h_xpxp, h_xx), each N blocks side by side."""
+    g, a, b, gw, gx, h_ww, h_wxp, h_xpxp, h_xx = blocks
 
     # Step i (1..N) of the backward pass: R_i, S_i, r_i of w_i; Q, q of x_{i-1} (unused for i = 1).
     h_xx_prev = ca.horzcat(ca.MX.zeros(stage.sparsity_out(8)), h_xx[:, : NX * (n - 1)])
@@ -199,10 +214,7 @@ def newton_functions(n_steps: int, fec_mode: FecMode) -> list[ca.Function]:
     fw = forward.mapaccum("riccati_forward_pass", n, 1)
     dxs, dws, lam_new = fw(ca.MX.zeros(NX, 1), _reverse_blocks(k_all, NX, n), _reverse_blocks(kv_all, 1, n),
                            a, b, -g, p_fw, pv_fw)
-    step = ca.vec(ca.vertcat(dws, dxs))
-    return [ca.Function("newton_step", [v, lam_g, p, dgrad, dhess, delta],
-                        [step, ca.vec(lam_new), ca.mmin(piv)],
-                        ["x", "lam_g", "p", "dgrad", "dhess", "delta"], ["dx", "lam_g_new", "min_pivot"])]
+    return ca.vec(ca.vertcat(dws, dxs)), ca.vec(lam_new), ca.mmin(piv)
 
 
 def _fraction_to_boundary(s: ca.MX, ds: ca.MX, tau: float) -> ca.MX:

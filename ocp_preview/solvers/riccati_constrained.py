@@ -1,0 +1,220 @@
+"""The interior-point Riccati iteration with general stage inequalities h_i(x_i) >= 0 (issue 10).
+
+The stage inequalities are Eqs. C1 (ZMP in the shrunk support polygon) and C3 (terminal DCM) of
+:mod:`ocp_preview.problem.symbolic_constraints`, h_i = b_i - A_i q_i(x_i) with q = ZMP (Eq. 1) or
+DCM (Eq. C2). They get slacks s_i >= 0 with the same log barrier as the gain bounds,
+h_i(x_i) - s_i = 0, and multipliers y_i >= 0 (Lagrangian f + lam' g - y' (h - s) - mu sum log s).
+Eliminating ds = J dx + h - s and y+ = mu / s - Sigma ds (Sigma = diag(y / s)) from the primal-dual
+Newton system leaves the same structured quadratic subproblem with, per step,
+
+    Hessian of x_i:  H_xx + sum_j y_j (-d2 h_j) + J' Sigma J,
+    gradient of x_i: grad_x l - J' (mu / s - Sigma (h - s)),
+
+which the unchanged Riccati recursion (:func:`ocp_preview.solvers.riccati.riccati_solve`) solves.
+J' Sigma J is formed through the 2-vectors q (the ZMP and the DCM): J_h = -A dq/dx, so
+J' Sigma J = dq/dx' (A' Sigma A) dq/dx, and the curvature term is d2 ((A' y) . q). Gains fixed by
+equal bounds (C1, C2 with constraints) are pinned: a huge diagonal and no gradient in the step,
+reset to their value after it, their bound multiplier absorbs their gradient.
+
+Residuals of the new iterate (honest, with the new multipliers): primal = max(|g|_inf, |h - s|_inf),
+stationarity = |grad f + J_g' lam_g + lam_x - J_h' y|_inf (fixed gains excluded),
+complementarity = max over the gain bounds and the inequality rows of (distance x multiplier);
+``violation`` = max(0, -h)_inf, the constraint violation of the new iterate itself.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import casadi as ca
+
+from ocp_preview.models.hand import FecMode
+from ocp_preview.problem.constraints import N_ROWS, N_ZMP_ROWS, NP_CONSTRAINT_STAGE
+from ocp_preview.problem.symbolic import NP_GLOBAL, NP_STAGE, NW, NX, _unpack_global, stage_functions
+from ocp_preview.solvers.riccati import _fraction_to_boundary, riccati_solve, riccati_steps_for
+
+NZ = NW + NX
+PIN_HESSIAN = 1e12  # diagonal of a gain fixed by equal bounds in the Newton step
+
+
+def _constraint_terms(x: ca.SX, ps: ca.SX, pc: ca.SX, pg: ca.SX, fec_mode: FecMode
+                      ) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX, ca.SX, ca.SX, ca.SX]:
+    """(h, zmp, dzmp/dx, dxi/dx, A_zmp, A_dcm, offsets) of one step (symbolic)."""
+    _, cost = stage_functions(fec_mode)
+    g = _unpack_global(pg)
+    zmp = cost(x, ca.SX.zeros(NW), ps, pg)[1]  # Eq. 1
+    omega = ca.sqrt(g["g"] / g["z"])  # Eq. C2
+    xi = ca.vertcat(x[9] + x[10] / omega, x[12] + x[13] / omega)
+    normals = ca.reshape(pc[: 2 * N_ROWS], 2, N_ROWS).T
+    offsets = pc[2 * N_ROWS:]
+    a_z, a_t = normals[:N_ZMP_ROWS, :], normals[N_ZMP_ROWS:, :]
+    h = offsets - ca.vertcat(ca.mtimes(a_z, zmp), ca.mtimes(a_t, xi))
+    return h, zmp, ca.jacobian(zmp, x), ca.jacobian(xi, x), a_z, a_t, offsets
+
+
+@lru_cache(maxsize=4)
+def constrained_stage_functions(fec_mode: FecMode) -> dict[str, ca.Function]:
+    """Per-step SX functions: the Newton blocks with the barrier of the inequalities
+    (``stage``, the outputs of ``newton_stage_function``), the slack step (``slack_step``) and the
+    residual terms (``residual``)."""
+    fec_mode = FecMode(fec_mode)
+    dyn, cost = stage_functions(fec_mode)
+    xp = ca.SX.sym("x_prev", NX)
+    w = ca.SX.sym("w", NW)
+    x = ca.SX.sym("x", NX)
+    lam = ca.SX.sym("lam", NX)
+    ps = ca.SX.sym("p_stage", NP_STAGE)
+    pg = ca.SX.sym("p_global", NP_GLOBAL)
+    pc = ca.SX.sym("p_constraint", NP_CONSTRAINT_STAGE)
+    s = ca.SX.sym("s", N_ROWS)
+    y = ca.SX.sym("y", N_ROWS)
+    mu = ca.SX.sym("mu")
+    h, zmp, jz, jt, a_z, a_t, _ = _constraint_terms(x, ps, pc, pg, fec_mode)
+
+    fx = dyn(xp, w, ps, pg)
+    l_i = cost(x, w, ps, pg)[0]
+    dl_dw = ca.gradient(l_i, w)
+    dl_dx = ca.gradient(l_i, x)
+    lf = ca.dot(lam, fx)
+    dlf_dw = ca.gradient(lf, w)
+    sig = y / s
+    r = mu / s - sig * (h - s)
+    # -J' r with J = -[A_z dzmp/dx; A_t dxi/dx]
+    gx = dl_dx + ca.mtimes(jz.T, ca.mtimes(a_z.T, r[:N_ZMP_ROWS])) + ca.mtimes(jt.T, ca.mtimes(a_t.T, r[N_ZMP_ROWS:]))
+    m_z = ca.mtimes(a_z.T, ca.mtimes(ca.diag(sig[:N_ZMP_ROWS]), a_z))  # A' Sigma A, 2 x 2
+    m_t = ca.mtimes(a_t.T, ca.mtimes(ca.diag(sig[N_ZMP_ROWS:]), a_t))
+    lam_zmp = ca.mtimes(a_z.T, y[:N_ZMP_ROWS])  # sum_j y_j (-d2 h_j) = d2 (A' y) . zmp (the DCM is linear)
+    curvature, _ = ca.hessian(ca.dot(lam_zmp, zmp), x)
+    h_xx = (ca.jacobian(dl_dx, x) + curvature + ca.mtimes(jz.T, ca.mtimes(m_z, jz))
+            + ca.mtimes(jt.T, ca.mtimes(m_t, jt)))
+    d = ca.densify
+    stage = ca.Function(
+        "constrained_newton_stage", [xp, w, x, lam, ps, pg, pc, s, y, mu],
+        [x - fx, ca.jacobian(fx, xp), ca.jacobian(fx, w), d(dl_dw), d(gx),
+         ca.jacobian(dl_dw, w) - ca.jacobian(dlf_dw, w), -ca.jacobian(dlf_dw, xp),
+         -ca.jacobian(ca.gradient(lf, xp), xp), h_xx],
+        ["x_prev", "w", "x", "lam", "p_stage", "p_global", "p_constraint", "s", "y", "mu"],
+        ["g", "a", "b", "gw", "gx", "h_ww", "h_wxp", "h_xpxp", "h_xx"])
+    dx = ca.SX.sym("dx", NX)
+    ds = h + ca.mtimes(ca.jacobian(h, x), dx) - s
+    dy = mu / s - y - sig * ds
+    slack_step = ca.Function("slack_step", [x, dx, ps, pc, pg, s, y, mu], [ds, dy],
+                             ["x", "dx", "p_stage", "p_constraint", "p_global", "s", "y", "mu"], ["ds", "dy"])
+    # the inequality term of the stationarity of x_i: -J_h' y
+    stat_x = ca.mtimes(jz.T, ca.mtimes(a_z.T, y[:N_ZMP_ROWS])) + ca.mtimes(jt.T, ca.mtimes(a_t.T, y[N_ZMP_ROWS:]))
+    residual = ca.Function("constraint_residual", [x, ps, pc, pg], [h], ["x", "p_stage", "p_constraint", "p_global"],
+                           ["h"])
+    stationarity = ca.Function("constraint_stationarity", [x, ps, pc, pg, y], [d(stat_x)],
+                               ["x", "p_stage", "p_constraint", "p_global", "y"], ["stat_x"])
+    return {"stage": stage, "slack_step": slack_step, "residual": residual, "stationarity": stationarity}
+
+
+@lru_cache(maxsize=4)
+def _riccati(fec_mode: FecMode) -> tuple[ca.Function, ca.Function]:
+    return riccati_steps_for(constrained_stage_functions(FecMode(fec_mode))["stage"])
+
+
+def constrained_functions(n_steps: int, fec_mode: FecMode, kkt_stationarity: ca.Function,
+                          tau: float = 0.995) -> list[ca.Function]:
+    """``constrained_ipm_iteration`` and ``constraint_values`` for horizon ``n_steps`` (>= 2).
+
+    ``constrained_ipm_iteration``(x, lam_g, z_l, z_u, s, y, p, p_c, lb, ub, fixed, mu, delta) ->
+    (x, lam_g, z_l, z_u, s, y, min_pivot, alpha_pr, alpha_du, primal_inf, stationarity_inf, grad_f_inf,
+    compl_inf, violation): one primal-dual iteration (gain bounds and stage inequalities), the
+    residuals of the new iterate (module docstring). z_l, z_u, lb, ub, fixed (1 where lb = ub): 2 x N
+    for K_i, C_i; s, y: N_ROWS x N; p_c: NP_CONSTRAINT_STAGE x N. ``kkt_stationarity`` is the
+    oracle's (x, p, lam_g, lam_x) -> (grad f + J' lam_g + lam_x, |grad f|_inf).
+
+    ``constraint_values``(x, p, p_c) -> h (N_ROWS x N).
+    """
+    n = n_steps
+    if n < 2:
+        raise ValueError("the Riccati Newton step needs N >= 2")
+    fec_mode = FecMode(fec_mode)
+    fns = constrained_stage_functions(fec_mode)
+    stage = fns["stage"]
+    backward, forward = _riccati(fec_mode)
+    v = ca.MX.sym("x", NZ * n)
+    lam_g = ca.MX.sym("lam_g", NX * n)
+    zl = ca.MX.sym("z_l", 2, n)
+    zu = ca.MX.sym("z_u", 2, n)
+    s = ca.MX.sym("s", N_ROWS, n)
+    y = ca.MX.sym("y", N_ROWS, n)
+    p = ca.MX.sym("p", NP_GLOBAL + NP_STAGE * n)
+    pc = ca.MX.sym("p_c", NP_CONSTRAINT_STAGE, n)
+    lb = ca.MX.sym("lb", 2, n)
+    ub = ca.MX.sym("ub", 2, n)
+    fixed = ca.MX.sym("fixed", 2, n)
+    mu = ca.MX.sym("mu")
+    delta = ca.MX.sym("delta")
+
+    z = ca.reshape(v, NZ, n)
+    ws, xs = z[:NW, :], z[NW:, :]
+    pg = p[:NP_GLOBAL]
+    ps = ca.reshape(p[NP_GLOBAL:], NP_STAGE, n)
+    x0 = pg[NP_GLOBAL - NX:]
+    xp = ca.horzcat(x0, xs[:, : n - 1])
+    lam = ca.reshape(lam_g, NX, n)
+
+    free = 1 - fixed
+    sl = ca.if_else(fixed, 1.0, z[0:2, :] - lb)  # fixed gains: no barrier (placeholder distances)
+    su = ca.if_else(fixed, 1.0, ub - z[0:2, :])
+    dhess = ca.vertcat(ca.if_else(fixed, PIN_HESSIAN, zl / sl + zu / su), ca.MX.zeros(NW - 2, n))
+    blocks = list(stage.map(n)(xp, ws, xs, lam, ps, pg, pc, s, y, mu))
+    blocks[3] = blocks[3] * ca.vertcat(free, ca.MX.ones(NW - 2, n))  # no gradient on fixed gains
+    dgrad = ca.vertcat(free * (-mu / sl + mu / su), ca.MX.zeros(NW - 2, n))
+    dx, lam_qp, min_pivot = riccati_solve(n, stage, backward, forward, blocks, dgrad, dhess, delta)
+    dz = ca.reshape(dx, NZ, n)
+    dv = dz[0:2, :] * free
+    dz = ca.vertcat(dv, dz[2:, :])
+    ds, dy = fns["slack_step"].map(n)(xs, dz[NW:, :], ps, pc, pg, s, y, mu)
+    dzl = free * (mu / sl - zl - zl / sl * dv)
+    dzu = free * (mu / su - zu + zu / su * dv)
+    a_pr = ca.fmin(ca.fmin(_fraction_to_boundary(ca.vec(sl), ca.vec(dv), tau),
+                           _fraction_to_boundary(ca.vec(su), ca.vec(-dv), tau)),
+                   _fraction_to_boundary(ca.vec(s), ca.vec(ds), tau))
+    a_du = ca.fmin(ca.fmin(_fraction_to_boundary(ca.vec(zl + fixed), ca.vec(dzl), tau),
+                           _fraction_to_boundary(ca.vec(zu + fixed), ca.vec(dzu), tau)),
+                   _fraction_to_boundary(ca.vec(y), ca.vec(dy), tau))
+    v_new = v + a_pr * ca.vec(dz)
+    lam_new = lam + a_pr * (ca.reshape(lam_qp, NX, n) - lam)
+    zl_new = zl + a_du * dzl
+    zu_new = zu + a_du * dzu
+    s_new = s + a_pr * ds
+    y_new = y + a_du * dy
+
+    # residuals of the new iterate
+    z_new = ca.reshape(v_new, NZ, n)
+    h_new = fns["residual"].map(n)(z_new[NW:, :], ps, pc, pg)
+    stat_x = fns["stationarity"].map(n)(z_new[NW:, :], ps, pc, pg, y_new)
+    lam_x = ca.vec(ca.vertcat(zu_new - zl_new, ca.MX.zeros(NW - 2, n), stat_x))
+    stat, grad_f_inf = kkt_stationarity(v_new, p, ca.vec(lam_new), lam_x)
+    stat = ca.reshape(stat, NZ, n)
+    stat_inf = ca.mmax(ca.fabs(ca.vertcat(stat[0:2, :] * free, stat[2:, :])))
+    g_inf = kkt_point_defects(v_new, p, n, fec_mode)
+    primal = ca.fmax(g_inf, ca.mmax(ca.fabs(h_new - s_new)))
+    zn = z_new[0:2, :]
+    compl = ca.fmax(ca.fmax(ca.mmax(free * ca.if_else(lb > -ca.inf, zl_new * (zn - lb), 0.0)),
+                            ca.mmax(free * ca.if_else(ub < ca.inf, zu_new * (ub - zn), 0.0))),
+                    ca.mmax(s_new * y_new))
+    violation = ca.fmax(0.0, ca.mmax(-h_new))
+    iteration = ca.Function(
+        "constrained_ipm_iteration", [v, lam_g, zl, zu, s, y, p, pc, lb, ub, fixed, mu, delta],
+        [v_new, ca.vec(lam_new), zl_new, zu_new, s_new, y_new, min_pivot, a_pr, a_du, primal, stat_inf,
+         grad_f_inf, compl, violation],
+        ["x", "lam_g", "z_l", "z_u", "s", "y", "p", "p_c", "lb", "ub", "fixed", "mu", "delta"],
+        ["x_next", "lam_g_next", "z_l_next", "z_u_next", "s_next", "y_next", "min_pivot", "alpha_pr",
+         "alpha_du", "primal_inf", "stationarity_inf", "grad_f_inf", "compl_inf", "violation"])
+    values = ca.Function("constraint_values", [v, p, pc], [fns["residual"].map(n)(xs, ps, pc, pg)],
+                         ["x", "p", "p_c"], ["h"])
+    return [iteration, values]
+
+
+def kkt_point_defects(v: ca.MX, p: ca.MX, n: int, fec_mode: FecMode) -> ca.MX:
+    """|x_i - f(x_{i-1}, w_i)|_inf over the horizon (the dynamics defects)."""
+    dyn, _ = stage_functions(fec_mode)
+    z = ca.reshape(v, NZ, n)
+    pg = p[:NP_GLOBAL]
+    ps = ca.reshape(p[NP_GLOBAL:], NP_STAGE, n)
+    xp = ca.horzcat(pg[NP_GLOBAL - NX:], z[NW:, : n - 1])
+    return ca.mmax(ca.fabs(z[NW:, :] - dyn.map(n)(xp, z[:NW, :], ps, pg)))
