@@ -34,7 +34,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import cProfile
-import json
 import platform
 import time
 from collections.abc import Callable, Iterator
