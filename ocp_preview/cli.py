@@ -24,7 +24,7 @@ from ocp_preview.solvers.base import SolveResult
 from ocp_preview.solvers.nelder_mead import NelderMeadOptions
 from ocp_preview.solvers.registry import SOLVER_NAMES, make_solver
 
-#: Solvers of the paper's unconstrained scheme: they refuse instances with constraints (issue 10).
+#: Solvers of the paper's unconstrained scheme: they refuse instances with constraints.
 UNCONSTRAINED_SOLVERS = ("closed-form", "nelder-mead")
 #: Studies: name -> module with ``main(argv)`` (each parses its own options).
 STUDIES = {
@@ -79,7 +79,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     refused = []
     for name in args.solvers:
         if inst.constraints is not None and name in UNCONSTRAINED_SOLVERS:
-            refused.append(name)  # the paper's unconstrained scheme (issue 10)
+            refused.append(name)  # the paper's unconstrained scheme
             continue
         results.append(_solver(name, args.nm_budget).solve(inst))
     if not results:
@@ -190,7 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--solver", default="ipopt", help="solver used in the loop up to that time")
     e.add_argument("--quick", action="store_true", help="use the quick scenario")
     e.add_argument("--constraints", action="store_true",
-                   help="add the hard ZMP-in-support and terminal DCM constraints of the horizon (issue 10)")
+                   help="add the hard ZMP-in-support and terminal DCM constraints of the horizon")
     e.add_argument("--zmp-margin", type=float, default=0.005, help="margin (m) of the constraints")
     e.add_argument("-o", "--output", type=Path, required=True)
 

@@ -1,5 +1,4 @@
 """Study: does the DART whole-body robot answer the hand gains K, C as the preview's models say?
-(issue 9)
 
 The iCub stands in DART under the whole-body QP; one half-cosine bump pushes the right hand
 (lateral +y or forward +x, peak 5 or 10 N, 0.2 or 0.5 s) with constant gains K, C = 2 sqrt(K).
@@ -22,7 +21,7 @@ Per case also the predictions of every balance model and hand mass (``variants``
 issue's causes (b) point of application, (c) the joints Me counts), and the impedance the QP
 realised (least-squares fit of m edd + k (e - e0) + c ed = F along the push; K_r = k / m).
 
-``results.json``: ``cases`` (keys of issue 9), ``summary`` per mode and variant (sign agreement
+``results.json``: ``cases`` (the keys of docs/whole_body.md), ``summary`` per mode and variant (sign agreement
 of dZMP/dK between consecutive K, median and worst relative error), ``realised_impedance``;
 figures ``zmp_vs_K_<mode>.png``, ``hand_vs_K_<mode>.png``. ``--resume`` keeps the cases already
 in results.json when the configuration is the same. Standing only (walking: see the README).
@@ -79,8 +78,8 @@ MODE_MODEL = {"paper": ("serial", "fixed-base"), "consistent": ("rigid-arm", "co
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = OneLineParser(prog="consistency", description="DART standing iCub: measured vs predicted "
-                      "response to the hand gains (issue 9).")
+    p = OneLineParser(prog="ocp-preview study consistency", description="DART standing iCub: measured vs predicted "
+                      "response to the hand gains.")
     p.add_argument("--out", type=Path, default=Path("results/consistency"))
     p.add_argument("--quick", action="store_true", help="K in {20, 100, 500}, one bump, lateral, 5 N")
     p.add_argument("--resume", action="store_true",
@@ -147,7 +146,7 @@ PREVIEW_DT_S = 0.01
 
 def horizon_check(log: StandingLog, axis: int, K: float, C: float, terms: dict, balance: str,
                   hand_mass: str, dt_s: float) -> dict:
-    """Horizon-long prediction check (issue 9, deliverable 4, on the standing robot): from every
+    """Horizon-long prediction check (on the standing robot): from every
     50 ms of the run, the preview's hand model (Eqs. 10-12 at the preview's dt = 0.01 s, from the
     measured e, ed, edd, with the known force) and the mode's ZMP model (increment from the
     measured ZMP at the start) predict steps i = 10, 25, 50; rms error against what DART then

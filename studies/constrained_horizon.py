@@ -1,7 +1,7 @@
-"""Issue 10: does the reduced closed loop still diverge at short horizons with the hard constraints?
+"""Does the reduced closed loop still diverge at short horizons with the hard constraints?
 
 Runs controllers on the reduced plant (default 7 s walk, iCub reduced terms, fast solver) at the
-given horizons with the constraints of issue 10 off and on (``PreviewSettings.constraints``: the
+given horizons with the constraints off and on (``PreviewSettings.constraints``: the
 support polygons of the horizon shrunk by 5 mm and the terminal DCM), and reports per run the
 largest ZMP error, the smallest signed distance of the measured ZMP to the real support polygon
 (< 0: outside), the steps outside, the failed previews and those reported infeasible.

@@ -19,7 +19,7 @@ def export_instance(name: str, t_s: float, n_steps: int = 150, solver: str = "ip
     """Run ``name`` on the default (or quick) scenario up to ``t_s`` and return its instance there.
 
     ``constraints``: add the scenario's support polygons of the horizon (Eq. C1) and the terminal
-    DCM constraint (Eq. C3) on the support at t + N dt, shrunk by ``zmp_margin_m`` (issue 10); the
+    DCM constraint (Eq. C3) on the support at t + N dt, shrunk by ``zmp_margin_m``; the
     loop up to ``t_s`` itself runs the controller as configured.
     """
     sc = Scenario.quick() if quick else Scenario()

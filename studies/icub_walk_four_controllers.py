@@ -90,7 +90,7 @@ def run_one(name: str, scenario: Scenario, args: argparse.Namespace, out_npz: Pa
 
 
 def quality(log: WalkLog, scenario: Scenario, mass_kg: float, z0_m: float) -> dict:
-    """Acceptance figures of one walk (issue 5): CoM height, slip, ZMP tracking, landings, RTF."""
+    """Acceptance figures of one walk: CoM height, slip, ZMP tracking, landings, RTF."""
     mg = mass_kg * 9.81
     walking = log.t_s >= scenario.t_first_s
     err = np.linalg.norm(log.zmp_filtered - log.zmp_ref, axis=1)

@@ -1,4 +1,4 @@
-"""Issue 13, files, error paths, interfaces: what the CLI writes, refuses and reports.
+"""Trust: files, error paths, interfaces: what the CLI writes, refuses and reports.
 
 The bad inputs that need no set-up are cases of ``ocp_preview.cli_catalog`` (checked by
 ``test_bad_input_e2e``); these tests cover what needs more: a finished study to resume, a full

@@ -1,4 +1,4 @@
-"""Issue 9 in DART: the standing iCub in ``consistent`` mode answers K as its model predicts."""
+"""Whole-body consistency in DART: the standing iCub in ``consistent`` mode answers K as its model predicts."""
 
 import json
 

@@ -1,4 +1,4 @@
-"""Issue 9 models against independent computations (no simulator): the point-of-application ZMP
+"""The consistency models against independent computations (no simulator): the point-of-application ZMP
 against the static hand calculation, the rigid-arm ZMP against Pinocchio's centroidal momentum,
 the partial CoM against finite differences, the arm null-space posture rows, and the study's
 summary."""

@@ -1,4 +1,4 @@
-"""Issue 10, instance format: the optional ``constraints`` object, its validation, the DCM formula
+"""Hard constraints, instance format: the optional ``constraints`` object, its validation, the DCM formula
 and the support polygons built from the scenario's footstep plan."""
 
 import json

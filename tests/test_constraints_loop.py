@@ -1,4 +1,4 @@
-"""Issue 10 in the reduced closed loop: the controllers' ``constraints`` switch."""
+"""Hard constraints in the reduced closed loop: the controllers' ``constraints`` switch."""
 
 import numpy as np
 import pytest

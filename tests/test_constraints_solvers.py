@@ -1,4 +1,4 @@
-"""Issue 10, solvers: the hard constraints of Eqs. C1, C3 in IPOPT (reference) and the fast solver,
+"""Hard constraints, solvers: the hard constraints of Eqs. C1, C3 in IPOPT (reference) and the fast solver,
 checked at the solutions by an independent numpy computation of Eq. 1 (ocp_preview.problem.cost)."""
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""Issue 12 fast paths give the same results as the validated / original paths: the trusted
+"""The real-time fast paths give the same results as the validated / original paths: the trusted
 preview-instance constructor, the scenario reference caches, the moving average and the
 reference dataclasses' checks."""
 
@@ -100,7 +100,7 @@ def test_build_instance_is_the_validated_instance(rng):
 
 
 class _ReferenceMovingAverage:
-    """The moving average before issue 12 (a validity scan and a mean per sample)."""
+    """The moving average before the real-time rewrite (a validity scan and a mean per sample)."""
 
     def __init__(self, window: int, dim: int) -> None:
         self._buf = np.full((window, dim), np.nan)

@@ -167,7 +167,7 @@ def test_replay_of_a_dart_walk(tmp_path: Path) -> None:
     assert len(anim["animations"]) > 20
 
 
-# ------------------------------------------------------------------ geometry and framing (issue 13)
+# ------------------------------------------------------------------ geometry and framing
 def _bent_icub_recording(n: int = 3):
     """The iCub in a bent posture (knees, elbows, head turned), held for n samples."""
     from ocp_preview.robots.icub import load_icub

@@ -1,4 +1,4 @@
-"""iCub walking in DART with the preview in the loop (issue 5): stays up, lands softly, and the
+"""iCub walking in DART with the preview in the loop: stays up, lands softly, and the
 controller's instance round-trips through the instance file."""
 
 import numpy as np

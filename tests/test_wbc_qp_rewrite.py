@@ -1,4 +1,4 @@
-"""The whole-body QP build with preallocated, per-mode structure (issue 12) assembles exactly the
+"""The whole-body QP build with preallocated, per-mode structure  assembles exactly the
 QP of the original build, and gives the same solution, on seeded random states and sequences
 that switch contact modes (stale buffers would show there)."""
 
@@ -22,7 +22,7 @@ def _skew_batch(r):
 
 
 def _reference_build(wbc, q, v, inp):
-    """The build of WholeBodyQP.solve before issue 12 (vstack / concatenate every step), on its
+    """The build of WholeBodyQP.solve before the real-time rewrite (vstack / concatenate every step), on its
     own Data: returns (P, g, A, b, C, lo, up, H, h, Jc, points, frames)."""
     model, nv = wbc.model, wbc.model.nv
     data = model.createData()
@@ -90,7 +90,7 @@ def _reference_build(wbc, q, v, inp):
 
 
 def _reference_solve(wbc, q, v, inp):
-    """Cold proxsuite solve of the reference QP, torques and residual as before issue 12."""
+    """Cold proxsuite solve of the reference QP, torques and residual as before the real-time rewrite."""
     P, g, A, b, C, lo, up, H, h, Jc, points, frames = _reference_build(wbc, q, v, inp)
     p = wbc.params
     qp = proxsuite.proxqp.dense.QP(P.shape[0], A.shape[0], C.shape[0])

@@ -1,4 +1,4 @@
-"""``bench-fast --constraints``: fast solver vs IPOPT with the hard constraints of issue 10 off and on.
+"""``bench-fast --constraints``: fast solver vs IPOPT with the hard constraints off and on.
 
 Instances: the receding chain of ``ocp_preview.bench.fast_solver`` (C3 in the reduced closed loop
 at N = max(150, largest horizon), consecutive control steps from ``t_start_s``), truncated per

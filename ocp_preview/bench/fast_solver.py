@@ -199,7 +199,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="N in {25, 50}, 5 instances, quick scenario")
     p.add_argument("--closed-loop", action="store_true", help="add the four-controller closed-loop comparison")
     p.add_argument("--constraints", action="store_true",
-                   help="issue 10: fast vs IPOPT with the hard ZMP / terminal DCM constraints off and on "
+                   help="fast vs IPOPT with the hard ZMP / terminal DCM constraints off and on "
                         "(ocp_preview.bench.constrained; default horizons 50,100,150,300)")
     p.add_argument("--zmp-margin", type=float, default=0.005, help="margin (m) of the constraints")
     p.add_argument("-o", "--output", default=None, help="JSON output (default out/bench_fast_solver.json, "

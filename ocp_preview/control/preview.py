@@ -20,7 +20,7 @@ decision records what happened):
 The decision keeps the primary result and the rescue result (both statuses and times):
 ``solve_time_s`` is their sum. A solver exception is never swallowed.
 
-With ``PreviewSettings.constraints`` (issue 10) a preview found infeasible (status INFEASIBLE)
+With ``PreviewSettings.constraints`` a preview found infeasible (status INFEASIBLE)
 follows the same policy and is counted in the run summaries (``infeasible_previews``); the
 closed form of step 4 is unconstrained (Eq. 14 cannot hold the constraints).
 """
@@ -70,7 +70,7 @@ class PreviewSettings:
     kbar_s2, cbar_s1: gain references; bounds: gain bounds (None: unconstrained);
     force_scale, force_shift_s: the preview's estimate of the hand force is the scenario's
     force scaled and delayed by these (1, 0: perfectly known force).
-    constraints: add the hard constraints of issue 10 to every instance (the scenario's support
+    constraints: add the hard constraints to every instance (the scenario's support
     polygons of the horizon shrunk by zmp_margin_m, Eq. C1, and with terminal_dcm the terminal DCM
     in the support at t + N dt, Eq. C3). C1 and C2 then solve their fixed-gain problem (K, C fixed
     at Kbar, Cbar by equal bounds) with the controller's solver (ipopt or fast) instead of the

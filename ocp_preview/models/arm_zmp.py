@@ -1,11 +1,11 @@
-"""ZMP of a robot whose manipulating arm has mass (issue 9): the preview's Eq. 1 extended.
+"""ZMP of a robot whose manipulating arm has mass: the preview's Eq. 1 extended.
 
 Eq. 1 (balance.py) puts the force transmitted by the hand, Fec = F - Me edd (Eq. 9), on a point
 mass M at CoM height z and ignores that the arm carrying the hand is part of the robot. Measured
 on the iCub (SIM_NOTES.md, last section), the arm's own momentum and weight decide how the ZMP
 responds to the hand gains. This module gives the preview two extensions, one equation each:
 
-(A1) force at its real point of application (issue 9, cause (b)): the moment of Fec about the
+(A1) force at its real point of application (cause (b) of docs/whole_body.md): the moment of Fec about the
      ground is taken at the hand e instead of at the CoM,
          p = c - M z alpha cdd + alpha (e_z Fec_xy - (e_xy - c_xy) Fec_z),
      alpha = 1 / (M g - Fec_z); at rest with Fec = F it is the exact static moment balance.

@@ -1,11 +1,11 @@
-"""What the preview's models predict for a robot standing still under a hand force (issue 9).
+"""What the preview's models predict for a robot standing still under a hand force.
 
 The robot holds its CoM reference (c = c_0, cdd = 0 in the balance model) and its hand
 reference with constant gains K, C while a known force F(t) acts on the hand. The hand follows
 Eqs. 10-12 (``preview_hand``, from rest: b = 0); the ZMP follows one of the balance models:
 
 - ``serial``: Eq. 1 with Fec = F - Me edd (Eq. 9) on the CoM at height z (the paper);
-- ``serial-at-hand``: the same Fec applied at the hand (Eq. A1, cause (b) of issue 9);
+- ``serial-at-hand``: the same Fec applied at the hand (Eq. A1, cause (b) of docs/whole_body.md);
 - ``rigid-arm``: the still body with the moving arm (Eq. A2): full F at the hand, the arm's
   weight shift and moment of momentum (``ArmMomentumTerms``).
 

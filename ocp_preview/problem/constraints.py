@@ -1,4 +1,4 @@
-"""Hard balance constraints of the preview OCP (issue 10): ZMP in the support polygon, terminal DCM.
+"""Hard balance constraints of the preview OCP: ZMP in the support polygon, terminal DCM.
 
 Beyond the paper, which only penalises the ZMP error. Optional part of an instance
 (``PreviewInstance.constraints``, JSON object ``constraints``):

@@ -123,7 +123,7 @@ class PreviewInstance:
     eref_m, edref_m_s, eddref_m_s2, f_n: hand reference and previewed hand force (N x 3);
     pref_m: ZMP reference (N x 2). kbar_s2, cbar_s1: gain references of the regularisation.
     bounds: gain bounds, None for the paper's unconstrained problem.
-    constraints: hard ZMP-in-support and terminal DCM constraints (issue 10,
+    constraints: hard ZMP-in-support and terminal DCM constraints (
     :mod:`ocp_preview.problem.constraints`), None for none (the paper's problem); optional JSON
     field ``constraints`` (absent or null: None).
     """

@@ -1,4 +1,4 @@
-"""Eqs. C1 and C3 as CasADi stage functions and the constrained lifted NLP (issue 10).
+"""Eqs. C1 and C3 as CasADi stage functions and the constrained lifted NLP.
 
 Per step i the stage inequality h_i(x_i) >= 0 has ``N_ROWS`` rows (``ocp_preview.problem.constraints``):
 h_i = b_i - A_i q_i with q_i = p_i (the ZMP of Eq. 1, the same expression as the cost's, so nonlinear

@@ -1,4 +1,4 @@
-"""Support polygons of a preview horizon from the scenario's footstep plan (issue 10).
+"""Support polygons of a preview horizon from the scenario's footstep plan.
 
 Step i = 1..N of the preview at t_k ends at t_k + i dt; its support is the convex hull of the soles
 in contact then (single support: one sole rectangle; double support, including a landing instant:
@@ -15,7 +15,7 @@ from ocp_preview.errors import InvalidInputError
 from ocp_preview.problem.constraints import PreviewConstraints, TerminalDcm
 from ocp_preview.scenario.scenario import Scenario, support_polygon
 
-#: Default margin (m) by which the support is shrunk (issue 10's example).
+#: Default margin (m) by which the support is shrunk .
 DEFAULT_ZMP_MARGIN_M = 0.005
 
 

@@ -6,7 +6,7 @@ at that point (cost units per gain unit; the u-part is zero at Eq. 14), success 
 finite and the held gains lie within the instance's bounds. Its work is one N x N Cholesky
 factorisation (no iterations, no time limit needed). Gains that leave Eq. 1 undefined
 (M g - Fec_z <= 0) raise ``InfeasibleModelError``: the closed form has no other point to offer.
-Unconstrained by design (the paper's scheme): an instance with hard constraints (issue 10) is
+Unconstrained by design (the paper's scheme): an instance with hard constraints is
 refused with ``InvalidInputError`` on the field ``constraints``; solve it with ipopt or fast.
 """
 
@@ -41,7 +41,7 @@ class ClosedFormSolver:
         self.options = options or ClosedFormOptions()
 
     def solve(self, instance: PreviewInstance, warm_start: SolveResult | None = None) -> SolveResult:
-        refuse_constraints(instance, "closed-form")  # unconstrained by design (issue 10)
+        refuse_constraints(instance, "closed-form")  # unconstrained by design
         with Timer() as timer:
             check_warm_start(instance, warm_start)
             k, c = constant_gains(instance, self.options.k_s2, self.options.c_s1)

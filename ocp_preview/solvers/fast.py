@@ -44,7 +44,7 @@ cost gap to the optimum 5e-7 projected vs 2e-2 interior, whose cut steps stall a
 identical at N >= 100). Without a warm start the solve converges (the first call of a real-time
 loop).
 
-Instances with hard ZMP / terminal DCM constraints (issue 10) are solved by the constrained
+Instances with hard ZMP / terminal DCM constraints are solved by the constrained
 variant of the Newton engine, :mod:`ocp_preview.solvers.fast_constrained` (no fatrop, no RTI).
 
 Honest status. ``kkt_residual`` = max(|g|_inf (defects of the dynamics), |grad f + J' lam_g +
@@ -102,7 +102,7 @@ class FastOptions:
     the initial gains are kept this fraction of the bound range inside the bounds;
     compile_oracle: build the compiled library (False: fatrop on the interpreted SX problem,
     several times slower); max_wall_time_s: wall-time limit of one solve (a first call's build
-    excluded); print_level: fatrop verbosity (0 silent). With constraints (issue 10,
+    excluded); print_level: fatrop verbosity (0 silent). With constraints (
     :mod:`ocp_preview.solvers.fast_constrained`): constrained_max_iter: Newton iterations;
     constrained_slack_floor_cold_m / _warm_m: initial slacks are at least this (m).
     """
@@ -300,7 +300,7 @@ class FastSolver:
 
     def _solve(self, instance: PreviewInstance, warm_start: SolveResult | None, timer: Timer) -> SolveResult:
         check_warm_start(instance, warm_start)
-        if instance.constraints is not None:  # hard ZMP / DCM constraints: the constrained engine (issue 10)
+        if instance.constraints is not None:  # hard ZMP / DCM constraints: the constrained engine
             from ocp_preview.solvers.fast_constrained import solve_constrained
 
             return solve_constrained(self, instance, warm_start, timer)

@@ -1,4 +1,4 @@
-"""The fast solver on instances with hard constraints (Eqs. C1, C3; issue 10).
+"""The fast solver on instances with hard constraints (Eqs. C1, C3).
 
 ``FastSolver.solve`` hands an instance with ``constraints`` to :func:`solve_constrained`: the same
 primal-dual interior-point Newton method as the unconstrained engine (compiled, one call per

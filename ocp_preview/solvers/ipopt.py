@@ -84,7 +84,7 @@ _INFEASIBLE_STATUSES = ("Infeasible_Problem_Detected", "Restoration_Failed", "Se
 
 class IpoptSolver:
     """IPOPT (CasADi nlpsol) on the lifted NLP of Eq. 13; honours the gain bounds and, when the
-    instance has them, the hard constraints of Eqs. C1, C3 as general inequalities (issue 10).
+    instance has them, the hard constraints of Eqs. C1, C3 as general inequalities.
 
     With constraints, the result's ``extra`` holds ``stagewise_lam_h`` (N x N_ROWS multipliers,
     warm start), ``constraint_slack_m`` (smallest slack, numpy check) and ``active_constraints``;
@@ -102,7 +102,7 @@ class IpoptSolver:
     def _solver(self, n_steps: int, fec_mode: FecMode, warm: bool, constrained: bool = False) -> ca.Function:
         key = (n_steps, fec_mode, warm, constrained)
         if key not in self._solvers:
-            # with constraints: the stage inequalities of Eqs. C1, C3 appended to g (issue 10)
+            # with constraints: the stage inequalities of Eqs. C1, C3 appended to g
             nlp = constrained_nlp(n_steps, fec_mode) if constrained else lifted_nlp(n_steps, fec_mode)
             o = self.options
             ipopt_opts = {

@@ -4,7 +4,7 @@ scipy's ``adaptive`` Nelder-Mead (Gao and Han 2012) is used: measured far better
 classic coefficients in 2N = 50 dimensions. Bounds are honoured by scipy (clipping of the
 simplex). The evaluation budget, a wall-time limit and the tolerances are explicit options; on
 the time limit the best vertex seen is returned (TIME_LIMIT). Ctrl-C raises KeyboardInterrupt.
-Unconstrained by design (the paper's scheme): an instance with hard constraints (issue 10) is
+Unconstrained by design (the paper's scheme): an instance with hard constraints is
 refused with ``InvalidInputError`` on the field ``constraints``; solve it with ipopt or fast.
 """
 
@@ -60,7 +60,7 @@ class NelderMeadSolver:
 
     def _solve(self, instance: PreviewInstance, warm_start: SolveResult | None, timer: Timer) -> SolveResult:
         check_warm_start(instance, warm_start)
-        refuse_constraints(instance, "nelder-mead")  # unconstrained by design (issue 10)
+        refuse_constraints(instance, "nelder-mead")  # unconstrained by design
         n = instance.n_steps
         opts = self.options
         if warm_start is not None:

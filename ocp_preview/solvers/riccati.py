@@ -107,7 +107,7 @@ def riccati_steps(fec_mode: FecMode) -> tuple[ca.Function, ca.Function]:
 
 def riccati_steps_for(stage: ca.Function) -> tuple[ca.Function, ca.Function]:
     """(backward, forward) Riccati stage functions for the block sparsity of ``stage`` (outputs as
-    :func:`newton_stage_function`'s; the constrained stage of issue 10 has a denser h_xx)."""
+    :func:`newton_stage_function`'s; the constrained stage has a denser h_xx)."""
     a = ca.SX.sym("a", stage.sparsity_out(1))
     b = ca.SX.sym("b", stage.sparsity_out(2))
     p_mat = ca.SX.sym("P", NX, NX)

@@ -1,4 +1,4 @@
-"""The interior-point Riccati iteration with general stage inequalities h_i(x_i) >= 0 (issue 10).
+"""The interior-point Riccati iteration with general stage inequalities h_i(x_i) >= 0.
 
 The stage inequalities are Eqs. C1 (ZMP in the shrunk support polygon) and C3 (terminal DCM) of
 :mod:`ocp_preview.problem.symbolic_constraints`, h_i = b_i - A_i q_i(x_i) with q = ZMP (Eq. 1) or

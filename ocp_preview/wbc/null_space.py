@@ -1,4 +1,4 @@
-"""Posture of the manipulating arm in the null space of the hand task (issue 9).
+"""Posture of the manipulating arm in the null space of the hand task.
 
 The iCub arm moves the hand position (3D) with four joints (shoulder 3 + elbow): one redundant
 direction (the elbow swivel) is held only by the weak whole-body posture task. Measured in DART

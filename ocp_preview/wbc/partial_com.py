@@ -1,4 +1,4 @@
-"""CoM of the body without one subtree (issue 9, cause (a)): position, Jacobian and drift.
+"""CoM of the body without one subtree (cause (a) of docs/whole_body.md): position, Jacobian and drift.
 
 The whole-body CoM c of a robot holding its hand out moves when the hand yields, because the arm
 carries mass (iCub right arm: 2.17 kg of 28.36 kg). A CoM task on c then makes the rest of the

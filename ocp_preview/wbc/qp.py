@@ -73,7 +73,7 @@ class WbcParams:
         eps_primal_inf: proxsuite primal infeasibility tolerance.
         max_iter: proxsuite iteration limit.
         com_exclude_joint: if set, the CoM task tracks the CoM of the body WITHOUT the subtree
-            of this joint (e.g. the manipulating arm's shoulder; issue 9, cause (a),
+            of this joint (e.g. the manipulating arm's shoulder, cause (a) in docs/whole_body.md,
             :mod:`ocp_preview.wbc.partial_com`); None: the whole-body CoM.
         null_space_joints: joints whose posture is also held in the null space of the hand
             task with ``null_space_posture`` gains (:mod:`ocp_preview.wbc.null_space`).
