@@ -25,6 +25,7 @@ from ocp_preview.robots.icub import icub_reduced_terms
 from ocp_preview.runs.reduced_loop import run_reduced
 from ocp_preview.scenario.scenario import Scenario, support_polygon
 from ocp_preview.solvers.fast import FastSolver
+from ocp_preview.studies.common import paper_scenario
 
 
 def run_case(name: str, n_steps: int, constrained: bool, scenario: Scenario) -> dict:
@@ -55,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="the quick scenario")
     p.add_argument("--out", default="out/constrained_horizon")
     args = p.parse_args(argv)
-    sc = Scenario.quick() if args.quick else Scenario()
+    sc = paper_scenario("icub", args.quick)
     results = {}
     with threadpool_limits(1):
         for n in (int(x) for x in args.horizons.split(",")):

@@ -199,7 +199,9 @@ def test_undefined_zmp_samples_are_counted_not_zero(finished_study: Path) -> Non
     zmp = logs["C3"].zmp_m.copy()
     zmp[5:8] = np.nan  # three samples without a measured ZMP
     logs["C3"] = replace(logs["C3"], zmp_m=zmp)
-    rows = summarise(logs, Scenario.quick(), 50.0)["rows"]
+    from ocp_preview.robots import load_robot
+
+    rows = summarise(logs, Scenario.quick(load_robot("icub").geometry), 50.0)["rows"]
     assert rows["C3"]["balance_undefined_samples"] == 3
     assert np.isnan(rows["C3"]["balance_cumulated_m_s"])
     assert rows["C2"]["balance_undefined_samples"] == 0 and np.isfinite(rows["C2"]["balance_cumulated_m_s"])
@@ -307,7 +309,16 @@ def test_icub_study_checks_the_claims_against_the_settings_kbar(tmp_path: Path, 
     assert any("Kbar 61" in c["evidence"] for c in res["claims"])
 
 
-def _Settings61(**kw):  # noqa: N802 (a stand-in for the class)
-    from ocp_preview.control.preview import PreviewSettings
+class _Settings61:
+    """A stand-in for PreviewSettings whose Kbar is 61 s^-2."""
 
-    return PreviewSettings(kbar_s2=61.0, **kw)
+    def __new__(cls, **kw):
+        from ocp_preview.control.preview import PreviewSettings
+
+        return PreviewSettings(kbar_s2=61.0, **kw)
+
+    @staticmethod
+    def for_robot(geometry, **kw):
+        from ocp_preview.control.preview import PreviewSettings
+
+        return PreviewSettings.for_robot(geometry, kbar_s2=61.0, **kw)

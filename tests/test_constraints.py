@@ -21,8 +21,11 @@ from ocp_preview.problem.constraints import (
 from ocp_preview.problem.cost import constant_gains
 from ocp_preview.problem.examples import random_instance, with_box_constraints
 from ocp_preview.problem.instance import PreviewInstance, load_instance, save_instance
+from ocp_preview.robots import load_robot
 from ocp_preview.scenario.scenario import Scenario
 from ocp_preview.scenario.support import preview_constraints, preview_support_polygons
+
+ICUB = load_robot("icub").geometry
 
 SQUARE = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]
 
@@ -151,7 +154,7 @@ def test_check_constraints_matches_eq1(rng):
 
 
 def test_support_polygons_from_the_footstep_plan():
-    sc = Scenario()
+    sc = Scenario.for_robot(ICUB)
     # t in (0, 1.2]: double support on both feet side by side: one rectangle hull
     polys = preview_support_polygons(sc, 0.0, 150)
     assert len(polys) == 150
@@ -182,7 +185,7 @@ def test_export_instance_with_constraints(tmp_path):
                      "--constraints", "-o", str(out)]) == 0
     inst = load_instance(out)
     assert inst.constraints.n_steps == 40 and inst.constraints.terminal is not None
-    sc = Scenario.quick()
+    sc = Scenario.quick(ICUB)
     np.testing.assert_allclose(inst.constraints.support_polygons_m[5], preview_support_polygons(sc, 0.3, 6)[5])
     plain = tmp_path / "p.json"
     assert cli_main(["export-instance", "--controller", "C2", "--time", "0.3", "--quick", "--horizon", "40",

@@ -6,6 +6,7 @@ import pytest
 from ocp_preview.control.controllers import controller
 from ocp_preview.control.preview import PreviewController, PreviewSettings
 from ocp_preview.problem.constraints import edge_distances
+from ocp_preview.robots import load_robot
 from ocp_preview.runs.reduced_loop import run_reduced
 from ocp_preview.scenario import Scenario
 from ocp_preview.scenario.scenario import support_polygon
@@ -14,12 +15,13 @@ from ocp_preview.solvers.fast import FastSolver
 
 ME = np.diag([0.31, 0.32, 1.44])
 G0 = np.zeros((3, 3))
-MASS = 28.364
+ICUB = load_robot("icub").geometry
+MASS = ICUB.mass_kg
 
 
 @pytest.mark.parametrize("name", ["C1", "C3"])
 def test_constrained_loop_keeps_the_measured_zmp_in_the_shrunk_support(name):
-    sc = Scenario.quick()
+    sc = Scenario.quick(ICUB)
     settings = PreviewSettings(n_steps=50, mass_kg=MASS, com_height_m=sc.com_height_m, constraints=True)
     ctrl = PreviewController(controller(name), sc, settings, FastSolver())
     assert not isinstance(ctrl.solver, ClosedFormSolver)  # C1 too: Eq. 14 cannot hold constraints

@@ -13,7 +13,10 @@ from ocp_preview.errors import InfeasibleModelError, InvalidInputError
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.examples import random_instance
 from ocp_preview.problem.instance import GainBounds, PreviewInstance
+from ocp_preview.robots import load_robot
 from ocp_preview.scenario import Scenario
+
+ICUB = load_robot("icub").geometry
 
 
 def _assert_same_instance(a: PreviewInstance, b: PreviewInstance) -> None:
@@ -88,8 +91,8 @@ def test_trusted_constructor_keeps_the_scalar_and_eq1_checks(rng):
 
 
 def test_build_instance_is_the_validated_instance(rng):
-    sc = Scenario.quick()
-    settings = PreviewSettings(n_steps=30)
+    sc = Scenario.quick(ICUB)
+    settings = PreviewSettings.for_robot(ICUB, n_steps=30)
     me = np.diag([0.3, 0.32, 1.4])
     for name in ("C1", "C3", "C4"):
         for t in (0.0, 0.37, 1.234):

@@ -123,11 +123,12 @@ def format_row(r: ConstrainedBenchRow) -> str:
 def main_constrained(horizons: list[int], length: int, t_start_s: float, quick: bool, margin_m: float,
                      output: str) -> int:
     from ocp_preview.bench.fast_solver import receding_chain
-    from ocp_preview.robots.icub import icub_reduced_terms  # the entry point picks the robot, as the CLI does
+    from ocp_preview.robots import DEFAULT_ROBOT, load_robot
     from ocp_preview.scenario.scenario import Scenario
 
-    terms = icub_reduced_terms()
-    sc = Scenario.quick() if quick else Scenario()
+    robot = load_robot(DEFAULT_ROBOT)
+    terms = robot.reduced_terms()
+    sc = Scenario.for_robot(robot.geometry, quick=quick)
     rows: list[ConstrainedBenchRow] = []
     with threadpool_limits(1):
         # captured at N >= 150: the loop itself diverges at shorter horizons (then every constrained preview
