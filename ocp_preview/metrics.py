@@ -9,7 +9,7 @@ import numpy as np
 
 from ocp_preview.control.controllers import PAPER_CONTROLLERS
 from ocp_preview.runs.reduced_loop import RunLog
-from ocp_preview.scenario.scenario import Scenario, hand_force
+from ocp_preview.scenario.scenario import Scenario, hand_force, support_margin, support_polygon
 
 
 def cumulated_error(error: np.ndarray, dt_s: float) -> np.ndarray:
@@ -87,6 +87,50 @@ def check_claims(hand: Mapping[str, float], balance: Mapping[str, float],
     return out
 
 
+#: A hand force counts as "on" above this norm (N), for the gains "under the force".
+FORCE_ON_N = 1e-3
+
+
+def force_on(scenario: Scenario, t_s: np.ndarray) -> np.ndarray:
+    """Control steps t_s[:-1] -> [t_s[k], t_s[k+1]] during which the scenario's hand force is on."""
+    return np.linalg.norm(hand_force(scenario, t_s[:-1]), axis=1) > FORCE_ON_N
+
+
+def run_metrics(log: RunLog, scenario: Scenario) -> dict:
+    """The metrics of one closed-loop run (the one set every study reports).
+
+    Cumulated errors over the control steps after the first (m s; NaN once a sample is undefined,
+    with the undefined samples counted), the worst errors (m), the measured ZMP's smallest signed
+    distance to the real support (m; its time, and whether it left the support), the gains under
+    the force (NaN where the scenario has no force), solver statistics, and the number of steps run.
+    """
+    dt, t = scenario.dt_s, log.t_s
+    on = force_on(scenario, t)
+    margins = np.array([support_margin(support_polygon(scenario, min(tk, scenario.t_end_s)), p)
+                        if np.all(np.isfinite(p)) else np.nan for tk, p in zip(t, log.zmp_m, strict=True)])
+    worst = int(np.nanargmin(margins)) if np.isfinite(margins).any() else 0
+    zmp_finite = np.isfinite(log.zmp_error_m).any()
+    return {
+        "hand_cumulated_m_s": float(cumulated_error(log.hand_error_m[1:], dt)[-1]),
+        "balance_cumulated_m_s": float(cumulated_error(log.zmp_error_m[1:], dt)[-1]),
+        "hand_undefined_samples": undefined_samples(log.hand_error_m[1:]),
+        "balance_undefined_samples": undefined_samples(log.zmp_error_m[1:]),
+        "max_hand_error_m": float(np.nanmax(log.hand_error_m)),
+        "max_zmp_error_m": float(np.nanmax(log.zmp_error_m)) if zmp_finite else float("nan"),
+        "min_support_margin_m": float(margins[worst]),
+        "min_support_margin_t_s": float(t[worst]),
+        "zmp_left_support": bool(margins[worst] < 0.0),
+        "mean_K_under_force": float(np.mean(log.k_s2[on])) if on.any() else float("nan"),
+        "K_range": [float(log.k_s2.min()), float(log.k_s2.max())],
+        "solve_time_median_s": float(np.median(log.solve_time_s)),
+        "solve_time_p95_s": float(np.percentile(log.solve_time_s, 95)),
+        "solver_failures": int((~log.success).sum()),
+        "fallbacks": int((log.fallback != "").sum()),
+        "infeasible_previews": int((np.char.find(log.status.astype(str), "infeasible") >= 0).sum()),
+        "n_steps_run": int(len(t) - 1),
+    }
+
+
 def summarise(logs: dict[str, RunLog], scenario: Scenario, kbar_s2: float) -> dict:
     """Normalised cumulated errors (C1 = 1), per-run maxima and solver statistics, and the paper's
     claims, of a set of closed-loop runs of one scenario (keys: controller names, C1 required)."""
@@ -96,9 +140,8 @@ def summarise(logs: dict[str, RunLog], scenario: Scenario, kbar_s2: float) -> di
     hand_n = normalised(hand_cum)
     bal_n = normalised(bal_cum)
     t = logs["C1"].t_s
-    force_on = np.linalg.norm(hand_force(scenario, t[:-1]), axis=1) > 1e-3
-    mean_k = {k: float(np.mean(v.k_s2[force_on])) if force_on.any() else float("nan")
-              for k, v in logs.items()}
+    per_run = {k: run_metrics(v, scenario) for k, v in logs.items()}
+    mean_k = {k: r["mean_K_under_force"] for k, r in per_run.items()}
     near = np.zeros(t.size - 1, dtype=bool)
     for ev in scenario.force_events:
         near |= np.abs(t[1:] - ev.t_center_s) <= ev.duration_s
@@ -107,21 +150,8 @@ def summarise(logs: dict[str, RunLog], scenario: Scenario, kbar_s2: float) -> di
     lat_err = np.abs(c1.zmp_m[1:, 1] - c1.zmp_ref_m[1:, 1])
     ratio = (float(lat_err[near & walking].mean() / lat_err[~near & walking].mean())
              if (near & walking).any() and (~near & walking).any() else None)
-    rows = {}
-    for k, v in logs.items():
-        rows[k] = {
-            "hand_normalised": float(hand_n[k][-1]), "balance_normalised": float(bal_n[k][-1]),
-            "hand_cumulated_m_s": float(hand_cum[k][-1]), "balance_cumulated_m_s": float(bal_cum[k][-1]),
-            "hand_undefined_samples": undefined_samples(v.hand_error_m[1:]),
-            "balance_undefined_samples": undefined_samples(v.zmp_error_m[1:]),
-            "max_hand_error_m": float(np.nanmax(v.hand_error_m)),
-            "max_zmp_error_m": float(np.nanmax(v.zmp_error_m)),
-            "mean_K_under_force": mean_k[k], "K_range": [float(v.k_s2.min()), float(v.k_s2.max())],
-            "solve_time_median_s": float(np.median(v.solve_time_s)),
-            "solve_time_p95_s": float(np.percentile(v.solve_time_s, 95)),
-            "solver_failures": int((~v.success).sum()), "fallbacks": int((v.fallback != "").sum()),
-            "infeasible_previews": int((np.char.find(v.status.astype(str), "infeasible") >= 0).sum()),
-        }
+    rows = {k: {"hand_normalised": float(hand_n[k][-1]), "balance_normalised": float(bal_n[k][-1]), **r}
+            for k, r in per_run.items()}
     claims = []
     if all(c in logs for c in PAPER_CONTROLLERS):
         claims = check_claims({k: r["hand_normalised"] for k, r in rows.items()},

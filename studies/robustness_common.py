@@ -20,6 +20,7 @@ import numpy as np
 
 from ocp_preview.argparsing import OneLineParser, positive_int  # noqa: F401 (studies import it from here)
 from ocp_preview.errors import InvalidInputError
+from ocp_preview.metrics import run_metrics
 from ocp_preview.solvers.registry import SOLVER_NAMES
 from ocp_preview.studies.common import add_robot_option, out_folder, paper_scenario
 from ocp_preview.sweeps import Case, CaseOutcome, run_sweep
@@ -112,7 +113,7 @@ def reduced_case(params: Mapping[str, Any]) -> dict[str, Any]:
     )
     log, _ = run_reduced(cfg, sc, settings, make_solver(params["solver"]), np.asarray(params["me_kg"]),
                          np.asarray(params["g_s1"]))
-    return run_metrics(log, sc, settings.kbar_s2)
+    return run_metrics(log, sc)
 
 
 def dart_walk_case(params: Mapping[str, Any]) -> dict[str, Any]:
@@ -140,41 +141,11 @@ def dart_walk_case(params: Mapping[str, Any]) -> dict[str, Any]:
     )
     log = run_walking(r, DartSimulator(r.urdf_xml, r.model, r.hand_frame), sc, cfg, settings,
                       make_solver(params["solver"]), WalkingParams())
-    out = run_metrics(log.control, sc, settings.kbar_s2)
+    out = run_metrics(log.control, sc)
     out.update({"fell": bool(log.fell), "fall_reason": log.fall_reason,
                 "simulated_s": float(log.t_s[-1]) if len(log.t_s) else 0.0,
                 "zmp_left_support": bool(out["zmp_left_support"] or log.fell)})
     return out
-
-
-def run_metrics(log: Any, sc: Any, kbar_s2: float) -> dict[str, Any]:
-    """Cumulated errors, worst errors, the ZMP's support margin and the gains of one RunLog."""
-    from ocp_preview.scenario.scenario import hand_force, support_margin, support_polygon
-
-    dt = sc.dt_s
-    t = log.t_s
-    # a measured ZMP is NaN without contact (DART): those samples are left out
-    margins = np.array([support_margin(support_polygon(sc, min(tk, sc.t_end_s)), p) if np.all(np.isfinite(p))
-                        else np.nan for tk, p in zip(t, log.zmp_m, strict=True)])
-    force_on = np.linalg.norm(hand_force(sc, t[:-1]), axis=1) > 1e-3
-    worst = int(np.nanargmin(margins)) if np.isfinite(margins).any() else 0
-    return {
-        # an undefined sample (no measured ZMP) makes the cumulated error undefined, counted below
-        "hand_cumulated_m_s": float(np.sum(log.hand_error_m[1:]) * dt),
-        "balance_cumulated_m_s": float(np.sum(log.zmp_error_m[1:]) * dt),
-        "balance_undefined_samples": int((~np.isfinite(log.zmp_error_m[1:])).sum()),
-        "max_hand_error_m": float(np.nanmax(log.hand_error_m)),
-        "max_zmp_error_m": float(np.nanmax(log.zmp_error_m)) if np.isfinite(log.zmp_error_m).any() else float("nan"),
-        "min_support_margin_m": float(margins[worst]),
-        "min_support_margin_t_s": float(t[worst]),
-        "zmp_left_support": bool(margins[worst] < 0.0),
-        "mean_K_under_force": float(np.mean(log.k_s2[force_on])) if force_on.any() else float(kbar_s2),
-        "K_range": [float(log.k_s2.min()), float(log.k_s2.max())],
-        "solver_failures": int((~log.success).sum()),
-        "fallbacks": int((log.fallback != "").sum()),
-        "solve_time_median_s": float(np.median(log.solve_time_s)),
-        "n_steps_run": int(len(t) - 1),
-    }
 
 
 def sweep(cases: list[Case], args: argparse.Namespace, desc: str, executor: Any = None) -> dict[str, CaseOutcome]:
