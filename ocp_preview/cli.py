@@ -39,6 +39,8 @@ STUDIES = {
     "max-force": "ocp_preview.studies.max_force",
     "consistency": "ocp_preview.studies.consistency",
 }
+#: Aliases kept for the iCub commands of earlier versions: alias -> the study it runs.
+STUDY_ALIASES = {"icub": "walk", "icub-standing": "standing"}
 
 
 def _solver(name: str, nm_budget: int):
@@ -124,7 +126,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     import importlib
 
     rest = list(args.study_args)
-    if args.name in ("icub", "icub-standing"):
+    if args.name in STUDY_ALIASES:
         rest = ["--robot", "icub", *rest]  # the aliases' robot (a later --robot would override it)
     return importlib.import_module(STUDIES[args.name]).main(rest)
 

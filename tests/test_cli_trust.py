@@ -243,7 +243,9 @@ def test_study_help_shows_the_studys_own_options(name: str, capsys) -> None:
         cli_main(["study", name, "--help"])
     assert exc.value.code == 0
     out = capsys.readouterr().out
-    assert out.startswith(f"usage: ocp-preview study {name}"), out[:200]
+    from ocp_preview.cli import STUDY_ALIASES
+
+    assert out.startswith(f"usage: ocp-preview study {STUDY_ALIASES.get(name, name)}"), out[:200]
     assert "--out" in out
 
 
