@@ -1,4 +1,4 @@
-"""Metrics of the paper's Fig. 2 (FORMULATION section 7) and checks of its claims (section 6)."""
+"""Metrics of the paper's Fig. 2 (docs/formulation.md section 7) and checks of its claims (section 6)."""
 
 from __future__ import annotations
 
@@ -51,7 +51,7 @@ class ClaimCheck:
 def check_claims(hand: Mapping[str, float], balance: Mapping[str, float],
                  mean_k_during_force: Mapping[str, float], kbar_s2: float,
                  c1_zmp_error_near_events_ratio: float | None) -> list[ClaimCheck]:
-    """The paper's qualitative findings (FORMULATION section 6) on normalised final errors.
+    """The paper's qualitative findings (docs/formulation.md section 6) on normalised final errors.
 
     hand, balance: normalised cumulated errors at T_end per controller (C1 = 1);
     mean_k_during_force: mean applied K while the hand force is non-zero;

@@ -37,7 +37,7 @@ def same_config(path: Path, config: dict) -> bool:
         return False
 
 
-#: The robot the paper's experiment (FORMULATION section 9) was set up for: its numbers are scaled
+#: The robot the paper's experiment (docs/formulation.md section 9) was set up for: its numbers are scaled
 #: from this robot to the others.
 PAPER_ROBOT = "icub"
 

@@ -8,7 +8,7 @@ all along the push, against what the models predict for the same K, C, F
 (:mod:`ocp_preview.models.standing_response`). Two modes, each a QP configuration plus a model:
 
 - ``paper``: the walking loop's QP (whole-body CoM task 100/20 weight 100, hand weight 10);
-  Eq. 1 with Fec = F - Me edd (Eq. 9) at CoM height, fixed-base Me (FORMULATION section 3).
+  Eq. 1 with Fec = F - Me edd (Eq. 9) at CoM height, fixed-base Me (docs/formulation.md section 3).
 - ``consistent``: the QP tracks the CoM of the body without the right arm (stiffer, 400/40),
   realises the hand impedance more closely (hand weight 1000) and holds the arm's redundant
   direction (elbow swivel) in the null space of the hand task (400/40, weight 10), so the hand
@@ -117,7 +117,7 @@ def measure(log: StandingLog, axis: int) -> dict:
     """Peak shifts along ``axis`` of a run (signed: the value of largest magnitude)."""
     t = log.t_s
     base = (t >= BASELINE_S[0]) & (t < BASELINE_S[1])
-    zmp = medfilt(log.zmp_raw[:, axis], 11)  # 1 ms contact spikes (SIM_NOTES)
+    zmp = medfilt(log.zmp_raw[:, axis], 11)  # 1 ms contact spikes (docs/whole_body.md)
     ground = medfilt(log.ground_force[:, axis], 11)
     after = t >= BASELINE_S[1]
     return {

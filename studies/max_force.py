@@ -8,7 +8,7 @@ tolerance; all controllers advance one bisection step per round, their runs goin
 sweep (in parallel with ``--workers``). Each run is written as it finishes; ``--resume`` replays
 the bisection from the finished runs. A run that raises counts as not withstood (its error is
 recorded). The reduced plant has no arm: at large s the hand moves far beyond the arm's reach
-(FORMULATION section 9); this measures the balance side only.
+(docs/formulation.md section 9); this measures the balance side only.
 
     ocp-preview study max-force --quick --out out/max_force
 """

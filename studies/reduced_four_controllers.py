@@ -2,7 +2,7 @@
 
 Runs each controller in the receding-horizon loop (N = 150, dt = 0.01 s by default), writes each
 run as it finishes (``runs/<name>.npz``; ``--resume`` skips finished runs with the same config),
-prints the table of normalised cumulated errors (FORMULATION section 7) and the check of each of
+prints the table of normalised cumulated errors (docs/formulation.md section 7) and the check of each of
 the paper's claims (section 6), and writes results.json and Figs. 2-5 as PNG files.
 
     python -m ocp_preview.studies.reduced_four_controllers --quick --out out/reduced
@@ -88,7 +88,7 @@ def print_table(summary: dict) -> None:
             print(f"{'':<10} {undefined} undefined error samples (e.g. no contact: no measured ZMP): "
                   "the cumulated errors are undefined (nan)")
     if summary["claims"]:
-        print("\npaper's claims (FORMULATION section 6):")
+        print("\npaper's claims (docs/formulation.md section 6):")
         for c in summary["claims"]:
             print(f"  [{'holds' if c['holds'] else 'FAILS'}] {c['claim']}: {c['evidence']}")
 

@@ -25,7 +25,7 @@ from ocp_preview.solvers.registry import SOLVER_NAMES
 from ocp_preview.studies.common import add_robot_option, out_folder, paper_scenario
 from ocp_preview.sweeps import Case, CaseOutcome, run_sweep
 
-#: Default horizon (C4 needs N >= 150: FORMULATION section 6).
+#: Default horizon (C4 needs N >= 150: docs/formulation.md section 6).
 N_DEFAULT = 150
 DEFAULT_SOLVER = "fast" if "fast" in SOLVER_NAMES else "ipopt"
 
@@ -90,7 +90,7 @@ def closed_loop_case(params: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def reduced_case(params: Mapping[str, Any]) -> dict[str, Any]:
-    """Run one case; metrics in SI units (cumulated errors in m s, FORMULATION section 7)."""
+    """Run one case; metrics in SI units (cumulated errors in m s, docs/formulation.md section 7)."""
     from ocp_preview.control.controllers import controller
     from ocp_preview.control.preview import PreviewSettings
     from ocp_preview.problem.instance import GainBounds, Weights

@@ -3,7 +3,7 @@
 The reduced plant feels the scenario's true hand force; the preview of C2, C3 and C4 knows it
 scaled by ``force_scale`` (0.5 .. 1.5) or shifted in time by ``force_shift_s`` (-0.2 .. +0.2 s; > 0:
 the preview expects every event later than it comes). C1 ignores the force (Fec = 0), so it is run
-once, as the normalisation reference (FORMULATION section 7: C1 = 1). Each case writes
+once, as the normalisation reference (docs/formulation.md section 7: C1 = 1). Each case writes
 ``<out>/cases/<key>.json`` as it finishes (``--resume`` skips finished cases); results.json and
 figures at the end.
 

@@ -3,7 +3,7 @@
 Two sweeps on the reduced loop: N at dt = 0.01 s, and dt at the default preview length
 N dt = 1.5 s (so N = 1.5 / dt). The scenario's dt is the control and preview period; the gain
 bound C_max follows C dt <= 1 (Eq. 10). Errors are normalised by C1 at the default N = 150,
-dt = 0.01 s. FORMULATION section 6 measured C4 unstable at N = 100 (w_p / w_ph = 1e7): this
+dt = 0.01 s. docs/formulation.md section 6 measured C4 unstable at N = 100 (w_p / w_ph = 1e7): this
 study maps where it holds. Each case is written as it finishes (``--resume``).
 
 The fast solver compiles one oracle per horizon (tens of seconds each, cached on disk), so the

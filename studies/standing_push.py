@@ -1,9 +1,9 @@
 """Study: a robot (``--robot``, default the iCub) standing in DART under the whole-body QP, its hand pushed.
 
 1. Default run: the robot stands while its right hand holds its nominal point in front of the
-   body with K = 50 s^-2, C = 2 sqrt(K); the default hand force events of FORMULATION.md
+   body with K = 50 s^-2, C = 2 sqrt(K); the default hand force events of docs/formulation.md
    section 9 are applied (5 N +y bump at t = 2.5 s, 8 N +x bump at t = 4.5 s, 0.5 s each). The
-   force is not fed to the QP (FORMULATION.md section 3).
+   force is not fed to the QP (docs/formulation.md section 3).
 2. K sweep: the same events for several K: hand deviation vs ZMP shift.
 3. Force sweep: one bump (lateral, then longitudinal) of growing peak until the run fails; the
    largest peak that passes is bracketed by bisection, for two criteria:

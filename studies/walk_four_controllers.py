@@ -78,7 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-#: The paper's horizon on the paper's robot (C4 needs N >= 150 there: FORMULATION section 6).
+#: The paper's horizon on the paper's robot (C4 needs N >= 150 there: docs/formulation.md section 6).
 PAPER_HORIZON = 150
 
 

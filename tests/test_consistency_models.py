@@ -89,7 +89,7 @@ def test_arm_terms_match_centroidal_momentum(robot, terms):
     dc = (pin.centerOfMass(model, data, pin.integrate(model, q, eps * v))
           - pin.centerOfMass(model, data, pin.integrate(model, q, -eps * v))) / (2 * eps)
     np.testing.assert_allclose(terms.com_per_hand @ ed, dc, atol=1e-8)
-    # the arm is 2.17 kg; its momentum per hand velocity exceeds a point mass Me (SIM_NOTES)
+    # the arm is 2.17 kg; its momentum per hand velocity exceeds a point mass Me (docs/whole_body.md)
     assert terms.arm_mass_kg == pytest.approx(2.168, abs=1e-3)
     assert terms.momentum_per_hand_kg[1, 1] > 2.0 * np.linalg.eigvalsh(
         hand_operational_space(model, data, q, np.zeros(model.nv), robot.right_hand_frame).Me)[0]

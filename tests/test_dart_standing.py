@@ -124,9 +124,9 @@ def test_transmitted_force_follows_eq9(robot, sim):
 
 @pytest.mark.slow
 def test_default_events_full_run(robot, sim):
-    """FORMULATION section 9 events (5 N +y at 2.5 s, 8 N +x at 4.5 s), K = 50, 6 s."""
+    """docs/formulation.md section 9 events (5 N +y at 2.5 s, 8 N +x at 4.5 s), K = 50, 6 s."""
     log = _run(robot, sim, StandingRunConfig(duration_s=6.0))
     assert not log.fell, log.fall_reason
     assert log.sole_slip.max() < 1e-4
     assert np.all(log.zmp_margin[log.t_s > 0.02] > 0.01)
-    assert 0.05 < log.hand_error.max() < 0.2  # SIM_NOTES: 0.11 m under 5 N at K = 50
+    assert 0.05 < log.hand_error.max() < 0.2  # docs/whole_body.md: 0.11 m under 5 N at K = 50

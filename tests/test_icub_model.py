@@ -1,4 +1,4 @@
-"""iCub model: sanitation, frames, nominal posture against FORMULATION.md section 9."""
+"""iCub model: sanitation, frames, nominal posture against docs/formulation.md section 9."""
 
 import xml.etree.ElementTree as ET
 
@@ -24,7 +24,7 @@ def test_dimensions_and_mass(robot):
     n_massless = sum(m <= 0 for m in masses)
     assert n_massless == 17
     assert robot.mass_kg == pytest.approx(sum(masses) + n_massless * MIN_MASS_KG, abs=1e-9)
-    assert robot.mass_kg == pytest.approx(28.364, abs=1e-3)  # SIM_NOTES.md
+    assert robot.mass_kg == pytest.approx(28.364, abs=1e-3)  # docs/whole_body.md
 
 
 def test_sanitation_counts():

@@ -1,4 +1,4 @@
-"""Instance: JSON round trip in the FORMULATION section 8 format, and errors naming the field."""
+"""Instance: JSON round trip in the docs/formulation.md section 8 format, and errors naming the field."""
 
 import json
 import math

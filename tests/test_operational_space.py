@@ -24,7 +24,7 @@ def test_me_eigenvalues_match_formulation(robot):
     v0 = np.zeros(robot.model.nv)
     fixed = hand_operational_space(robot.model, data, robot.q_nominal, v0, robot.right_hand_frame)
     eig = np.linalg.eigvalsh(fixed.Me)
-    np.testing.assert_allclose(eig, [0.31, 0.32, 1.44], atol=0.006)  # FORMULATION.md section 9
+    np.testing.assert_allclose(eig, [0.31, 0.32, 1.44], atol=0.006)  # docs/formulation.md section 9
     floating = hand_operational_space(robot.model, data, robot.q_nominal, v0,
                                       robot.right_hand_frame, fixed_base=False)
     eig_float = np.linalg.eigvalsh(floating.Me)

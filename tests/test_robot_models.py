@@ -101,7 +101,7 @@ def test_geometry(robot):
 
 
 def test_icub_geometry_is_the_papers():
-    """The iCub's derived scenario is the paper's experiment (FORMULATION section 9), exactly."""
+    """The iCub's derived scenario is the paper's experiment (docs/formulation.md section 9), exactly."""
     sc = Scenario.for_robot(load_robot("icub").geometry)
     assert (sc.foot_y_m, sc.sole_x_min_m, sc.sole_x_max_m, sc.sole_y_half_m, sc.com_height_m, sc.hand_home_m) == (
         0.068, -0.030, 0.086, 0.025, 0.470, (0.207, -0.086, 0.578))

@@ -42,7 +42,7 @@ def test_horizon_quick(tmp_path: Path) -> None:
     res = _run("horizon", tmp_path)
     _figures_exist(res)
     rows = {r["key"]: r for r in res["rows"]}
-    # FORMULATION section 6: C4 (w_p / w_ph = 1e7) is unstable at N = 100, stable at N = 150
+    # docs/formulation.md section 6: C4 (w_p / w_ph = 1e7) is unstable at N = 100, stable at N = 150
     assert rows["C4_N=100_dt=0.01"]["balance_normalised"] > 3 * rows["C4_N=150_dt=0.01"]["balance_normalised"]
     assert rows["C4_N=150_dt=0.01"]["balance_normalised"] < 1.0
 

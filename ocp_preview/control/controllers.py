@@ -1,4 +1,4 @@
-"""The paper's four controllers (Sec. 4, FORMULATION section 6) as configurations of one preview.
+"""The paper's four controllers (Sec. 4, docs/formulation.md section 6) as configurations of one preview.
 
 Every controller is the same receding-horizon preview; they differ only in which force the
 balance model sees (``fec_mode``), whether K, C are optimised, and the weights of Eq. 13.

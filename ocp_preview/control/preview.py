@@ -68,7 +68,7 @@ class PreviewState:
 @dataclass(frozen=True)
 class PreviewSettings:
     """n_steps: horizon N (keep N >= 150 for C4: with w_p/w_ph = 1e7 the loop is unstable at
-    N = 100, FORMULATION section 6); mass_kg: robot mass (kg) and com_height_m: LIP height z (m),
+    N = 100, docs/formulation.md section 6); mass_kg: robot mass (kg) and com_height_m: LIP height z (m),
     both the robot's and so required, by keyword (``PreviewSettings.for_robot``);
     kbar_s2, cbar_s1: gain references; bounds: gain bounds (None: unconstrained);
     force_scale, force_shift_s: the preview's estimate of the hand force is the scenario's
@@ -133,7 +133,7 @@ class PreviewDecision:
 
 def build_instance(scenario: Scenario, config: ControllerConfig, settings: PreviewSettings,
                    state: PreviewState, dt_s: float | None = None) -> PreviewInstance:
-    """The preview instance the controller faces at ``state.t_s`` (FORMULATION section 8).
+    """The preview instance the controller faces at ``state.t_s`` (docs/formulation.md section 8).
 
     Built by the trusted constructor (:meth:`PreviewInstance.trusted`: the loop's measured
     state, model terms and scenario references are valid by construction; the scalar and Eq. 1

@@ -2,7 +2,7 @@
 
 Eq. 1 (balance.py) puts the force transmitted by the hand, Fec = F - Me edd (Eq. 9), on a point
 mass M at CoM height z and ignores that the arm carrying the hand is part of the robot. Measured
-on the iCub (SIM_NOTES.md, last section), the arm's own momentum and weight decide how the ZMP
+on the iCub (docs/whole_body.md, last section), the arm's own momentum and weight decide how the ZMP
 responds to the hand gains. This module gives the preview two extensions, one equation each:
 
 (A1) force at its real point of application (cause (b) of docs/whole_body.md): the moment of Fec about the

@@ -1,4 +1,4 @@
-"""LIP3D balance model with an external force on the CoM (paper Eqs. 1-3, FORMULATION section 2).
+"""LIP3D balance model with an external force on the CoM (paper Eqs. 1-3, docs/formulation.md section 2).
 
 Per horizontal axis the state is ``chat = [c, cd, cdd]`` (m, m/s, m/s^2) and the input is the
 CoM jerk ``u`` (m/s^3), held over one preview step of ``dt_s`` seconds.
@@ -68,7 +68,7 @@ def preview_matrices(
     """Px (N x 3) and the corrected Pu (N x N) of Eq. 3 for one axis.
 
     Row i (1-based) gives p_i; ``alpha`` (N,) holds alpha_i = 1/(M g - Fec_i|z).
-    Pu[i, j] = (1 + 3(i-j) + 3(i-j)^2) dt^3/6 - dt M z alpha_i for j <= i (FORMULATION section 2;
+    Pu[i, j] = (1 + 3(i-j) + 3(i-j)^2) dt^3/6 - dt M z alpha_i for j <= i (docs/formulation.md section 2;
     the paper misprints the last row's first entry).
     """
     i = np.arange(1, n_steps + 1, dtype=float)

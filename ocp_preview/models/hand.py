@@ -1,4 +1,4 @@
-"""Hand impedance preview (paper Eqs. 4, 9-12, FORMULATION section 3).
+"""Hand impedance preview (paper Eqs. 4, 9-12, docs/formulation.md section 3).
 
 The right hand is a reduced fixed-base manipulator with operational-space mass ``Me`` (kg) and
 ``G = Jd J+`` (1/s), frozen over the horizon. The impedance gains are scalar: stiffness K (1/s^2)
@@ -14,7 +14,7 @@ import numpy as np
 
 
 class FecMode(str, Enum):
-    """Which force the balance model sees on the CoM (FORMULATION section 6)."""
+    """Which force the balance model sees on the CoM (docs/formulation.md section 6)."""
 
     NONE = "none"  # C1: plain ZMP preview, Fec = 0
     DIRECT = "direct"  # C2: the hand force as if applied on the CoM, Fec = F

@@ -1,4 +1,4 @@
-"""Cost of Eq. 13 evaluated in numpy (FORMULATION section 4): the twin of the CasADi graph.
+"""Cost of Eq. 13 evaluated in numpy (docs/formulation.md section 4): the twin of the CasADi graph.
 
 The CoM is stepped with the recursion of Eq. 2 (not the matrices of Eq. 3), so this module is an
 independent computation against which the preview matrices and the symbolic cost are tested.

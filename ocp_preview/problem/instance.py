@@ -1,4 +1,4 @@
-"""One preview problem (FORMULATION section 8): a frozen, validated dataclass and its JSON file.
+"""One preview problem (docs/formulation.md section 8): a frozen, validated dataclass and its JSON file.
 
 Error messages name the JSON field (``F[12, 2]``, ``weights.w_p``), since that is what a user
 edits. Preview step i = 1..N is row i-1 of every N-row array.
@@ -22,7 +22,7 @@ from ocp_preview.problem.validation import as_array, as_float, as_int
 
 @dataclass(frozen=True)
 class Weights:
-    """Weights of the cost Eq. 13 (FORMULATION section 4).
+    """Weights of the cost Eq. 13 (docs/formulation.md section 4).
 
     w_e: hand task (1/m^2 scale through de); w_p: ZMP task (1/m^2); w_eh: gain regularisation;
     w_ph: CoM jerk regularisation (s^6/m^2); w_pos, w_vel, w_acc: weights of the position,
@@ -67,7 +67,7 @@ class GainBounds:
     def __post_init__(self) -> None:
         for name in ("k_min", "k_max", "c_min", "c_max"):
             object.__setattr__(self, name, as_float(f"bounds.{_BOUND_KEYS[name]}", getattr(self, name)))
-        # A negative stiffness or damping is not an impedance a controller applies (FORMULATION
+        # A negative stiffness or damping is not an impedance a controller applies (docs/formulation.md
         # section 5); bounds=None is the paper's unconstrained problem.
         for name in ("k_min", "c_min"):
             if getattr(self, name) < 0.0:
@@ -93,7 +93,7 @@ class GainBounds:
 
 _BOUND_KEYS = {"k_min": "K_min", "k_max": "K_max", "c_min": "C_min", "c_max": "C_max"}
 
-#: Python attribute -> JSON key (FORMULATION section 8).
+#: Python attribute -> JSON key (docs/formulation.md section 8).
 _JSON_KEYS = {
     "dt_s": "dt", "n_steps": "N", "mass_kg": "M", "com_height_m": "z", "gravity_m_s2": "g",
     "chat0": "chat0", "e0_m": "e0", "ed0_m_s": "ed0", "edd0_m_s2": "edd0", "a0_m_s2": "a0",
@@ -115,7 +115,7 @@ def _check_keys(where: str, d: dict, required: tuple[str, ...], optional: tuple[
 
 @dataclass(frozen=True)
 class PreviewInstance:
-    """The data of one preview solve at time t_k (SI units, world frame, FORMULATION section 8).
+    """The data of one preview solve at time t_k (SI units, world frame, docs/formulation.md section 8).
 
     chat0: CoM state (3 x 2): rows c (m), cd (m/s), cdd (m/s^2); columns x, y.
     e0_m, ed0_m_s, edd0_m_s2: current hand state; a0_m_s2: Eq. 4 with the gains now in force;
@@ -325,7 +325,7 @@ _FLOAT_FIELDS = frozenset({"dt_s", "mass_kg", "com_height_m", "gravity_m_s2", "k
 
 
 def load_instance(path: str | os.PathLike) -> PreviewInstance:
-    """Read and validate an instance file (FORMULATION section 8)."""
+    """Read and validate an instance file (docs/formulation.md section 8)."""
     return PreviewInstance.from_dict(read_json_object(path, "instance"))
 
 

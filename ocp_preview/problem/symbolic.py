@@ -1,6 +1,6 @@
 """Eq. 13 as a CasADi expression graph, built once per (N, fec_mode) and re-solved many times.
 
-The lifted (multiple-shooting) form is the reference NLP (FORMULATION section 5): per step i the
+The lifted (multiple-shooting) form is the reference NLP (docs/formulation.md section 5): per step i the
 decision holds w_i = [K_i, C_i, u_ix, u_iy] and the state after the step
 x_i = [e (3), ed (3), edd (3), chat_x (3), chat_y (3)], with Eqs. 2 and 10-12 as equalities
 x_i = f(x_{i-1}, w_i). Variables are ordered w_1, x_1, ..., w_N, x_N. All instance data enter as

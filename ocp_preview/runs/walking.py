@@ -6,7 +6,7 @@ and the known hand force, averaged over the preview period; hand e, ed from the 
 from the last simulated acceleration; Me, G = Jd J+ of the hand at the current state), solves
 its OCP, and hands u_1 (CoM jerk) and K_1, C_1 (hand impedance) to the whole-body QP. Between
 updates the CoM reference is Eq. 2 integrated from the measured state under u_1. The hand force
-acts on the simulated robot but is never fed to the QP (FORMULATION section 3).
+acts on the simulated robot but is never fed to the QP (docs/formulation.md section 3).
 
 Walking: contacts follow the scenario's footstep plan; a swinging foot tracks the swing
 reference of ``ocp_preview.scenario.swing``; landing is contact-triggered: after its nominal

@@ -1,4 +1,4 @@
-"""The default experiment (FORMULATION section 9): footsteps, ZMP reference, hand path, hand force.
+"""The default experiment (docs/formulation.md section 9): footsteps, ZMP reference, hand path, hand force.
 
 One frozen, validated, JSON-serialisable ``Scenario`` holds every number; the functions here turn
 it into time series. All functions take arrays of times (s) and are exact (no sampling inside),
@@ -69,7 +69,7 @@ class Scenario:
     Support foot j = 1, 2, ... has its sole frame at x = (j - 1) step_length_m and
     y = -foot_y_m (odd j, right foot) or +foot_y_m (even j, left foot).
 
-    The defaults are the paper's experiment (FORMULATION section 9); the robot's geometry (feet,
+    The defaults are the paper's experiment (docs/formulation.md section 9); the robot's geometry (feet,
     soles, CoM height, hand home) has no default: :meth:`for_robot` takes it from a robot.
     """
 

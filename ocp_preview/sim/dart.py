@@ -3,10 +3,10 @@
 The robot is loaded from the same sanitised URDF text as the controller's Pinocchio model
 (robots/icub/urdf.py), with a FreeJoint root; its only collision shapes are the sole spheres of
 that URDF. The ground is a fixed box whose top face is the plane z = 0. Contacts use
-DARTCollisionDetector (SIM_NOTES.md). Joint position limits are not enforced unless
+DARTCollisionDetector (docs/whole_body.md). Joint position limits are not enforced unless
 ``DartConfig.enforce_joint_limits`` (DART's default; the QP does not know the limits either).
 
-Sign trap (SIM_NOTES.md): DART ``Contact.force`` may carry the ground side's sign; the force on
+Sign trap (docs/whole_body.md): DART ``Contact.force`` may carry the ground side's sign; the force on
 the robot is the one pushing up, so :meth:`DartSimulator.contacts` flips forces with f_z < 0.
 """
 

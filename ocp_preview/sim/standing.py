@@ -2,7 +2,7 @@
 
 The robot holds its initial CoM and its initial hand position (the hand impedance of Eq. 4 with
 the given K, C) while a known force acts on the hand. The force is NOT fed to the QP
-(FORMULATION.md section 3). Measured each step: state, contact forces, ZMP (raw and averaged over
+(docs/formulation.md section 3). Measured each step: state, contact forces, ZMP (raw and averaged over
 ``zmp_filter_s``), timings. A fall (CoM drop, base tilt, filtered ZMP pinned on the support
 boundary, QP failure or loss of ground contact) ends the run cleanly; the log keeps the data.
 
@@ -30,7 +30,7 @@ from ocp_preview.wbc.tasks import ComReference, HandReference
 
 def default_force_events(lateral_peak_n: float = 5.0,
                          longitudinal_peak_n: float = 8.0) -> tuple[ForceEvent, ...]:
-    """FORMULATION.md section 9: +y bump at t_c = 2.5 s, +x bump at t_c = 4.5 s, 0.5 s each."""
+    """docs/formulation.md section 9: +y bump at t_c = 2.5 s, +x bump at t_c = 4.5 s, 0.5 s each."""
     return (ForceEvent(2.5, 0.5, (0.0, lateral_peak_n, 0.0)),
             ForceEvent(4.5, 0.5, (longitudinal_peak_n, 0.0, 0.0)))
 

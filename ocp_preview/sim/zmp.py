@@ -4,7 +4,7 @@
   plane z = z_ground, p = sum(x_i f_z,i - (z_i - z_g) f_x,i) / sum f_z,i (and likewise for y):
   the point of the plane about which the contact forces have no horizontal moment (for a flat
   ground this is the ZMP).
-- :class:`MovingAverage`: the ~10 ms filter SIM_NOTES.md asks for before metrics (DART reports
+- :class:`MovingAverage`: the ~10 ms filter docs/whole_body.md asks for before metrics (DART reports
   fewer sphere contacts than expected in some steps and rare 1 ms force spikes).
 - :func:`convex_hull_2d`, :class:`ConvexPolygon`, :func:`polygon_margin`: support polygon and
   signed distance to it.

@@ -97,7 +97,7 @@ class SolveResult:
                 "status", f"expected one of {[s.value for s in SolveStatus]}, got {self.status!r}") from None
 
     def to_dict(self) -> dict[str, Any]:
-        """Solution file content (FORMULATION section 8); non-finite numbers (a failed solve) as null."""
+        """Solution file content (docs/formulation.md section 8); non-finite numbers (a failed solve) as null."""
         return {
             "K": _finite_or_none_list(self.k_s2), "C": _finite_or_none_list(self.c_s1),
             "u": _finite_or_none_list(self.u_m_s3), "cost": _finite_or_none(self.cost), "solver": self.solver,
@@ -135,7 +135,7 @@ class Solver(Protocol):
 
 
 def shift_solution(result: SolveResult, n_steps: int | None = None) -> SolveResult:
-    """The previous solution shifted by one step, the last step repeated (FORMULATION section 5).
+    """The previous solution shifted by one step, the last step repeated (docs/formulation.md section 5).
 
     ``n_steps`` resizes the horizon (truncate, or repeat the last step).
     """

@@ -1,6 +1,6 @@
 """Real-time solver of the coupled preview OCP: exact-Hessian Newton on the lifted NLP, compiled.
 
-Same optimum as the reference (IPOPT on the lifted NLP, FORMULATION section 5). Two engines share
+Same optimum as the reference (IPOPT on the lifted NLP, docs/formulation.md section 5). Two engines share
 one compiled library per (N, fec_mode) (:mod:`ocp_preview.solvers.fatrop_oracle`, built with gcc
 on first use and cached):
 
@@ -312,7 +312,7 @@ class FastSolver:
                 ignored, warm_start = "non-finite warm start ignored (cold start)", None
         b = instance.bounds
         if b is not None and b.k_min == b.k_max and b.c_min == b.c_max:
-            # Both gains fixed: Eq. 14 is the exact minimiser over u (FORMULATION section 5).
+            # Both gains fixed: Eq. 14 is the exact minimiser over u (docs/formulation.md section 5).
             r = ClosedFormSolver(ClosedFormOptions(b.k_min, b.c_min)).solve(instance)
             u_grad = float(np.max(np.abs(projected_gradient(instance, r.k_s2, r.c_s1, r.u_m_s3)[:, 2:])))
             return dataclasses.replace(

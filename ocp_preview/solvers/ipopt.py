@@ -1,6 +1,6 @@
 """Reference solver: IPOPT on the lifted (multiple-shooting) NLP with the exact Hessian.
 
-Same optimum as the condensed 4N problem of the paper (FORMULATION section 5) but sparse and
+Same optimum as the condensed 4N problem of the paper (docs/formulation.md section 5) but sparse and
 banded. One ``nlpsol`` is built per (N, fec_mode) and cached; instance data are parameters.
 Warm start: a previous result (usually shifted by one step) gives the gains and jerks; the states
 are re-simulated from them (dynamically consistent) and the multipliers, when the previous

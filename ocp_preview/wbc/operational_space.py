@@ -1,4 +1,4 @@
-"""Operational-space terms of a hand frame (paper Sec. 2.2, FORMULATION.md section 3).
+"""Operational-space terms of a hand frame (paper Sec. 2.2, docs/formulation.md section 3).
 
 Me = (J H^-1 J^T)^-1 (Eq. 7), dynamically consistent inverse J+ = H^-1 J^T Me, G = Jd J+.
 
@@ -7,7 +7,7 @@ Two variants of the reduction:
 - ``fixed_base=True`` (default): the paper's "fixed-base manipulator" (free-floating joints and
   contact forces not considered): H and J restricted to the actuated joints (the 6 free-flyer
   columns removed). On the iCub nominal posture this gives Me eigenvalues 0.309, 0.319,
-  1.440 kg, the values FORMULATION.md section 9 quotes (0.31, 0.32, 1.44).
+  1.440 kg, the values docs/formulation.md section 9 quotes (0.31, 0.32, 1.44).
 - ``fixed_base=False``: the full floating-base H (nv x nv) and J; same posture gives 0.309,
   0.319, 1.428 kg (the floating base makes the hand slightly lighter along its heavy axis).
 
@@ -58,7 +58,7 @@ def hand_operational_space(
     frame_name: str,
     fixed_base: bool = True,
 ) -> HandOperationalSpace:
-    """Me, J, Jd v, G = Jd J+ of ``frame_name`` at (q, v) (FORMULATION.md section 3).
+    """Me, J, Jd v, G = Jd J+ of ``frame_name`` at (q, v) (docs/formulation.md section 3).
 
     ``fixed_base=True`` removes the free-flyer columns (first 6 of v) from H and J for Me and G
     (requires a free-flyer model); see the module docstring for which variant matches.

@@ -20,7 +20,7 @@ Constraints:
 
 Cost: weighted tasks of :mod:`ocp_preview.wbc.tasks` (CoM, hand impedance Eq. 4, trunk
 orientations, posture, swing feet) plus small regularisations. The external hand force is NOT
-in the dynamics (FORMULATION.md section 3). Solved by proxsuite (dense), one QP object per
+in the dynamics (docs/formulation.md section 3). Solved by proxsuite (dense), one QP object per
 contact mode (sizes differ), warm-started from the previous solution of the same mode.
 """
 
@@ -54,7 +54,7 @@ from ocp_preview.wbc.tasks import (
 
 @dataclass(frozen=True)
 class WbcParams:
-    """Whole-body QP parameters (defaults: SIM_NOTES.md, the controller that walked).
+    """Whole-body QP parameters (defaults: docs/whole_body.md, the controller that walked).
 
     Attributes:
         mu: friction pyramid coefficient per tangential axis (-); keep mu * sqrt(2) below the

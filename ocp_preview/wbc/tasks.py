@@ -145,7 +145,7 @@ class HandImpedanceTask:
 
     J vdot = a - Jdot v, with J the translational world-aligned Jacobian of the hand frame.
     K, C come with every reference (the impedance the preview adapts); the external hand force is
-    NOT part of this task nor of the QP dynamics (FORMULATION.md section 3).
+    NOT part of this task nor of the QP dynamics (docs/formulation.md section 3).
     """
 
     def __init__(self, frame_id: int, weight: float) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from ocp_preview.wbc.tasks import TaskGains
 
-#: Frames whose world orientation the QP holds (pelvis and chest, SIM_NOTES.md).
+#: Frames whose world orientation the QP holds (pelvis and chest, docs/whole_body.md).
 TRUNK_FRAMES = ("root_link", "chest")
 
 #: Stiffer posture on the wrists. The iCub hand frame origin is the wrist centre, so the hand

@@ -5,11 +5,11 @@ points backward, so the nominal free-flyer orientation is a yaw of pi (quaternio
 x y z w). Everything else (sole frames, hand, CoM) is expressed in that world frame.
 
 The joint values were computed offline by a weighted least-norm IK on the sanitised model
-(robots/icub/urdf.py) with the equality targets of FORMULATION.md section 9:
+(robots/icub/urdf.py) with the equality targets of docs/formulation.md section 9:
 right/left sole frames flat at (0, -+0.068, 0) m, CoM at (0.040, 0.003, 0.470) m, right-hand
 frame ``r_hand`` at (0.207, -0.086, 0.578) m; torso held near upright, knees bent (~0.57 rad),
 arms seeded at shoulder (0, 0.35, 0.5) rad, elbow 0.8 rad. At this posture the fixed-base hand
-operational-space mass has eigenvalues 0.309, 0.319, 1.440 kg (FORMULATION: 0.31, 0.32, 1.44).
+operational-space mass has eigenvalues 0.309, 0.319, 1.440 kg (docs/formulation.md: 0.31, 0.32, 1.44).
 """
 
 from __future__ import annotations

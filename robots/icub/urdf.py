@@ -1,4 +1,4 @@
-"""The one sanitised iCub URDF that both Pinocchio and DART load (SIM_NOTES.md, "Model").
+"""The one sanitised iCub URDF that both Pinocchio and DART load (docs/whole_body.md, "Model").
 
 The source is example-robot-data's ``icub_description/robots/icub.urdf``, located through the
 installed distribution's file list (no hard-coded site-packages path). Sanitation, all in
@@ -33,7 +33,7 @@ MIN_INERTIA_KGM2 = 1e-6
 #: Inertia entries below this count as zero (e.g. the head's stray ixz of 2.4e-35).
 ZERO_INERTIA_TOL_KGM2 = 1e-12
 CONTACT_SPHERE_RADIUS_M = 0.005
-#: Sole rectangle in the sole frame (SIM_NOTES.md): x in [-0.030, 0.086] m, y in [-0.025, 0.025] m.
+#: Sole rectangle in the sole frame (docs/whole_body.md): x in [-0.030, 0.086] m, y in [-0.025, 0.025] m.
 SOLE_X_RANGE_M = (-0.030, 0.086)
 SOLE_Y_RANGE_M = (-0.025, 0.025)
 SOLE_LINKS = ("r_sole", "l_sole")

@@ -59,7 +59,7 @@ ANKLE_ROLL_JOINTS = {"right_sole_link": "leg_right_6_joint", "left_sole_link": "
 #: Stiffer posture on the joints the hand task does not see: the wrist (arm_*_5..7; the hand
 #: frame is the gripper base, past the wrist), the grippers and the head. The gains are
 #: accelerations (s^-2, s^-1): the QP turns them into torques through the whole mass matrix, so
-#: the explicit-PD bound Kd < 2 m_eff / dt of SIM_NOTES (m_eff = 1 / (M^-1)_ii, 18x below M_ii on
+#: the explicit-PD bound Kd < 2 m_eff / dt of docs/whole_body.md (m_eff = 1 / (M^-1)_ii, 18x below M_ii on
 #: the torso) does not apply to them; the discrete loop only needs D dt < 2, and 63 s^-1 x 1 ms
 #: is 0.06. The same gains as the iCub's wrists.
 STIFF_POSTURE = TaskGains(stiffness=1000.0, damping=63.0, weight=1.0)
