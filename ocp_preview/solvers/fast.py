@@ -75,12 +75,12 @@ from ocp_preview.problem.cost import constant_gains
 from ocp_preview.problem.gradient import projected_gradient
 from ocp_preview.problem.instance import GainBounds, PreviewInstance
 from ocp_preview.problem.symbolic import NW, NX, lifted_nlp, parameter_vector
+from ocp_preview.solvers.barrier_start import initial_barrier, initial_bound_multipliers
 from ocp_preview.solvers.base import SolveResult, SolveStatus, Timer, check_warm_start, support_margin_n
 from ocp_preview.solvers.closed_form import ClosedFormOptions, ClosedFormSolver
 from ocp_preview.solvers.fatrop_oracle import MAX_COMPILED_N, NZ, OracleLibrary, fatrop_structure, oracle_library
 
 _BOUND_ACTIVE = 1e-6  # relative distance below which a gain counts as sitting on its bound
-_MU_COLD_COST_FRACTION = 1e-3  # cold-start barrier parameter at most this fraction of the initial cost
 _DELTAS = (1e-4, 1e-2, 1.0, 1e2, 1e4, 1e6)  # primal regularisations tried on a wrong inertia
 
 
@@ -379,28 +379,11 @@ class FastSolver:
         else:
             lb2[:] = (bounds.k_min, bounds.c_min)
             ub2[:] = (bounds.k_max, bounds.c_max)
-        if warm_start is not None:
-            mu = o.mu_init
-        else:  # cold: mu_init_cold, but at most 1e-3 of the initial cost (problems of small cost scale)
-            nf = prob.nlp_f_buffered
-            nf.args[0][:] = v
-            nf.args[1][:] = p
-            nf()
-            f0 = float(nf.res[0][0])
-            mu = min(o.mu_init_cold, _MU_COLD_COST_FRACTION * f0) if np.isfinite(f0) else o.mu_init_cold
-            mu = max(mu, 1e-3 * o.mu_min)
+        mu = initial_barrier(prob.nlp_f_buffered, v, p, o, warm_start is not None)
         mu_max = mu
-        gains = w0[:2].T
-        with np.errstate(divide="ignore", invalid="ignore"):
-            sl, su = gains - lb2, ub2 - gains
-            lam_x0 = extra.get("stagewise_lam_x")
-            if lam_x0 is not None:
-                lx = np.asarray(lam_x0)[:, :2]
-                zl0, zu0 = np.maximum(-lx, 0.0), np.maximum(lx, 0.0)
-            else:
-                zl0 = zu0 = np.zeros((n, 2))
-            zl.reshape(n, 2)[:] = np.where(np.isfinite(sl), np.maximum(zl0, mu / sl), 0.0)
-            zu.reshape(n, 2)[:] = np.where(np.isfinite(su), np.maximum(zu0, mu / su), 0.0)
+        zl2, zu2 = initial_bound_multipliers(w0[:2].T, lb2, ub2, extra.get("stagewise_lam_x"), mu)
+        zl.reshape(n, 2)[:] = zl2
+        zu.reshape(n, 2)[:] = zu2
         warm = warm_start is not None
         iters, kkt, converged, retries = 0, float("inf"), False, 0
         status, detail = SolveStatus.MAX_ITERATIONS, f"newton_max_iter = {o.newton_max_iter} reached"

@@ -44,6 +44,7 @@ from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.constraints import N_ROWS, active_rows, constraint_parameters
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.problem.symbolic import NW, NX, parameter_vector
+from ocp_preview.solvers.barrier_start import initial_barrier, initial_bound_multipliers
 from ocp_preview.solvers.base import SolveResult, SolveStatus, Timer, check_warm_start
 from ocp_preview.solvers.fatrop_oracle import CFLAGS, CFLAGS_PORTABLE, _compiler, _machine_key, cache_dir
 from ocp_preview.solvers.riccati_constrained import constrained_functions
@@ -53,7 +54,6 @@ if TYPE_CHECKING:
 
 NZ = NW + NX
 _DELTAS = (1e-4, 1e-2, 1.0, 1e2, 1e4, 1e6)  # primal regularisations tried on a wrong inertia (as fast.py)
-_MU_COLD_COST_FRACTION = 1e-3
 _VIOLATION_TOL_M = 1e-6  # a failed solve whose last iterate violates a row by more is reported "infeasible"
 
 
@@ -186,30 +186,12 @@ def _newton(solver: FastSolver, prob, engine: _Engine, instance: PreviewInstance
         lb2[:], ub2[:] = (b.k_min, b.c_min), (b.k_max, b.c_max)
         fx2[:] = (float(b.k_min == b.k_max), float(b.c_min == b.c_max))
     warm = warm_start is not None
-    if warm:
-        mu = o.mu_init
-    else:
-        nf = prob.nlp_f_buffered
-        nf.args[0][:] = v
-        nf.args[1][:] = p
-        nf()
-        f0 = float(nf.res[0][0])
-        mu = min(o.mu_init_cold, _MU_COLD_COST_FRACTION * f0) if np.isfinite(f0) else o.mu_init_cold
-        mu = max(mu, 1e-3 * o.mu_min)
+    mu = initial_barrier(prob.nlp_f_buffered, v, p, o, warm)
     mu_max = mu
-    # gain-bound multipliers, as the unconstrained engine
-    gains = w0[:2].T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        sl, su = gains - lb2, ub2 - gains
-        lam_x0 = extra.get("stagewise_lam_x")
-        if lam_x0 is not None:
-            lx = np.asarray(lam_x0)[:, :2]
-            zl0, zu0 = np.maximum(-lx, 0.0), np.maximum(lx, 0.0)
-        else:
-            zl0 = zu0 = np.zeros((n, 2))
-        free = fx2 == 0.0
-        zl.reshape(n, 2)[:] = np.where(np.isfinite(sl) & free, np.maximum(zl0, mu / sl), 0.0)
-        zu.reshape(n, 2)[:] = np.where(np.isfinite(su) & free, np.maximum(zu0, mu / su), 0.0)
+    # gain-bound multipliers, as the unconstrained engine (none on a fixed gain)
+    zl2, zu2 = initial_bound_multipliers(w0[:2].T, lb2, ub2, extra.get("stagewise_lam_x"), mu, fx2 == 0.0)
+    zl.reshape(n, 2)[:] = zl2
+    zu.reshape(n, 2)[:] = zu2
     # slacks and inequality multipliers
     vals = engine.values
     vals.args[0][:] = v
