@@ -193,9 +193,9 @@ class PreviewInstance:
         if self.bounds is not None:
             if not isinstance(self.bounds, GainBounds):
                 raise InvalidInputError("bounds", f"expected GainBounds or None, got {self.bounds!r}")
-            # The velocity mode of Eq. 10 has eigenvalue 1 - C dt: C dt <= 1 keeps it stable and
-            # non-oscillating (C dt = 2.8 gave a 250 N transmitted-force spike). The default
-            # C_max = 100 1/s at dt = 0.01 s sits exactly on the limit, so the limit is inclusive.
+            # C dt <= 1 keeps the velocity mode 1 - C dt of Eq. 10 stable and non-oscillating
+            # (docs/formulation.md section 5); the default C_max = 100 1/s at dt = 0.01 s sits
+            # exactly on the limit, so the limit is inclusive.
             if self.bounds.c_max * self.dt_s > 1.0 + 1e-12:
                 raise InvalidInputError(
                     "bounds.C_max",

@@ -59,15 +59,10 @@ class WalkingParams:
     the nominal touch-down until contact (m/s); landing_min_contacts: simulator contact points on
     a landing foot that switch it to a QP contact; zmp_filter_s: averaging window of the measured
     ZMP (s); com_drop_m, base_tilt_rad: fall criteria (CoM below its initial height by, base
-    tilt above); com_feedback: see COM_FEEDBACK; wbc: whole-body QP parameters. The CoM task
-    weight is 100 here (10 in WbcParams' default): with the preview reading the measured CoM, the
-    QP must realise the commanded CoM motion closely (measured on the default walk with C1:
-    ZMP error 19-22 mm rms with weight 10, 10 mm with 100, 11.7 mm with 1000). The hand task
-    weight is 10 (1 in WbcParams): the preview's hand model assumes the QP realises Eq. 4, and the
-    measured mismatch enters the instance as the offset b of Eq. 12. With C3 on the default walk
-    (fast solver): hand weight 1 gave |b| 3.6 m/s^2 median, 140 unsolved previews and a fall;
-    10 gave |b| 0.87, 20 unsolved (IPOPT solves them in 120-140 iterations), ZMP 10.2 mm rms;
-    100 gave |b| 0.23, none unsolved, ZMP 14.9 mm rms."""
+    tilt above); com_feedback: see COM_FEEDBACK; wbc: whole-body QP parameters, here with CoM
+    task weight 100 and hand task weight 10 (10 and 1 in WbcParams' defaults) so that the QP
+    realises the commanded CoM motion and Eq. 4 closely (measured: docs/whole_body.md section 13,
+    rows 2-3)."""
 
     swing_clearance_m: float = 0.025
     landing_descent_m_s: float = 0.05
