@@ -90,6 +90,9 @@ class Robot:
             the URDF carry these names, so the simulator's contact bodies are named after them.
         root_frame: the floating base (pelvis) frame, for the tilt criterion.
         arm_root_frame: a frame on the hand's shoulder (its parent joint starts the arm).
+        arm_joints: the one-DoF joints that move the hand's position (shoulder and elbow; the
+            wrist joints that only turn the hand are not in it), shoulder first: the manipulating
+            arm of the whole-body consistency models (:mod:`ocp_preview.models.arm_zmp`).
         sole_corners_local: (n_p, 3) contact points of each sole in its sole frame (m).
         contact_sphere_radius_m: radius of the simulator's contact spheres (m).
         torque_limits_nm: (nv - 6,) actuated torque limits (N m), Pinocchio order.
@@ -109,6 +112,7 @@ class Robot:
     left_sole_frame: str
     root_frame: str
     arm_root_frame: str
+    arm_joints: tuple[str, ...]
     sole_corners_local: np.ndarray
     contact_sphere_radius_m: float
     torque_limits_nm: np.ndarray
@@ -188,7 +192,8 @@ def robot_geometry(model: pin.Model, q: np.ndarray, hand_frame: str, sole_frames
 
 def make_robot(name: str, model: pin.Model, urdf_xml: str, q_nominal: np.ndarray, *, hand_frame: str,
                right_sole_frame: str, left_sole_frame: str, root_frame: str, arm_root_frame: str,
-               sole_corners_local: np.ndarray, contact_sphere_radius_m: float, trunk_frames: tuple[str, ...],
+               arm_joints: Sequence[str], sole_corners_local: np.ndarray, contact_sphere_radius_m: float,
+               trunk_frames: tuple[str, ...],
                posture_overrides: Mapping[str, object] | None = None, visual_urdf: Path | None = None,
                mesh_package_dirs: Sequence[Path] = ()) -> Robot:
     """A :class:`Robot` from its pieces: checks the frames, freezes the arrays, derives the QP
@@ -199,6 +204,11 @@ def make_robot(name: str, model: pin.Model, urdf_xml: str, q_nominal: np.ndarray
                                                              for i, f in enumerate(trunk_frames))):
         if not model.existFrame(frame):
             raise InvalidInputError(key, f"robot {name!r} has no frame {frame!r}")
+    if not arm_joints:
+        raise InvalidInputError("arm_joints", f"robot {name!r}: expected at least one joint")
+    for i, joint in enumerate(arm_joints):
+        if not model.existJointName(joint) or model.nvs[model.getJointId(joint)] != 1:
+            raise InvalidInputError(f"arm_joints[{i}]", f"robot {name!r} has no one-DoF joint {joint!r}")
     q = _read_only(q_nominal)
     corners = _read_only(sole_corners_local)
     tau = _read_only(model.effortLimit[6:])
@@ -209,7 +219,7 @@ def make_robot(name: str, model: pin.Model, urdf_xml: str, q_nominal: np.ndarray
                               arm_root_frame, corners)
     return Robot(name=name, model=model, urdf_xml=urdf_xml, q_nominal=q, hand_frame=hand_frame,
                  right_sole_frame=right_sole_frame, left_sole_frame=left_sole_frame, root_frame=root_frame,
-                 arm_root_frame=arm_root_frame, sole_corners_local=corners,
+                 arm_root_frame=arm_root_frame, arm_joints=tuple(arm_joints), sole_corners_local=corners,
                  contact_sphere_radius_m=float(contact_sphere_radius_m), torque_limits_nm=tau,
                  joint_names=tuple(model.names[i] for i in range(2, model.njoints)), wbc=wbc, geometry=geometry,
                  visual_urdf=visual_urdf, mesh_package_dirs=tuple(Path(p) for p in mesh_package_dirs))

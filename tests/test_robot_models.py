@@ -9,7 +9,7 @@ import pinocchio as pin
 import pytest
 
 from ocp_preview.errors import InvalidInputError
-from ocp_preview.robot import arm_length_m
+from ocp_preview.robot import arm_length_m, make_robot
 from ocp_preview.robots import ROBOT_NAMES, load_robot
 from ocp_preview.scenario.scenario import Scenario, footsteps, sole_corners_world, support_margin, support_polygon
 from ocp_preview.scenario.swing import foot_reference
@@ -131,3 +131,22 @@ def test_cli_robot_option_and_study_aliases(tmp_path):
             cli_main(argv)
         assert exc.value.code == 2
     assert not (tmp_path / "x.json").exists()
+
+
+def test_arm_joints_move_the_hand(robot):
+    """The arm joints span the hand's position (hand Jacobian over them has rank 3); an unknown
+    joint is refused naming the field."""
+    model = robot.model
+    data = model.createData()
+    q = robot.q_nominal
+    pin.computeJointJacobians(model, data, q)
+    pin.framesForwardKinematics(model, data, q)
+    J = pin.getFrameJacobian(model, data, model.getFrameId(robot.hand_frame), pin.LOCAL_WORLD_ALIGNED)[:3]
+    idx = [model.idx_vs[model.getJointId(n)] for n in robot.arm_joints]
+    assert np.linalg.matrix_rank(J[:, idx], tol=1e-6) == 3
+    with pytest.raises(InvalidInputError, match="arm_joints"):
+        make_robot("x", model, robot.urdf_xml, q, hand_frame=robot.hand_frame,
+                   right_sole_frame=robot.right_sole_frame, left_sole_frame=robot.left_sole_frame,
+                   root_frame=robot.root_frame, arm_root_frame=robot.arm_root_frame,
+                   arm_joints=("no_such_joint",), sole_corners_local=robot.sole_corners_local,
+                   contact_sphere_radius_m=0.005, trunk_frames=())

@@ -23,6 +23,8 @@ from ocp_preview.robots.icub.urdf import (
 
 FRAMES = {"hand_frame": "r_hand", "left_sole_frame": "l_sole", "right_sole_frame": "r_sole",
           "root_frame": "root_link", "arm_root_frame": "r_shoulder_1"}
+#: The joints that move the right hand's position (the hand frame is the wrist centre).
+ARM_JOINTS = ("r_shoulder_pitch", "r_shoulder_roll", "r_shoulder_yaw", "r_elbow")
 
 
 def _nominal_configuration(model: pin.Model, sole_frames: tuple[str, str]) -> np.ndarray:
@@ -44,7 +46,8 @@ def load_icub() -> Robot:
         if not model.existFrame(name):
             raise ValueError(f"iCub model lacks the {key} {name!r}")
     q_nominal = _nominal_configuration(model, (FRAMES["right_sole_frame"], FRAMES["left_sole_frame"]))
-    return make_robot("icub", model, urdf.xml, q_nominal, **FRAMES, sole_corners_local=sole_corners_local(),
+    return make_robot("icub", model, urdf.xml, q_nominal, **FRAMES, arm_joints=ARM_JOINTS,
+                      sole_corners_local=sole_corners_local(),
                       contact_sphere_radius_m=CONTACT_SPHERE_RADIUS_M, trunk_frames=TRUNK_FRAMES,
                       posture_overrides={name: WRIST_POSTURE for name in WRIST_JOINTS},
                       visual_urdf=icub_urdf_path(), mesh_package_dirs=(example_robot_data_dir().parent,))

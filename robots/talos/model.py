@@ -50,6 +50,8 @@ SOLE_Y_RANGE_M = (-0.061, 0.061)
 SOLE_LINKS = ("right_sole_link", "left_sole_link")
 FRAMES = {"hand_frame": "gripper_right_base_link", "right_sole_frame": "right_sole_link",
           "left_sole_frame": "left_sole_link", "root_frame": "base_link", "arm_root_frame": "arm_right_1_link"}
+#: The joints that move the gripper's position: shoulder (1-3) and elbow (4); 5-7 are the wrist.
+ARM_JOINTS = ("arm_right_1_joint", "arm_right_2_joint", "arm_right_3_joint", "arm_right_4_joint")
 #: Frames whose world orientation the QP holds: pelvis and chest.
 TRUNK_FRAMES = ("base_link", "torso_2_link")
 #: The right forearm raised forward from half_sitting (rad).
@@ -111,7 +113,8 @@ def load_talos() -> Robot:
     urdf = sanitised_talos_urdf()
     model = pin.buildModelFromXML(urdf.xml, pin.JointModelFreeFlyer())
     q_nominal = _nominal_configuration(model)
-    return make_robot("talos", model, urdf.xml, q_nominal, **FRAMES, sole_corners_local=sole_corners_local(),
+    return make_robot("talos", model, urdf.xml, q_nominal, **FRAMES, arm_joints=ARM_JOINTS,
+                      sole_corners_local=sole_corners_local(),
                       contact_sphere_radius_m=CONTACT_SPHERE_RADIUS_M, trunk_frames=TRUNK_FRAMES,
                       posture_overrides={name: STIFF_POSTURE for name in STIFF_JOINTS},
                       visual_urdf=talos_urdf_path(), mesh_package_dirs=(example_robot_data_dir().parent,))
