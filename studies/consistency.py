@@ -32,7 +32,6 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -43,14 +42,13 @@ from ocp_preview.argparsing import OneLineParser
 from ocp_preview.io import json_safe, write_json_atomic
 from ocp_preview.models.arm_zmp import arm_momentum_terms, constrained_hand_mass
 from ocp_preview.models.standing_response import BALANCE_MODELS, predict_standing
-from ocp_preview.runs.walking import WalkingParams
+from ocp_preview.runs import modes
 from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.standing import StandingLog, StandingRunConfig, run_standing
 from ocp_preview.studies.common import same_config
 from ocp_preview.wbc.operational_space import hand_operational_space
 from ocp_preview.wbc.qp import WbcParams
-from ocp_preview.wbc.tasks import TaskGains
 
 #: The right arm's joints that move the hand position (the wrist joints do not: the hand frame
 #: is the wrist centre) and the root of its subtree.
@@ -64,13 +62,8 @@ SETTLE_S = 0.6
 
 
 def qp_params(mode: str) -> WbcParams:
-    """Whole-body QP of a mode (module docstring)."""
-    paper = WalkingParams().wbc
-    if mode == "paper":
-        return paper
-    return replace(paper, com=TaskGains(400.0, 40.0, 100.0), hand_weight=1000.0,
-                   com_exclude_joint=ARM_JOINTS[0], null_space_joints=ARM_JOINTS,
-                   null_space_posture=TaskGains(400.0, 40.0, 10.0))
+    """Whole-body QP of a mode (module docstring; :func:`ocp_preview.runs.modes.qp_params`)."""
+    return modes.qp_params(mode, ARM_JOINTS)
 
 
 #: Model of each mode: (balance model, hand mass).

@@ -145,6 +145,14 @@ def test_partial_com_jacobian_and_drift(robot):
              - evaluate(pin.integrate(model, q, -h * v)).velocity) / (2 * h)
     np.testing.assert_allclose(pc.drift, drift, atol=1e-6)
     assert pc.subtree_mass_kg == pytest.approx(2.168, abs=1e-3)
+    # the walking loop's read of (c_r, cd_r) from computeAllTerms alone
+    data = model.createData()
+    pin.computeAllTerms(model, data, q, v)
+    c_r, cd_r = pcm.position_velocity(data)
+    np.testing.assert_allclose(c_r, partial_com_position(model, q, ARM_JOINTS[0]), atol=1e-14)
+    cd_fd = (partial_com_position(model, pin.integrate(model, q, h * v), ARM_JOINTS[0])
+             - partial_com_position(model, pin.integrate(model, q, -h * v), ARM_JOINTS[0])) / (2 * h)
+    np.testing.assert_allclose(cd_r, cd_fd, atol=1e-8)
 
 
 def test_null_space_posture_leaves_the_hand_free(robot):

@@ -13,6 +13,13 @@ reference of ``ocp_preview.scenario.swing``; landing is contact-triggered: after
 touch-down time the foot keeps descending at ``landing_descent_m_s`` and becomes a contact of the
 QP only when the simulator reports at least ``landing_min_contacts`` points on it.
 
+With ``WalkingParams.wbc.com_exclude_joint`` set (the consistent QP, ``ocp_preview.runs.modes``)
+the QP tracks the CoM c_r of the body without the arm; the preview still plans the whole-body CoM
+c of Eq. 1. Both are kept consistent through the constant offset d0 = c - c_r at the nominal
+posture: the preview reads c = c_r + d0, cd = J_r v (the arm's excursion, which the QP lets
+follow the hand impedance, does not enter the CoM state), and the QP gets the CoM reference
+minus d0.
+
 Robot-agnostic: takes an :class:`ocp_preview.robot.Robot` (model, QP description, frames, nominal
 posture: the initial state) and a simulator behind ``ocp_preview.sim.base.Simulator``. The
 simulator's contact bodies must carry the sole frames' names (the sole links). The loop is
@@ -43,6 +50,7 @@ from ocp_preview.sim.base import SimState, Simulator
 from ocp_preview.sim.zmp import MovingAverage, zmp_from_contacts
 from ocp_preview.solvers.base import Solver
 from ocp_preview.wbc.operational_space import hand_operational_space
+from ocp_preview.wbc.partial_com import PartialComModel, partial_com_position
 from ocp_preview.wbc.qp import WbcInput, WbcParams, WbcResult, WbcSolveError, WholeBodyQP
 from ocp_preview.wbc.tasks import ComReference, FrameReference, HandReference, TaskGains
 
@@ -174,6 +182,11 @@ class WalkingLoop:
                 raise InvalidInputError("q0", f"{side} sole at {xy} m, the scenario plans it at {plan} m")
 
         self.wbc = WholeBodyQP(model, robot.wbc, p.wbc)
+        # the CoM the QP tracks: the whole body, or the body without the arm (module docstring)
+        self.partial_com = (None if p.wbc.com_exclude_joint is None
+                            else PartialComModel(model, p.wbc.com_exclude_joint))
+        self.com_offset0 = (np.zeros(3) if self.partial_com is None
+                            else self.com0 - partial_com_position(model, self.q0, p.wbc.com_exclude_joint))
         self.ctrl = PreviewController(config, scenario, settings, solver, rescue)
         self.zmp_avg = MovingAverage(max(1, int(round(p.zmp_filter_s / dt_sim))), 2)
         self.force_avg = MovingAverage(n_sub, 3)
@@ -220,6 +233,15 @@ class WalkingLoop:
         self.t_wall0 = time.perf_counter()
 
     # ------------------------------------------------------------------ stages
+    def preview_com(self) -> tuple[np.ndarray, np.ndarray]:
+        """(c, cd) the preview reads (m, m/s), from ``self.data`` holding computeAllTerms or
+        forwardKinematics and centerOfMass at (q, v): the whole-body CoM, or c_r + d0 and J_r v
+        with the consistent QP (module docstring)."""
+        if self.partial_com is None:
+            return self.data.com[0].copy(), self.data.vcom[0].copy()
+        c_r, cd_r = self.partial_com.position_velocity(self.data)
+        return c_r + self.com_offset0, cd_r
+
     def read_state(self, step: int) -> tuple[SimState, np.ndarray]:
         """The simulated state at the start of ``step`` and the measured acceleration (finite difference)."""
         state = self.after if self.after is not None else self.simulator.state()
@@ -233,8 +255,7 @@ class WalkingLoop:
         tp0 = time.perf_counter()
         pin.computeAllTerms(model, data, q, v)
         pin.updateFramePlacements(model, data)
-        com = data.com[0].copy()
-        vcom = data.vcom[0].copy()
+        com, vcom = self.preview_com()
         if p.com_feedback == "measured" or step == 0:
             cdd = self.f_ext_avg[:2] / self.mass if step else np.zeros(2)  # Newton: M cdd = sum f + F_hand + M g
             self.chat = np.vstack([com[:2], vcom[:2], cdd])
@@ -266,6 +287,8 @@ class WalkingLoop:
         (lift-off as planned; contact-triggered landing) and the swing feet."""
         model, data, p, t = self.model, self.data, self.params, state.t_s
         com_ref = _com_reference(self.chat_anchor, self.u1, t - self.t_anchor, self.com0[2])
+        if self.partial_com is not None:  # the QP tracks c_r = c - d0
+            com_ref = ComReference(com_ref.position - self.com_offset0, com_ref.velocity, com_ref.acceleration)
         e_ref, ed_ref, edd_ref = (x[step] for x in self.hand_ref_grid)
         contacts, swing = [], {}
         zero3 = np.zeros(3)
@@ -318,9 +341,10 @@ class WalkingLoop:
         self.f_ext_avg = self.force_avg(f_contact + f_hand + weight)
         zmp_raw = zmp_from_contacts(meas.points, meas.forces)
         self.zmp_f = self.zmp_avg(zmp_raw)
-        pin.framesForwardKinematics(model, data, after.q)
-        com = pin.centerOfMass(model, data, after.q, after.v)
-        self.com_pv_avg = self.com_pv_filter(np.concatenate([com[:2], data.vcom[0][:2]]))
+        com = pin.centerOfMass(model, data, after.q, after.v).copy()  # forward kinematics at (q, v) too
+        pin.updateFramePlacements(model, data)
+        c_pv, cd_pv = self.preview_com()
+        self.com_pv_avg = self.com_pv_filter(np.concatenate([c_pv[:2], cd_pv[:2]]))
         rec = self.rec
         rec["com"][step], rec["zmp_raw"][step], rec["zmp_filtered"][step] = com, zmp_raw, self.zmp_f
         rec["q"][step], rec["hand_force"][step] = after.q, f_hand

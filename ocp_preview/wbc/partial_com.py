@@ -88,6 +88,18 @@ class PartialComModel:
             acc += m * (oMi.rotation @ a_p)
         return c / self.subtree_mass_kg, acc / self.subtree_mass_kg
 
+    def position_velocity(self, data: pin.Data) -> tuple[np.ndarray, np.ndarray]:
+        """(c_r (m), cd_r (m/s)) from ``data`` holding forwardKinematics(q, v) and the whole-body
+        com[0], vcom[0] at (q, v) (e.g. after computeAllTerms)."""
+        M, ms = self.total_mass_kg, self.subtree_mass_kg
+        c_s, cd_s = np.zeros(3), np.zeros(3)
+        for j, m, p in zip(self.joints, self.masses, self.levers, strict=True):
+            oMi, vj = data.oMi[j], data.v[j]
+            c_s += m * oMi.act(p)
+            cd_s += m * (oMi.rotation @ (vj.linear + np.cross(vj.angular, p)))
+        mr = M - ms
+        return (M * data.com[0] - c_s) / mr, (M * data.vcom[0] - cd_s) / mr
+
     def evaluate(self, data: pin.Data, q: np.ndarray, v: np.ndarray) -> PartialCom:
         """c_r, J_r, drift at (q, v). ``data`` must hold the whole-body com / Jcom / acom[0]
         (drift at vdot = 0), the joint Jacobians and forwardKinematics at (q, v, 0)
