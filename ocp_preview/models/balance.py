@@ -63,19 +63,23 @@ def zmp(
 
 
 def preview_matrices(
-    n_steps: int, dt_s: float, mass_kg: float, com_height_m: float, alpha: np.ndarray
+    n_steps: int, dt_s: float, mass_kg: float, com_height_m: float, alpha: np.ndarray,
+    position_scale: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Px (N x 3) and the corrected Pu (N x N) of Eq. 3 for one axis.
 
     Row i (1-based) gives p_i; ``alpha`` (N,) holds alpha_i = 1/(M g - Fec_i|z).
     Pu[i, j] = (1 + 3(i-j) + 3(i-j)^2) dt^3/6 - dt M z alpha_i for j <= i (docs/formulation.md section 2;
-    the paper misprints the last row's first entry).
+    the paper misprints the last row's first entry). ``position_scale`` (N,), default 1: the factor
+    s_i of the CoM position in p_i = s_i c_i - M z alpha_i cdd_i + D_i (alpha_i M g for the
+    rigid-arm model, docs/formulation.md section 10).
     """
     i = np.arange(1, n_steps + 1, dtype=float)
     mz_alpha = mass_kg * com_height_m * np.asarray(alpha, dtype=float)
-    px = np.column_stack([np.ones(n_steps), i * dt_s, (i * dt_s) ** 2 / 2.0 - mz_alpha])
+    s = np.ones(n_steps) if position_scale is None else np.asarray(position_scale, dtype=float)
+    px = np.column_stack([s, s * i * dt_s, s * (i * dt_s) ** 2 / 2.0 - mz_alpha])
     position_part, lower = _jerk_to_position(n_steps, float(dt_s))
-    pu = position_part - (dt_s * mz_alpha)[:, None] * lower
+    pu = (position_part if position_scale is None else s[:, None] * position_part) - (dt_s * mz_alpha)[:, None] * lower
     return px, pu
 
 

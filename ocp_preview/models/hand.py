@@ -19,6 +19,7 @@ class FecMode(str, Enum):
     NONE = "none"  # C1: plain ZMP preview, Fec = 0
     DIRECT = "direct"  # C2: the hand force as if applied on the CoM, Fec = F
     COUPLED = "coupled"  # C3, C4: Eq. 9, Fec = F - Me edd (depends on K, C)
+    RIGID_ARM = "rigid-arm"  # C3, C4 in the consistent mode: F at the hand, the arm's momentum (section 10)
 
 
 def desired_acceleration(
@@ -60,11 +61,12 @@ class HandPreview:
 
 
 def transmitted_force(f_n: np.ndarray, edd_m_s2: np.ndarray, me_kg: np.ndarray, mode: FecMode) -> np.ndarray:
-    """Force on the CoM seen by the balance model (N x 3, N): Eq. 9 is Fec = F - Me edd."""
+    """Force on the CoM seen by the balance model (N x 3, N): Eq. 9 is Fec = F - Me edd; the
+    rigid-arm model sees the full hand force F (at the hand, docs/formulation.md section 10)."""
     mode = FecMode(mode)
     if mode is FecMode.NONE:
         return np.zeros_like(np.asarray(f_n, dtype=float))
-    if mode is FecMode.DIRECT:
+    if mode in (FecMode.DIRECT, FecMode.RIGID_ARM):
         return np.array(f_n, dtype=float)
     return np.asarray(f_n) - np.asarray(edd_m_s2) @ np.asarray(me_kg).T
 

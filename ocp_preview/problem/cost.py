@@ -11,8 +11,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ocp_preview.errors import InvalidInputError
+from ocp_preview.models.arm_balance import zmp_rigid_arm
 from ocp_preview.models.balance import com_step, zmp
-from ocp_preview.models.hand import HandPreview, preview_hand
+from ocp_preview.models.hand import FecMode, HandPreview, preview_hand
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.problem.validation import as_array
 
@@ -28,7 +29,7 @@ class CostEvaluation:
     jerk_regularisation: float  # sum w_ph |u|^2
     hand_preview: HandPreview
     com_m: np.ndarray  # (N, 3, 2): rows c, cd, cdd after each step; columns x, y
-    zmp_m: np.ndarray  # (N, 2), Eq. 1
+    zmp_m: np.ndarray  # (N, 2), Eq. 1 (or the rigid-arm model, docs/formulation.md section 10)
 
 
 def check_decision(instance: PreviewInstance, k_s2: object, c_s1: object, u_m_s3: object
@@ -66,6 +67,15 @@ def hand_error_terms(instance: PreviewInstance, hp: HandPreview) -> np.ndarray:
             + w.w_acc * np.sum((hp.edd_m_s2 - instance.eddref_m_s2) ** 2, axis=1))
 
 
+def previewed_zmp(instance: PreviewInstance, hp: HandPreview, com: np.ndarray) -> np.ndarray:
+    """(N, 2) ZMP of the instance's balance model along the hand preview and CoM states (N, 3, 2)."""
+    if instance.fec_mode is FecMode.RIGID_ARM:
+        return zmp_rigid_arm(instance.arm, com[:, 0, :], com[:, 2, :], hp.e_m, instance.eref_m, hp.edd_m_s2,
+                             instance.f_n, instance.mass_kg, instance.com_height_m, instance.gravity_m_s2)
+    return zmp(com[:, 0, :], com[:, 2, :], hp.fec_n, instance.mass_kg, instance.com_height_m,
+               instance.gravity_m_s2)
+
+
 def evaluate_cost(instance: PreviewInstance, k_s2: object, c_s1: object, u_m_s3: object
                   ) -> CostEvaluation:
     """Eq. 13 for the decision (K_i, C_i, u_i), i = 1..N."""
@@ -73,8 +83,7 @@ def evaluate_cost(instance: PreviewInstance, k_s2: object, c_s1: object, u_m_s3:
     w = instance.weights
     hp = preview_hand_for(instance, k, c)
     com = rollout_com(instance, u)
-    p = zmp(com[:, 0, :], com[:, 2, :], hp.fec_n, instance.mass_kg, instance.com_height_m,
-            instance.gravity_m_s2)
+    p = previewed_zmp(instance, hp, com)
     hand = w.w_e * float(np.sum(hand_error_terms(instance, hp)))
     balance = w.w_p * float(np.sum((p - instance.pref_m) ** 2))
     gains = w.w_eh * float(np.sum((k - instance.kbar_s2) ** 2 + (c - instance.cbar_s1) ** 2))

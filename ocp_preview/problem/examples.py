@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from ocp_preview.models.arm_balance import RigidArm
 from ocp_preview.models.hand import FecMode, desired_acceleration
 from ocp_preview.problem.instance import GainBounds, PreviewInstance, Weights
 
@@ -58,11 +59,16 @@ def random_instance(
     pref = chat0[0] + 0.05 * np.column_stack([np.sin(2 * t), np.cos(3 * t) - 1])
     if weights is None:
         weights = Weights(w_e=1e7, w_p=1e6, w_eh=10.0, w_ph=1.0)
+    arm = None
+    if FecMode(fec_mode) is FecMode.RIGID_ARM:  # iCub-like: arm 2 of 28 kg, Ll ~ 0.1 kg m
+        arm = RigidArm(com_per_hand=0.07 * np.eye(3) + 0.01 * rng.normal(size=(3, 3)),
+                       moment_per_hand_kg_m=0.1 * rng.normal(size=(3, 3)))
     return PreviewInstance(
         dt_s=dt_s, n_steps=n, mass_kg=mass, com_height_m=z, chat0=chat0, e0_m=e0, ed0_m_s=ed0,
         edd0_m_s2=a0 + rng.normal(scale=0.1, size=3), a0_m_s2=a0, f0_n=f[0] * 0.5, me_kg=me,
         g_s1=g, eref_m=eref, edref_m_s=edref, eddref_m_s2=eddref, f_n=f, pref_m=pref,
         weights=weights, kbar_s2=kbar, cbar_s1=cbar, fec_mode=FecMode(fec_mode), bounds=bounds,
+        arm=arm,
     )
 
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from ocp_preview.errors import InfeasibleModelError, InvalidInputError
 from ocp_preview.io import read_json_object, write_json_atomic
+from ocp_preview.models.arm_balance import RigidArm
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.constraints import PreviewConstraints
 from ocp_preview.problem.validation import as_array, as_float, as_int
@@ -126,6 +127,9 @@ class PreviewInstance:
     constraints: hard ZMP-in-support and terminal DCM constraints (
     :mod:`ocp_preview.problem.constraints`), None for none (the paper's problem); optional JSON
     field ``constraints`` (absent or null: None).
+    arm: Lc, Ll of the rigid-arm balance model (:class:`~ocp_preview.models.arm_balance.RigidArm`,
+    docs/formulation.md section 10), required with ``fec_mode`` rigid-arm, None otherwise; optional
+    JSON field ``arm``.
     """
 
     dt_s: float
@@ -152,6 +156,7 @@ class PreviewInstance:
     bounds: GainBounds | None = field(default_factory=GainBounds)
     gravity_m_s2: float = 9.81
     constraints: PreviewConstraints | None = None
+    arm: RigidArm | None = None
 
     def __post_init__(self) -> None:
         k = _JSON_KEYS
@@ -202,6 +207,11 @@ class PreviewInstance:
                     f"C_max dt = {self.bounds.c_max * self.dt_s:.3g} must be <= 1 for the explicit hand "
                     f"integrator of Eq. 10 (C_max <= {1.0 / self.dt_s:.6g} 1/s at dt = {self.dt_s} s)",
                 )
+        if self.arm is not None and not isinstance(self.arm, RigidArm):
+            raise InvalidInputError("arm", f"expected RigidArm or None, got {type(self.arm).__name__}")
+        if (self.arm is None) == (self.fec_mode is FecMode.RIGID_ARM):
+            raise InvalidInputError("arm", "required (Lc, Ll) with fec_mode 'rigid-arm', and only with it"
+                                    if self.arm is None else "only with fec_mode 'rigid-arm'")
         if self.constraints is not None:
             if not isinstance(self.constraints, PreviewConstraints):
                 raise InvalidInputError("constraints", f"expected PreviewConstraints or None, got "
@@ -302,6 +312,8 @@ class PreviewInstance:
             out[key] = v
         if self.constraints is not None:  # optional field: files without it load as before
             out["constraints"] = self.constraints.to_dict()
+        if self.arm is not None:
+            out["arm"] = self.arm.to_dict()
         return out
 
     @classmethod
@@ -309,11 +321,12 @@ class PreviewInstance:
         if not isinstance(d, dict):
             raise InvalidInputError("<instance>", f"expected a JSON object, got {type(d).__name__}")
         required = tuple(v for v in _JSON_KEYS.values())
-        _check_keys("", d, required, ("constraints",))
+        _check_keys("", d, required, ("constraints", "arm"))
         kwargs = {attr: d[key] for attr, key in _JSON_KEYS.items()}
         kwargs["weights"] = Weights.from_dict(d["weights"])
         kwargs["bounds"] = GainBounds.from_dict(d["bounds"])
         kwargs["constraints"] = PreviewConstraints.from_dict(d.get("constraints"))
+        kwargs["arm"] = RigidArm.from_dict(d.get("arm"))
         return cls(**kwargs)
 
 

@@ -1,7 +1,8 @@
 """The paper's reduction (Sec. 3.2): CoM jerks in closed form, Eq. 14, for given gains K, C.
 
 For fixed (K, C) the hand preview, hence Fec, alpha, Pu and D, do not depend on u, and the
-ZMP is affine in U; Eq. 14 is the exact minimiser of sum w_p dp_i + w_ph |u_i|^2, so
+ZMP is affine in U (also in the rigid-arm model, with the CoM position scaled by alpha M g and
+its own offset D, docs/formulation.md section 10); Eq. 14 is the exact minimiser of sum w_p dp_i + w_ph |u_i|^2, so
 f(K, C, U(K, C)) is the exact reduced cost that Nelder-Mead minimises over the 2N gains.
 """
 
@@ -12,8 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from ocp_preview.models.arm_balance import rigid_arm_zmp_terms
 from ocp_preview.models.balance import preview_matrices, zmp_alpha, zmp_disturbance
-from ocp_preview.models.hand import HandPreview
+from ocp_preview.models.hand import FecMode, HandPreview
 from ocp_preview.problem.cost import hand_error_terms, preview_hand_for
 from ocp_preview.problem.instance import PreviewInstance
 
@@ -29,7 +31,14 @@ class ZmpPreview:
 
 
 def zmp_preview(instance: PreviewInstance, hp: HandPreview) -> ZmpPreview:
-    """Px, Pu, D of Eq. 3 with alpha and Fec produced by the hand preview ``hp``."""
+    """Px, Pu, D of Eq. 3 with alpha and Fec produced by the hand preview ``hp`` (the rigid-arm
+    model: its position scale and offset)."""
+    if instance.fec_mode is FecMode.RIGID_ARM:
+        t = rigid_arm_zmp_terms(instance.arm, hp.e_m, instance.eref_m, hp.edd_m_s2, instance.f_n,
+                                instance.mass_kg, instance.gravity_m_s2)
+        px, pu = preview_matrices(instance.n_steps, instance.dt_s, instance.mass_kg, instance.com_height_m,
+                                  t.alpha, t.scale)
+        return ZmpPreview(px, pu, t.d_m, t.alpha)
     alpha = zmp_alpha(instance.mass_kg, hp.fec_n[:, 2], instance.gravity_m_s2)
     px, pu = preview_matrices(instance.n_steps, instance.dt_s, instance.mass_kg,
                               instance.com_height_m, alpha)

@@ -22,7 +22,9 @@ from ocp_preview.problem.instance import PreviewInstance
 NX = 15  # state per step: e, ed, edd (hand), [c, cd, cdd] x and y (CoM)
 NW = 4  # decision per step: K, C, u_x, u_y
 NP_STAGE = 14  # eref, edref, eddref, F (3 each), pref (2)
-NP_GLOBAL = 1 + 3 + 9 + 9 + 9 + 3 + 7 + 2 + NX  # dt, M z g, Me, Me^-1, G, b, weights, Kbar Cbar, x0
+#: dt, M z g, Me, Me^-1, G, b, weights, Kbar Cbar, Lc, Ll (rigid-arm model, zero otherwise), x0 (last:
+#: the solvers read x0 as the last NX entries)
+NP_GLOBAL = 1 + 3 + 9 + 9 + 9 + 3 + 7 + 2 + 9 + 9 + NX
 
 
 def global_parameters(inst: PreviewInstance) -> np.ndarray:
@@ -33,6 +35,8 @@ def global_parameters(inst: PreviewInstance) -> np.ndarray:
         inst.me_kg.ravel(), np.linalg.inv(inst.me_kg).ravel(), inst.g_s1.ravel(),
         inst.hand_offset_m_s2,
         [w.w_e, w.w_p, w.w_eh, w.w_ph, w.w_pos, w.w_vel, w.w_acc, inst.kbar_s2, inst.cbar_s1],
+        np.zeros(18) if inst.arm is None else np.concatenate([inst.arm.com_per_hand.ravel(),
+                                                              inst.arm.moment_per_hand_kg_m.ravel()]),
         initial_state(inst),
     ])
 
@@ -58,7 +62,7 @@ def _unpack_global(pg: ca.SX) -> dict[str, ca.SX]:
     for name, size in (("dt", 1), ("M", 1), ("z", 1), ("g", 1), ("Me", 9), ("Me_inv", 9),
                        ("G", 9), ("b", 3), ("w_e", 1), ("w_p", 1), ("w_eh", 1), ("w_ph", 1),
                        ("w_pos", 1), ("w_vel", 1), ("w_acc", 1), ("Kbar", 1), ("Cbar", 1),
-                       ("x0", NX)):
+                       ("Lc", 9), ("Ll", 9), ("x0", NX)):
         v = pg[i:i + size]
         out[name] = ca.reshape(v, 3, 3).T if size == 9 else v
         i += size
@@ -98,12 +102,20 @@ def stage_functions(fec_mode: FecMode) -> tuple[ca.Function, ca.Function]:
         fec = f - ca.mtimes(g["Me"], edd_i)  # Eq. 9
     elif fec_mode is FecMode.DIRECT:
         fec = f
+    elif fec_mode is FecMode.RIGID_ARM:
+        fec = f  # the full hand force, applied at the hand (docs/formulation.md section 10)
     else:
         fec = ca.SX.zeros(3)
     alpha = 1 / (g["M"] * g["g"] - fec[2])
     c_xy = ca.vertcat(x[9], x[12])
     cdd_xy = ca.vertcat(x[11], x[14])
-    p = c_xy - g["M"] * g["z"] * alpha * cdd_xy + g["z"] * alpha * fec[0:2]  # Eq. 1
+    if fec_mode is FecMode.RIGID_ARM:  # moment balance about the ground point below the CoM
+        dl = ca.mtimes(g["Ll"], edd_i)
+        moment = (-g["M"] * g["z"] * cdd_xy + e_i[2] * f[0:2] - (e_i[0:2] - c_xy) * f[2]
+                  + g["M"] * g["g"] * ca.mtimes(g["Lc"][0:2, :], e_i - eref) + ca.vertcat(-dl[1], dl[0]))
+        p = c_xy + alpha * moment
+    else:
+        p = c_xy - g["M"] * g["z"] * alpha * cdd_xy + g["z"] * alpha * fec[0:2]  # Eq. 1
     de = (g["w_pos"] * ca.sumsqr(e_i - eref) + g["w_vel"] * ca.sumsqr(ed_i - edref)
           + g["w_acc"] * ca.sumsqr(edd_i - eddref))
     cost = (g["w_e"] * de + g["w_p"] * ca.sumsqr(p - pref)

@@ -16,8 +16,8 @@ import numpy as np
 from ocp_preview.control.controllers import ControllerConfig
 from ocp_preview.control.preview import PreviewController, PreviewDecision, PreviewSettings, PreviewState
 from ocp_preview.io import load_npz, save_npz_atomic
-from ocp_preview.models.balance import com_step, zmp
-from ocp_preview.problem.cost import preview_hand_for
+from ocp_preview.models.balance import com_step
+from ocp_preview.problem.cost import preview_hand_for, previewed_zmp
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.scenario.scenario import Scenario, hand_reference, zmp_reference
 from ocp_preview.sim.reduced_plant import ReducedPlant, ReducedState
@@ -201,7 +201,8 @@ def predicted_first_step(inst: PreviewInstance, k_s2: float, c_s1: float, u_m_s3
                          ) -> tuple[np.ndarray, np.ndarray]:
     """(p_1 of Eq. 1, e_1 of Eq. 10): the ZMP (2,) and hand position (3,) that the preview model
     predicts one step ahead for the applied decision (K_1, C_1, u_1)."""
-    hp = preview_hand_for(inst.truncated(1), np.array([k_s2]), np.array([c_s1]))
+    first = inst.truncated(1)
+    hp = preview_hand_for(first, np.array([k_s2]), np.array([c_s1]))
     chat = com_step(inst.chat0, u_m_s3, inst.dt_s)
-    p1 = zmp(chat[0], chat[2], hp.fec_n[0], inst.mass_kg, inst.com_height_m, inst.gravity_m_s2)
+    p1 = previewed_zmp(first, hp, chat[None])[0]  # Eq. 1 or the instance's rigid-arm model
     return p1, hp.e_m[0]

@@ -204,7 +204,7 @@ def support_margin_n(instance: PreviewInstance, states: np.ndarray) -> float:
     f_z = instance.f_n[:, 2]
     if mode is FecMode.NONE:
         fec_z = np.zeros_like(f_z)
-    elif mode is FecMode.DIRECT:
+    elif mode in (FecMode.DIRECT, FecMode.RIGID_ARM):  # alpha of the full hand force
         fec_z = f_z
     else:  # Eq. 9: Fec = F - Me edd
         fec_z = f_z - np.asarray(states)[:, 6:9] @ instance.me_kg[2]

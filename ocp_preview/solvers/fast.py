@@ -251,7 +251,7 @@ class FastSolver:
                 f"about 2 min to build at N = 1000); got N = {n_steps}: use the ipopt solver")
         if key not in self._problems:
             oracle = oracle_library(n_steps, key[1], self.options.compile_oracle)
-            stem = f"fast_{n_steps}_{key[1].value}"
+            stem = f"fast_{n_steps}_{key[1].name.lower()}"
             ipm = _Buffered(oracle.function("ipm_iteration")) if oracle.compiled and n_steps >= 2 else None
             warm_start_x, nlp_f = oracle.function("warm_start_x"), oracle.function("nlp_f")
             self._problems[key] = _Problem(

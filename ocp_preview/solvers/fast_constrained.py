@@ -82,7 +82,7 @@ def constrained_library(n_steps: int, fec_mode: FecMode, kkt_stationarity: ca.Fu
     cc = _compiler()
     if cc is None:
         raise SolverError("the fast solver's constrained engine needs a C compiler (gcc); none found")
-    stem = f"preview_constrained_{key[1].value}_{n_steps}"
+    stem = f"preview_constrained_{key[1].name.lower()}_{n_steps}"
     with tempfile.TemporaryDirectory(prefix="ocp-preview-") as tmp:
         c_name = f"{stem}.c"
         gen = ca.CodeGenerator(c_name, {"with_header": False})

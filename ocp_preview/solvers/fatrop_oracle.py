@@ -292,7 +292,7 @@ def oracle_library(n_steps: int, fec_mode: FecMode, compile_code: bool = True) -
     cc = _compiler()
     if cc is None:
         return OracleLibrary(n_steps, fec_mode, None, by_name, "interpreted: no C compiler (gcc) found", 0.0)
-    stem = f"preview_oracle_{fec_mode.value}_{n_steps}"
+    stem = f"preview_oracle_{fec_mode.name.lower()}_{n_steps}"
     with tempfile.TemporaryDirectory(prefix="ocp-preview-") as tmp:
         c_name = f"{stem}.c"
         gen = ca.CodeGenerator(c_name, {"with_header": False})

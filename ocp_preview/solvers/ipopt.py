@@ -119,7 +119,7 @@ class IpoptSolver:
                     "warm_start_mult_bound_push": 1e-9,
                 })
             self._solvers[key] = ca.nlpsol(
-                f"ipopt_{n_steps}_{fec_mode.value}{'_constrained' if constrained else ''}", "ipopt",
+                f"ipopt_{n_steps}_{fec_mode.name.lower()}{'_constrained' if constrained else ''}", "ipopt",
                 {"x": nlp.x, "p": nlp.p, "f": nlp.f, "g": nlp.g},
                 {"ipopt": ipopt_opts, "print_time": False, "error_on_fail": False},
             )
