@@ -39,6 +39,7 @@ from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.io import json_safe, write_json_atomic
 from ocp_preview.metrics import summarise
 from ocp_preview.robot import Robot
+from ocp_preview.runs.modes import MODES, mode_controller, mode_settings, mode_walking_params
 from ocp_preview.runs.reduced_loop import RunLog
 from ocp_preview.runs.walking import COM_FEEDBACK, WalkingParams, WalkLog, run_walking
 from ocp_preview.scenario.scenario import Scenario, check_vertical_force
@@ -68,6 +69,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controllers", nargs="+", default=list(PAPER_CONTROLLERS))
     p.add_argument("--com-feedback", choices=COM_FEEDBACK, default="measured-pv",
                    help="CoM state the preview reads (see ocp_preview.runs.walking)")
+    p.add_argument("--mode", choices=MODES, default="paper",
+                   help="paper: the paper's QP and models; consistent: the QP on the CoM without the arm, C3/C4 "
+                        "with the rigid-arm model and the constrained hand mass, C1/C2 unchanged "
+                        "(ocp_preview.runs.modes)")
     p.add_argument("--duration", type=positive_float, help="simulated time (s), default the whole scenario")
     p.add_argument("--scenario", type=Path, help="scenario JSON (default: the paper's experiment)")
     p.add_argument("--reduced-dir", type=Path, help="a reduced study's --out, for side-by-side figures")
@@ -115,11 +120,13 @@ def run_one(name: str, scenario: Scenario, args: argparse.Namespace, out_npz: Pa
     """One controller's walk; writes its npz and returns its walking-quality row."""
     with threadpool_limits(1):
         robot, sim, z0 = _setup(args.robot)
-        settings = PreviewSettings.for_robot(robot.geometry, n_steps=args.horizon)
+        settings = mode_settings(PreviewSettings.for_robot(robot.geometry, n_steps=args.horizon), args.mode, robot)
         n = int(round((args.duration or scenario.t_end_s) / scenario.dt_s))
         bar = tqdm(total=n, desc=name, disable=not progress, file=sys.stderr)
-        log = run_walking(robot, sim, scenario, controller(name), settings, solver_for(args.solver, args.nm_budget),
-                          walking_params(robot, args.com_feedback), duration_s=args.duration,
+        log = run_walking(robot, sim, scenario, mode_controller(name, args.mode), settings,
+                          solver_for(args.solver, args.nm_budget),
+                          mode_walking_params(walking_params(robot, args.com_feedback), args.mode, robot),
+                          duration_s=args.duration,
                           rescue=None if args.rescue == "none" or args.solver == "ipopt" else make_solver("ipopt"),
                           on_update=lambda _k, _d: bar.update())
         bar.close()
@@ -193,7 +200,8 @@ def main(argv: list[str] | None = None) -> int:
     runs_dir = out / "runs"
     config = {"robot": args.robot, "scenario": scenario.to_dict(),
               "horizon": args.horizon, "solver": args.solver, "rescue": args.rescue,
-              "nm_budget": args.nm_budget, "com_feedback": args.com_feedback, "duration": args.duration}
+              "nm_budget": args.nm_budget, "com_feedback": args.com_feedback, "duration": args.duration,
+              "mode": args.mode}
     for name in args.controllers:
         controller(name)  # unknown names fail before any run
     todo, rows = [], {}
@@ -225,7 +233,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = {name: quality(log, scenario, robot.mass_kg, z0) for name, log in logs.items()}
     control = _common_length({k: v.control for k, v in logs.items()})
     print(f"\n{args.robot} in DART, N = {args.horizon}, solver for C3/C4: {args.solver}, "
-          f"CoM feedback: {args.com_feedback}, wall time {wall:.1f} s")
+          f"CoM feedback: {args.com_feedback}, mode: {args.mode}, wall time {wall:.1f} s")
     summary = None
     if "C1" in control:
         summary = summarise(control, scenario, kbar_s2)
@@ -236,7 +244,8 @@ def main(argv: list[str] | None = None) -> int:
     planned = [] if summary is None else [*FIGURES, *(["fig2_reduced_vs_dart.png"] if args.reduced_dir else [])]
     # results first: a figure that cannot be drawn (matplotlib set-up, full disk) loses no result
     write_json_atomic(out / "results.json", json_safe({
-        "robot": args.robot, "quality": rows, "config": config, "kbar_s2": kbar_s2, "wall_time_s": wall,
+        "robot": args.robot, "mode": args.mode, "quality": rows, "config": config, "kbar_s2": kbar_s2,
+        "wall_time_s": wall,
         "figures": [str(out / f) for f in planned],
         **({"rows": summary["rows"], "claims": summary["claims"]} if summary else {}),
     }))

@@ -35,7 +35,8 @@ import numpy as np
 
 from ocp_preview.control.controllers import ControllerConfig
 from ocp_preview.errors import InvalidInputError
-from ocp_preview.models.hand import desired_acceleration
+from ocp_preview.models.arm_balance import RigidArm
+from ocp_preview.models.hand import FecMode, desired_acceleration
 from ocp_preview.problem.instance import GainBounds, PreviewInstance
 from ocp_preview.robot import RobotGeometry
 from ocp_preview.scenario.scenario import Scenario, hand_force, hand_reference, zmp_reference
@@ -77,7 +78,9 @@ class PreviewSettings:
     polygons of the horizon shrunk by zmp_margin_m, Eq. C1, and with terminal_dcm the terminal DCM
     in the support at t + N dt, Eq. C3). C1 and C2 then solve their fixed-gain problem (K, C fixed
     at Kbar, Cbar by equal bounds) with the controller's solver (ipopt or fast) instead of the
-    unconstrained Eq. 14."""
+    unconstrained Eq. 14.
+    arm: the arm terms (Lc, Ll) of the rigid-arm balance model (docs/formulation.md section 10),
+    given to the instances of the controllers whose fec_mode is rigid-arm (None: no such controller)."""
 
     n_steps: int = 150
     mass_kg: float = field(kw_only=True)
@@ -91,6 +94,7 @@ class PreviewSettings:
     constraints: bool = False
     zmp_margin_m: float = 0.005
     terminal_dcm: bool = True
+    arm: RigidArm | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.n_steps, bool) or not isinstance(self.n_steps, int) or self.n_steps < 1:
@@ -158,6 +162,7 @@ def build_instance(scenario: Scenario, config: ControllerConfig, settings: Previ
         eddref_m_s2=eddref, f_n=f, pref_m=zmp_reference(scenario, t), weights=config.weights,
         kbar_s2=settings.kbar_s2, cbar_s1=settings.cbar_s1, fec_mode=config.fec_mode,
         bounds=bounds, gravity_m_s2=settings.gravity_m_s2, constraints=constraints,
+        arm=settings.arm if config.fec_mode is FecMode.RIGID_ARM else None,
     )
 
 

@@ -1,10 +1,13 @@
-"""The whole-body QP of the two modes of the DART studies (docs/whole_body.md, consistency).
+"""The two modes of the DART studies (docs/whole_body.md, consistency; docs/formulation.md section 10).
 
-- ``paper``: the walking loop's QP (whole-body CoM task 100/20 weight 100, hand weight 10).
+- ``paper``: the walking loop's QP (whole-body CoM task 100/20 weight 100, hand weight 10), the
+  controllers as the paper has them (C3, C4: Eq. 1 with Fec = F - Me edd, fixed-base Me).
 - ``consistent``: the CoM task tracks the CoM of the body without the manipulating arm
   (:mod:`ocp_preview.wbc.partial_com`, stiffer 400/40), the hand task realises the impedance
   closely (weight 1000) and the arm's redundant direction is held in the null space of the hand
-  task (400/40, weight 10, :mod:`ocp_preview.wbc.null_space`).
+  task (400/40, weight 10, :mod:`ocp_preview.wbc.null_space`); C3 and C4 preview with the
+  rigid-arm balance model (arm terms at the nominal posture) and the contact-constrained hand
+  mass. C1 and C2 keep their models (Fec = 0, Fec = F at the CoM): they do not model the hand.
 
 Robot-agnostic: the arm is named by its joints (``Robot.arm_joints``, shoulder first: the root of
 the excluded subtree).
@@ -15,7 +18,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import replace
 
+from ocp_preview.control.controllers import ControllerConfig, controller
+from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.errors import InvalidInputError
+from ocp_preview.models.arm_balance import RigidArm, rigid_arm_from_terms
+from ocp_preview.models.arm_zmp import arm_momentum_terms
+from ocp_preview.models.hand import FecMode
+from ocp_preview.robot import Robot
 from ocp_preview.runs.walking import WalkingParams
 from ocp_preview.wbc.qp import WbcParams
 from ocp_preview.wbc.tasks import TaskGains
@@ -35,3 +44,37 @@ def qp_params(mode: str, arm_joints: Sequence[str]) -> WbcParams:
     return replace(paper, com=TaskGains(400.0, 40.0, 100.0), hand_weight=1000.0,
                    com_exclude_joint=arm_joints[0], null_space_joints=tuple(arm_joints),
                    null_space_posture=TaskGains(400.0, 40.0, 10.0))
+
+
+def mode_controller(name: str, mode: str) -> ControllerConfig:
+    """Controller ``name`` in ``mode``: the coupled controllers (C3, C4) preview with the rigid-arm
+    model in the consistent mode; the others are unchanged."""
+    config = controller(name)
+    if mode not in MODES:
+        raise InvalidInputError("mode", f"expected one of {MODES}, got {mode!r}")
+    if mode == "consistent" and config.fec_mode is FecMode.COUPLED:
+        return replace(config, fec_mode=FecMode.RIGID_ARM,
+                       description=config.description.replace("coupled preview", "rigid-arm preview"))
+    return config
+
+
+def rigid_arm_terms(robot: Robot) -> RigidArm:
+    """Lc, Ll of the rigid-arm model at the nominal posture, the hand motion distributed over
+    ``robot.arm_joints`` by the Euclidean pseudo-inverse (what the consistent QP realises)."""
+    terms = arm_momentum_terms(robot.model, robot.q_nominal, robot.hand_frame, robot.arm_joints,
+                               inverse="euclidean")
+    return rigid_arm_from_terms(terms)
+
+
+def mode_walking_params(params: WalkingParams, mode: str, robot: Robot) -> WalkingParams:
+    """``params`` with the whole-body QP and the preview's hand mass of ``mode``."""
+    if qp_params(mode, robot.arm_joints) == WalkingParams().wbc:  # paper: as given
+        return params
+    return replace(params, wbc=qp_params(mode, robot.arm_joints), hand_mass="constrained")
+
+
+def mode_settings(settings: PreviewSettings, mode: str, robot: Robot) -> PreviewSettings:
+    """``settings`` with the arm terms of the rigid-arm model in the consistent mode."""
+    if mode not in MODES:
+        raise InvalidInputError("mode", f"expected one of {MODES}, got {mode!r}")
+    return replace(settings, arm=rigid_arm_terms(robot) if mode == "consistent" else None)

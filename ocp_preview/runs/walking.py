@@ -41,6 +41,7 @@ from ocp_preview.control.controllers import ControllerConfig
 from ocp_preview.control.preview import PreviewController, PreviewDecision, PreviewSettings, PreviewState
 from ocp_preview.errors import InfeasibleModelError, InvalidInputError
 from ocp_preview.io import load_npz, save_npz_atomic
+from ocp_preview.models.arm_zmp import constrained_hand_mass
 from ocp_preview.models.balance import com_step
 from ocp_preview.robot import Robot
 from ocp_preview.runs.reduced_loop import RunLog, RunLogBuilder, predicted_first_step, required_field
@@ -59,6 +60,10 @@ from ocp_preview.wbc.tasks import ComReference, FrameReference, HandReference, T
 #: reference), "measured-pv-filtered" (the same with c, cd averaged over the preview period),
 #: "reference" (the CoM reference integrated by Eq. 2, tracked by the QP's PD).
 COM_FEEDBACK = ("measured", "measured-pv", "measured-pv-filtered", "reference")
+#: The hand mass Me the preview reads: "fixed-base" (the actuated joints only, docs/formulation.md
+#: section 3) or "constrained" (the floating-base robot with its QP contacts held still,
+#: ``constrained_hand_mass``: what answers the hand force under the consistent QP, section 10).
+HAND_MASSES = ("fixed-base", "constrained")
 
 
 @dataclass(frozen=True)
@@ -67,10 +72,10 @@ class WalkingParams:
     the nominal touch-down until contact (m/s); landing_min_contacts: simulator contact points on
     a landing foot that switch it to a QP contact; zmp_filter_s: averaging window of the measured
     ZMP (s); com_drop_m, base_tilt_rad: fall criteria (CoM below its initial height by, base
-    tilt above); com_feedback: see COM_FEEDBACK; wbc: whole-body QP parameters, here with CoM
-    task weight 100 and hand task weight 10 (10 and 1 in WbcParams' defaults) so that the QP
-    realises the commanded CoM motion and Eq. 4 closely (measured: docs/whole_body.md section 13,
-    rows 2-3)."""
+    tilt above); com_feedback: see COM_FEEDBACK; hand_mass: see HAND_MASSES; wbc: whole-body QP
+    parameters, here with CoM task weight 100 and hand task weight 10 (10 and 1 in WbcParams'
+    defaults) so that the QP realises the commanded CoM motion and Eq. 4 closely (measured:
+    docs/whole_body.md section 13, rows 2-3)."""
 
     swing_clearance_m: float = 0.025
     landing_descent_m_s: float = 0.05
@@ -79,11 +84,14 @@ class WalkingParams:
     com_drop_m: float = 0.05
     base_tilt_rad: float = 0.3
     com_feedback: str = "measured-pv"
+    hand_mass: str = "fixed-base"
     wbc: WbcParams = field(default_factory=lambda: WbcParams(com=TaskGains(100.0, 20.0, 100.0), hand_weight=10.0))
 
     def __post_init__(self) -> None:
         if self.com_feedback not in COM_FEEDBACK:
             raise InvalidInputError("com_feedback", f"expected one of {COM_FEEDBACK}, got {self.com_feedback!r}")
+        if self.hand_mass not in HAND_MASSES:
+            raise InvalidInputError("hand_mass", f"expected one of {HAND_MASSES}, got {self.hand_mass!r}")
 
 
 @dataclass(frozen=True)
@@ -270,15 +278,19 @@ class WalkingLoop:
         hand = hand_operational_space(model, data, q, v, self.robot.wbc.hand_frame)
         edd = hand.J @ vdot_meas + hand.Jdot_v
         f_now = self.hand_force_grid[step]
+        me = hand.Me
+        if p.hand_mass == "constrained":
+            contacts = [self.sole_frames[side] for side, on in self.in_contact.items() if on]
+            me = constrained_hand_mass(model, q, self.robot.wbc.hand_frame, contacts)
         pstate = PreviewState(t, self.chat, hand.position, hand.velocity, edd, f_now, self.k_now, self.c_now,
-                              hand.Me, hand.G)
+                              me, hand.G)
         d = self.ctrl.update(pstate)
         self.u1, self.k_now, self.c_now = d.u_m_s3, d.k_s2, d.c_s1
         self.preview_times.append(time.perf_counter() - tp0)
         pred, pred_e1 = predicted_first_step(d.instance, d.k_s2, d.c_s1, d.u_m_s3)
         self.pred_hand.append(pred_e1)
         self.control.add_decision(d, pred)
-        self.control.add_state(t, self.chat, hand.position, self.zmp_f, f_now, f_now - hand.Me @ edd)
+        self.control.add_state(t, self.chat, hand.position, self.zmp_f, f_now, f_now - me @ edd)
         self.chat_anchor, self.t_anchor = self.chat.copy(), t
         return d
 
