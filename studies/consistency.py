@@ -1,7 +1,9 @@
 """Study: does the DART whole-body robot answer the hand gains K, C as the preview's models say?
 
-The iCub stands in DART under the whole-body QP; one half-cosine bump pushes the right hand
-(lateral +y or forward +x, peak 5 or 10 N, 0.2 or 0.5 s) with constant gains K, C = 2 sqrt(K).
+A robot (``--robot``, default the iCub) stands in DART under the whole-body QP; one half-cosine
+bump pushes the right hand (lateral +y or forward +x, peak 5 or 10 N on the paper's robot, scaled
+by the mass ratio on another robot as in the walking study, 0.2 or 0.5 s) with constant gains K,
+C = 2 sqrt(K).
 Per case: measured peak ZMP shift (median-filtered over 11 ms, against the quiet mean before the
 bump), whole-body CoM deviation, hand deviation and the change of the horizontal ground force,
 all along the push, against what the models predict for the same K, C, F
@@ -9,7 +11,8 @@ all along the push, against what the models predict for the same K, C, F
 
 - ``paper``: the walking loop's QP (whole-body CoM task 100/20 weight 100, hand weight 10);
   Eq. 1 with Fec = F - Me edd (Eq. 9) at CoM height, fixed-base Me (docs/formulation.md section 3).
-- ``consistent``: the QP tracks the CoM of the body without the right arm (stiffer, 400/40),
+- ``consistent``: the QP tracks the CoM of the body without the hand's arm (``Robot.arm_joints``,
+  stiffer, 400/40),
   realises the hand impedance more closely (hand weight 1000) and holds the arm's redundant
   direction (elbow swivel) in the null space of the hand task (400/40, weight 10), so the hand
   mass stays what the model assumes; the model is the still body with a moving arm (Eq. A2: full
@@ -21,10 +24,18 @@ Per case also the predictions of every balance model and hand mass (``variants``
 issue's causes (b) point of application, (c) the joints Me counts), and the impedance the QP
 realised (least-squares fit of m edd + k (e - e0) + c ed = F along the push; K_r = k / m).
 
-``results.json``: ``cases`` (the keys of docs/whole_body.md), ``summary`` per mode and variant (sign agreement
-of dZMP/dK between consecutive K, median and worst relative error), ``realised_impedance``;
+The walking plant (``--plants walking``, :mod:`ocp_preview.studies.consistency_walking`): the
+robot walks the paper's short scenario under a C1 preview with Kbar, Cbar = K, C that does not
+know the bump; one bump centred in the middle of the first single support or of the second double
+support (``--phases``); every shift is the bump run minus a no-bump baseline with the same K, C
+and mode, sample by sample; predicted by the same models over the bump.
+
+``results.json``: ``robot`` (its name), ``robot_terms`` (its mass, arm terms and hand masses),
+``cases`` (the keys of docs/whole_body.md, ``plant`` standing or walking, ``phase``), ``summary``
+per mode (and per plant under ``plants``) and variant (sign agreement of dZMP/dK between
+consecutive K, median and worst relative error, falls, realised K / K for K in [20, 200]);
 figures ``zmp_vs_K_<mode>.png``, ``hand_vs_K_<mode>.png``. ``--resume`` keeps the cases already
-in results.json when the configuration is the same. Standing only (walking: see the README).
+in results.json when the configuration is the same.
 """
 
 from __future__ import annotations
@@ -43,19 +54,19 @@ from ocp_preview.argparsing import OneLineParser
 from ocp_preview.io import json_safe, write_json_atomic
 from ocp_preview.models.arm_zmp import arm_momentum_terms, constrained_hand_mass
 from ocp_preview.models.standing_response import BALANCE_MODELS, predict_standing
+from ocp_preview.robots import load_robot
 from ocp_preview.runs.walking import WalkingParams
 from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.standing import StandingLog, StandingRunConfig, run_standing
-from ocp_preview.studies.common import same_config
+from ocp_preview.studies import consistency_walking as cw
+from ocp_preview.studies.common import PAPER_ROBOT, add_robot_option, same_config
 from ocp_preview.wbc.operational_space import hand_operational_space
 from ocp_preview.wbc.qp import WbcParams
 from ocp_preview.wbc.tasks import TaskGains
 
-#: The right arm's joints that move the hand position (the wrist joints do not: the hand frame
-#: is the wrist centre) and the root of its subtree.
-ARM_JOINTS = ("r_shoulder_pitch", "r_shoulder_roll", "r_shoulder_yaw", "r_elbow")
 MODES = ("paper", "consistent")
+PLANTS = ("standing", "walking")
 DIRECTIONS = {"lateral": 1, "forward": 0}
 #: Quiet window before the bump (s) for the baselines, bump start (s), settle time after (s).
 BASELINE_S = (0.15, 0.35)
@@ -63,13 +74,14 @@ BUMP_START_S = 0.4
 SETTLE_S = 0.6
 
 
-def qp_params(mode: str) -> WbcParams:
-    """Whole-body QP of a mode (module docstring)."""
+def qp_params(mode: str, arm_joints: tuple[str, ...]) -> WbcParams:
+    """Whole-body QP of a mode (module docstring); ``arm_joints``: the hand's arm, shoulder first
+    (``Robot.arm_joints``)."""
     paper = WalkingParams().wbc
     if mode == "paper":
         return paper
     return replace(paper, com=TaskGains(400.0, 40.0, 100.0), hand_weight=1000.0,
-                   com_exclude_joint=ARM_JOINTS[0], null_space_joints=ARM_JOINTS,
+                   com_exclude_joint=arm_joints[0], null_space_joints=tuple(arm_joints),
                    null_space_posture=TaskGains(400.0, 40.0, 10.0))
 
 
@@ -78,19 +90,28 @@ MODE_MODEL = {"paper": ("serial", "fixed-base"), "consistent": ("rigid-arm", "co
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = OneLineParser(prog="ocp-preview study consistency", description="DART standing iCub: measured vs predicted "
-                      "response to the hand gains.")
+    p = OneLineParser(prog="ocp-preview study consistency", description="A robot standing in DART: measured vs "
+                      "predicted response to the hand gains.")
     p.add_argument("--out", type=Path, default=Path("results/consistency"))
-    p.add_argument("--quick", action="store_true", help="K in {20, 100, 500}, one bump, lateral, 5 N")
+    p.add_argument("--quick", action="store_true",
+                   help="K in {20, 100, 500}, one 0.5 s lateral bump of 5 N (walking: in single support)")
     p.add_argument("--resume", action="store_true",
                    help="keep finished cases (every mode) of the same sweep configuration")
     p.add_argument("--mode", choices=(*MODES, "both"), default="both")
     p.add_argument("--k-values", type=float, nargs="+", default=[10.0, 20.0, 50.0, 100.0, 200.0, 500.0])
     p.add_argument("--bumps", type=float, nargs="+", default=[0.2, 0.5], help="bump durations (s)")
     p.add_argument("--directions", nargs="+", choices=tuple(DIRECTIONS), default=list(DIRECTIONS))
-    p.add_argument("--peaks", type=float, nargs="+", default=[5.0, 10.0], help="bump peaks (N)")
+    p.add_argument("--peaks", type=float, nargs="+", default=[5.0, 10.0],
+                   help="bump peaks (N) on the paper's robot; on another robot scaled by the mass ratio "
+                   "(to 0.01 N), as the walking study scales its forces")
     p.add_argument("--damping", type=float, default=None, help="C (s^-1); default 2 sqrt(K)")
+    p.add_argument("--plants", nargs="+", choices=PLANTS, default=list(PLANTS),
+                   help="standing, walking (studies.consistency_walking) or both (default)")
+    p.add_argument("--phases", nargs="+", choices=cw.PHASES, default=list(cw.PHASES),
+                   help="walking: bump centred in the middle of the first single support or of the second "
+                   "double support (--quick: single)")
     p.add_argument("--no-progress", action="store_true")
+    add_robot_option(p)
     return p
 
 
@@ -99,18 +120,24 @@ def _signed_peak(x: np.ndarray) -> float:
     return float(x[i])
 
 
-def realised_impedance(log: StandingLog, axis: int, dt_s: float, m_model: float) -> dict:
-    """Least-squares fit of m edd + k (e - e0) + c ed = F along ``axis`` (t > 0.1 s); K_r = k / m
-    (m fitted) and K_r_model = k / m_model (the model's hand mass along the axis)."""
-    x = log.hand[:, axis]
-    e = x - log.hand_ref[axis]
-    ed = savgol_filter(x, 31, 3, deriv=1, delta=dt_s)
-    edd = savgol_filter(x, 31, 3, deriv=2, delta=dt_s)
-    w = log.t_s > 0.1
-    A = np.column_stack([edd, e, ed])[w]
-    (m, k, c), *_ = np.linalg.lstsq(A, log.hand_force[w, axis], rcond=None)
+def fit_impedance(t_s: np.ndarray, dev_m: np.ndarray, force_n: np.ndarray, dt_s: float, m_model: float,
+                  t_min_s: float) -> dict:
+    """Least-squares fit of m edd + k dev + c ded = F along one axis for t > ``t_min_s``: ``dev_m``
+    the hand deviation (m), ``force_n`` the hand force (N); K_r = k / m (m fitted) and
+    K_r_model_mass = k / m_model (the model's hand mass along the axis)."""
+    ed = savgol_filter(dev_m, 31, 3, deriv=1, delta=dt_s)
+    edd = savgol_filter(dev_m, 31, 3, deriv=2, delta=dt_s)
+    w = t_s > t_min_s
+    A = np.column_stack([edd, dev_m, ed])[w]
+    (m, k, c), *_ = np.linalg.lstsq(A, force_n[w], rcond=None)
     return {"m_kg": float(m), "k_n_m": float(k), "c_n_s_m": float(c), "K_r": float(k / m),
             "C_r": float(c / m), "K_r_model_mass": float(k / m_model), "C_r_model_mass": float(c / m_model)}
+
+
+def realised_impedance(log: StandingLog, axis: int, dt_s: float, m_model: float) -> dict:
+    """The impedance the QP realised on a standing run (``fit_impedance`` of e - e0, t > 0.1 s)."""
+    return fit_impedance(log.t_s, log.hand[:, axis] - log.hand_ref[axis], log.hand_force[:, axis], dt_s,
+                         m_model, 0.1)
 
 
 def measure(log: StandingLog, axis: int) -> dict:
@@ -196,7 +223,7 @@ def summarise(cases: list[dict], key_pred: str = "zmp_shift_predicted_m",
     """Sign agreement of dZMP/dK between consecutive K per group, relative magnitude errors."""
     groups: dict[tuple, list[dict]] = {}
     for c in cases:
-        groups.setdefault((c["plant"], c["direction"], c["bump_s"], c["peak_n"]), []).append(c)
+        groups.setdefault((c["plant"], c.get("phase"), c["direction"], c["bump_s"], c["peak_n"]), []).append(c)
     agree = total = 0
     for rows in groups.values():
         rows = sorted(rows, key=lambda r: r["K"])
@@ -221,13 +248,14 @@ def _plot(cases: list[dict], mode: str, out: Path) -> None:
     rows = [c for c in cases if c["mode"] == mode]
     if not rows:
         return
-    panels = sorted({(c["direction"], c["bump_s"]) for c in rows})
+    panels = sorted({(c["plant"], c.get("phase") or "", c["direction"], c["bump_s"]) for c in rows})
     for what, scale, unit in (("zmp_shift", 1e3, "mm"), ("hand_dev", 1e2, "cm")):
         fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), squeeze=False)
-        for ax, (direction, bump) in zip(axes[0], panels, strict=True):
+        for ax, (plant, phase, direction, bump) in zip(axes[0], panels, strict=True):
             for peak in sorted({c["peak_n"] for c in rows}):
-                sel = sorted((c for c in rows if c["direction"] == direction and c["bump_s"] == bump
-                              and c["peak_n"] == peak), key=lambda c: c["K"])
+                sel = sorted((c for c in rows if c["plant"] == plant and (c.get("phase") or "") == phase
+                              and c["direction"] == direction and c["bump_s"] == bump and c["peak_n"] == peak),
+                             key=lambda c: c["K"])
                 if not sel:
                     continue
                 K = [c["K"] for c in sel]
@@ -238,7 +266,8 @@ def _plot(cases: list[dict], mode: str, out: Path) -> None:
             ax.set_xscale("log")
             ax.set_xlabel("K [s^-2]")
             ax.set_ylabel(f"peak |{what}| [{unit}]")
-            ax.set_title(f"{mode}: {direction}, {bump:g} s bump", fontsize=9)
+            where = plant if plant == "standing" else f"walking, {phase} support"
+            ax.set_title(f"{mode}, {where}: {direction}, {bump:g} s bump", fontsize=9)
             ax.legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(out / f"{what.split('_')[0]}_vs_K_{mode}.png", dpi=110)
@@ -251,30 +280,109 @@ def model_terms(robot) -> dict:
 
     model = robot.model
     q = robot.q_nominal
-    arm = arm_momentum_terms(model, q, robot.right_hand_frame, ARM_JOINTS)
-    arm_qp = arm_momentum_terms(model, q, robot.right_hand_frame, ARM_JOINTS, inverse="euclidean")
+    arm = arm_momentum_terms(model, q, robot.hand_frame, robot.arm_joints)
+    arm_qp = arm_momentum_terms(model, q, robot.hand_frame, robot.arm_joints, inverse="euclidean")
     fixed = hand_operational_space(model, model.createData(), q, np.zeros(model.nv),
-                                   robot.right_hand_frame).Me
+                                   robot.hand_frame).Me
     me = {"fixed-base": fixed, "arm": arm.me_kg,
-          "constrained": constrained_hand_mass(model, q, robot.right_hand_frame, robot.sole_frames)}
+          "constrained": constrained_hand_mass(model, q, robot.hand_frame, robot.sole_frames)}
     z = float(pin.centerOfMass(model, model.createData(), q)[2])
     return {"arm": {"dynamic": arm, "euclidean": arm_qp}, "me": me, "z": z}
 
 
+def _variants(K: float, C: float, force: np.ndarray, axis: int, terms: dict) -> dict:
+    """The predictions of every balance model, hand mass (and arm inverse of ``rigid-arm``)."""
+    return {f"{b}/{m}/{i}": predict(K, C, force, axis, terms, b, m, i)
+            for b in BALANCE_MODELS for m in terms["me"]
+            for i in (("euclidean", "dynamic") if b == "rigid-arm" else ("euclidean",))}
+
+
+def _me_axis(terms: dict, hand_mass: str, axis: int) -> float:
+    return float(1.0 / np.linalg.inv(terms["me"][hand_mass])[axis, axis])
+
+
+def standing_case(robot, sim, terms: dict, mode: str, axis: int, bump: float, peak: float, K: float,
+                  C: float) -> dict:
+    """One standing case: the run, its measured peaks, the mode's and every variant's prediction."""
+    vec = [0.0, 0.0, 0.0]
+    vec[axis] = peak
+    event = ForceEvent(BUMP_START_S + bump / 2, bump, tuple(vec))
+    run = StandingRunConfig(duration_s=BUMP_START_S + bump + SETTLE_S, stiffness=K, damping=C,
+                            force_events=(event,), params=qp_params(mode, robot.arm_joints))
+    log = run_standing(robot.model, sim, robot.wbc, robot.q_nominal, robot.sole_frames, robot.root_frame, run)
+    balance, hand_mass = MODE_MODEL[mode]
+    force = log.hand_force
+    return {"fell": log.fell, "fall_reason": log.fall_reason, **measure(log, axis),
+            **predict(K, C, force, axis, terms, balance, hand_mass),
+            "realised": realised_impedance(log, axis, sim.dt_s, _me_axis(terms, hand_mass, axis)),
+            "horizon_check": horizon_check(log, axis, K, C, terms, balance, hand_mass, sim.dt_s),
+            "variants": _variants(K, C, force, axis, terms), "real_time_factor": log.real_time_factor}
+
+
+def walking_case(robot, sim, terms: dict, mode: str, case: cw.WalkingCase, scenario, baseline) -> dict:
+    """One walking case (``studies.consistency_walking``) against ``baseline`` (the no-bump walk of
+    the same K, C and mode)."""
+    event = cw.bump_event(scenario, case)
+    log = cw.run_walk(robot, sim, scenario.with_changes(force_events=(event,)), case.k_s2, case.c_s1,
+                      qp_params(mode, robot.arm_joints), cw.case_duration_s(scenario, case))
+    t0 = event.t_center_s - event.duration_s / 2
+    diff = cw.walking_difference(robot, log, baseline, t0, sim.dt_s)
+    balance, hand_mass = MODE_MODEL[mode]
+    force = diff.hand_force_n
+    axis, K, C = case.axis, case.k_s2, case.c_s1
+    fit = fit_impedance(diff.t_s, diff.hand_m[:, axis], force[:, axis], sim.dt_s, _me_axis(terms, hand_mass, axis),
+                        t0 - 0.1)
+    return {"fell": bool(log.fell or baseline.fell), "fall_reason": log.fall_reason or baseline.fall_reason,
+            **cw.measure_walking(diff, axis), **predict(K, C, force, axis, terms, balance, hand_mass),
+            "realised": fit, "variants": _variants(K, C, force, axis, terms),
+            "real_time_factor": log.real_time_factor}
+
+
+def summarise_mode(cases: list[dict], mode: str) -> dict:
+    """Summary of one mode over every plant and per plant: ZMP and hand sign agreement and errors,
+    falls, variants, realised K / K for K in [20, 200] (cases that fell are left out)."""
+    def one(sel: list[dict]) -> dict:
+        rows = [c for c in sel if not c["fell"]]
+        s = summarise(rows)
+        s["hand"] = summarise(rows, "hand_dev_predicted_m", "hand_dev_measured_m")
+        s["falls"] = sum(c["fell"] for c in sel)
+        s["variants"] = {name: summarise([{**c, **c["variants"][name]} for c in rows])
+                         for name in (rows[0]["variants"] if rows else ())}
+        mid = [c["realised"]["K_r_model_mass"] / c["K"] for c in rows if 20 <= c["K"] <= 200]
+        s["realised_K_ratio_20_200"] = {"min": float(np.min(mid)), "max": float(np.max(mid)),
+                                        "median": float(np.median(mid))} if mid else None
+        return s
+
+    sel = [c for c in cases if c["mode"] == mode]
+    out = one(sel)
+    out["plants"] = {plant: one([c for c in sel if c["plant"] == plant]) for plant in PLANTS
+                     if any(c["plant"] == plant for c in sel)}
+    return out
+
+
+def _print_summary(label: str, s: dict) -> None:
+    print(f"{label}: dZMP/dK sign agrees {s['sign_agreement']}/{s['sign_pairs']}, ZMP rel. error "
+          f"median {s['rel_error_median']:.0%} worst {s['rel_error_worst']:.0%}; hand median "
+          f"{s['hand']['rel_error_median']:.0%} worst {s['hand']['rel_error_worst']:.0%}; "
+          f"falls {s['falls']}; realised K / K (20..200): {s['realised_K_ratio_20_200']}")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from ocp_preview.robots.icub import load_icub
-    from ocp_preview.robots.icub.control import icub_wbc_config
-
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     modes = MODES if args.mode == "both" else (args.mode,)
     if args.quick:
         k_values, bumps, directions, peaks = [20.0, 100.0, 500.0], [0.5], ["lateral"], [5.0]
+        phases = ["single"]
     else:
         k_values, bumps, directions, peaks = args.k_values, args.bumps, args.directions, args.peaks
-    config = {"k_values": k_values, "bumps": bumps, "directions": directions,
-              "peaks": peaks, "damping": args.damping}
+        phases = args.phases
+    robot = load_robot(args.robot)
+    force_scale = robot.mass_kg / load_robot(PAPER_ROBOT).mass_kg if robot.name != PAPER_ROBOT else 1.0
+    peaks = [round(pk * force_scale, 2) for pk in peaks]
+    config = {"robot": robot.name, "plants": args.plants, "phases": phases, "k_values": k_values,
+              "bumps": bumps, "directions": directions, "peaks": peaks, "damping": args.damping}
     config_path = out / "config.json"
     results_path = out / "results.json"
     done: dict[str, dict] = {}
@@ -283,71 +391,58 @@ def main(argv: list[str] | None = None) -> int:
             done[c["key"]] = c
     write_json_atomic(config_path, config)
 
-    robot = load_icub()
-    sim = DartSimulator(robot.urdf_xml, robot.model, robot.right_hand_frame)
+    sim = DartSimulator(robot.urdf_xml, robot.model, robot.hand_frame)
     terms = model_terms(robot)
     arm = terms["arm"]["euclidean"]
-    wbc_robot = icub_wbc_config(robot)
-    todo = [(mode, d, b, pk, K) for mode in modes for d in directions for b in bumps
-            for pk in peaks for K in k_values]
-    keys = {f"standing/{m}/{d}/{b:g}/{pk:g}/{K:g}" for m, d, b, pk, K in todo}
+    scenario = cw.walking_scenario(robot.name)
+    todo = []
+    for plant in [p for p in PLANTS if p in args.plants]:
+        for phase in (phases if plant == "walking" else ["standing"]):
+            todo += [(plant, phase, mode, d, b, pk, K) for mode in modes for d in directions for b in bumps
+                     for pk in peaks for K in k_values]
+
+    def key_of(plant, phase, mode, d, b, pk, K):
+        middle = f"{phase}/" if plant == "walking" else ""
+        return f"{plant}/{mode}/{middle}{d}/{b:g}/{pk:g}/{K:g}"
+
+    keys = {key_of(*t) for t in todo}
     cases: list[dict] = [c for k, c in done.items() if k not in keys]  # other modes, kept
     t_wall = time.perf_counter()
-    results: dict = {"config": config, "robot": {
+    results: dict = {"config": config, "robot": robot.name, "force_scale": force_scale, "robot_terms": {
         "mass_kg": arm.mass_kg, "arm_mass_kg": arm.arm_mass_kg, "com_height_m": terms["z"],
         "arm_momentum_per_hand_velocity_kg": arm.momentum_per_hand_kg.tolist(),
         "arm_moment_per_hand_velocity_kg_m": arm.moment_per_hand_kg_m.tolist(),
         "com_per_hand": arm.com_per_hand.tolist(),
-        "me_kg": {k: v.tolist() for k, v in terms["me"].items()}}}
-    for mode, direction, bump, peak, K in tqdm(todo, desc="cases", disable=args.no_progress):
-        key = f"standing/{mode}/{direction}/{bump:g}/{peak:g}/{K:g}"
+        "me_kg": {k: v.tolist() for k, v in terms["me"].items()}},
+        "walking": {"scenario": "paper_scenario(quick=True) without its force events",
+                    "bump_centre_s": {ph: cw.bump_centre_s(scenario, ph) for ph in cw.PHASES},
+                    "preview": "C1 with Kbar = K, Cbar = C, com_feedback = reference"}}
+    baselines: dict[tuple, object] = {}
+    for plant, phase, mode, direction, bump, peak, K in tqdm(todo, desc="cases", disable=args.no_progress):
+        key = key_of(plant, phase, mode, direction, bump, peak, K)
         if key in done:
             cases.append(done[key])
             continue
         axis = DIRECTIONS[direction]
         C = 2.0 * np.sqrt(K) if args.damping is None else float(args.damping)
-        vec = [0.0, 0.0, 0.0]
-        vec[axis] = peak
-        event = ForceEvent(BUMP_START_S + bump / 2, bump, tuple(vec))
-        run = StandingRunConfig(duration_s=BUMP_START_S + bump + SETTLE_S, stiffness=K, damping=C,
-                                force_events=(event,), params=qp_params(mode))
-        log = run_standing(robot.model, sim, wbc_robot, robot.q_nominal, robot.sole_frames,
-                           robot.root_frame, run)
-        force = log.hand_force
-        balance, hand_mass = MODE_MODEL[mode]
-        me_axis = 1.0 / np.linalg.inv(terms["me"][hand_mass])[axis, axis]
-        case = {"key": key, "plant": "standing", "K": K, "C": C, "bump_s": bump,
-                "direction": direction, "peak_n": peak, "mode": mode, "fell": log.fell,
-                "fall_reason": log.fall_reason, **measure(log, axis),
-                **predict(K, C, force, axis, terms, balance, hand_mass),
-                "realised": realised_impedance(log, axis, sim.dt_s, me_axis),
-                "horizon_check": horizon_check(log, axis, K, C, terms, balance, hand_mass, sim.dt_s),
-                "variants": {f"{b}/{m}/{i}": predict(K, C, force, axis, terms, b, m, i)
-                             for b in BALANCE_MODELS for m in terms["me"]
-                             for i in (("euclidean", "dynamic") if b == "rigid-arm" else ("euclidean",))},
-                "real_time_factor": log.real_time_factor}
+        case = {"key": key, "plant": plant, "phase": phase, "K": K, "C": C, "bump_s": bump,
+                "direction": direction, "peak_n": peak, "mode": mode}
+        if plant == "standing":
+            case.update(standing_case(robot, sim, terms, mode, axis, bump, peak, K, C))
+        else:
+            if (mode, K, C) not in baselines:
+                baselines[(mode, K, C)] = cw.run_walk(robot, sim, scenario, K, C, qp_params(mode, robot.arm_joints))
+            wcase = cw.WalkingCase(phase, bump, axis, peak, K, C)
+            case.update(walking_case(robot, sim, terms, mode, wcase, scenario, baselines[(mode, K, C)]))
         cases.append(case)
         results["cases"] = cases
         write_json_atomic(results_path, json_safe(results))
     results["cases"] = cases
     summary: dict = {}
     for mode in [m for m in MODES if any(c["mode"] == m for c in cases)]:
-        rows = [c for c in cases if c["mode"] == mode and not c["fell"]]
-        s = summarise(rows)
-        s["hand"] = summarise(rows, "hand_dev_predicted_m", "hand_dev_measured_m")
-        s["falls"] = sum(c["fell"] for c in cases if c["mode"] == mode)
-        s["variants"] = {}
-        for name in rows[0]["variants"] if rows else ():
-            flat = [{**c, **c["variants"][name]} for c in rows]
-            s["variants"][name] = summarise(flat)
-        mid = [c["realised"]["K_r_model_mass"] / c["K"] for c in rows if 20 <= c["K"] <= 200]
-        s["realised_K_ratio_20_200"] = {"min": float(np.min(mid)), "max": float(np.max(mid)),
-                                        "median": float(np.median(mid))} if mid else None
-        summary[mode] = s
-        print(f"{mode}: dZMP/dK sign agrees {s['sign_agreement']}/{s['sign_pairs']}, ZMP rel. error "
-              f"median {s['rel_error_median']:.0%} worst {s['rel_error_worst']:.0%}; hand median "
-              f"{s['hand']['rel_error_median']:.0%} worst {s['hand']['rel_error_worst']:.0%}; "
-              f"falls {s['falls']}; realised K / K (20..200): {s['realised_K_ratio_20_200']}")
+        s = summary[mode] = summarise_mode(cases, mode)
+        for plant, sp in s["plants"].items():
+            _print_summary(f"{mode} {plant}", sp)
         _plot(cases, mode, out)
     results["summary"] = summary
     results["wall_time_s"] = time.perf_counter() - t_wall

@@ -5,8 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from ocp_preview.robots.icub import load_icub
-from ocp_preview.robots.icub.control import icub_wbc_config
+from ocp_preview.robots import load_robot
 from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.standing import StandingRunConfig, run_standing
@@ -18,7 +17,7 @@ AXIS = 0  # forward
 
 @pytest.fixture(scope="module")
 def robot():
-    return load_icub()
+    return load_robot("icub")
 
 
 @pytest.fixture(scope="module")
@@ -30,8 +29,8 @@ def runs(robot):
     for K in (20.0, 200.0):
         event = ForceEvent(study.BUMP_START_S + BUMP_S / 2, BUMP_S, (5.0, 0.0, 0.0))
         config = StandingRunConfig(duration_s=study.BUMP_START_S + BUMP_S + 0.4, stiffness=K,
-                                   force_events=(event,), params=study.qp_params("consistent"))
-        out[K] = run_standing(robot.model, sim, icub_wbc_config(robot), robot.q_nominal,
+                                   force_events=(event,), params=study.qp_params("consistent", robot.arm_joints))
+        out[K] = run_standing(robot.model, sim, robot.wbc, robot.q_nominal,
                               robot.sole_frames, robot.root_frame, config)
     return out
 

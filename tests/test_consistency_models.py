@@ -15,25 +15,26 @@ from ocp_preview.models.arm_zmp import (
 )
 from ocp_preview.models.balance import zmp
 from ocp_preview.models.standing_response import predict_standing
-from ocp_preview.robots.icub import load_icub
+from ocp_preview.robots import load_robot
 from ocp_preview.sim.zmp import static_zmp_with_hand_force
-from ocp_preview.studies.consistency import ARM_JOINTS, summarise
+from ocp_preview.studies.consistency import summarise
 from ocp_preview.wbc.null_space import NullSpacePostureTask
 from ocp_preview.wbc.operational_space import hand_operational_space
 from ocp_preview.wbc.partial_com import PartialComModel, partial_com_position
 from ocp_preview.wbc.tasks import TaskGains
 
 G = 9.81
+ARM = load_robot("icub").arm_joints
 
 
 @pytest.fixture(scope="module")
 def robot():
-    return load_icub()
+    return load_robot("icub")
 
 
 @pytest.fixture(scope="module")
 def terms(robot):
-    return arm_momentum_terms(robot.model, robot.q_nominal, robot.right_hand_frame, ARM_JOINTS)
+    return arm_momentum_terms(robot.model, robot.q_nominal, robot.right_hand_frame, ARM)
 
 
 @pytest.mark.parametrize("force", [(0.0, 5.0, 0.0), (8.0, -3.0, -6.0), (2.0, 1.0, 9.0)])
@@ -59,7 +60,7 @@ def _arm_velocity(robot, ed):
     data = model.createData()
     pin.computeJointJacobians(model, data, q)
     pin.framesForwardKinematics(model, data, q)
-    idx = [model.idx_vs[model.getJointId(n)] for n in ARM_JOINTS]
+    idx = [model.idx_vs[model.getJointId(n)] for n in ARM]
     J = pin.getFrameJacobian(model, data, model.getFrameId(robot.right_hand_frame),
                              pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
     H = pin.crba(model, data, q)
@@ -125,7 +126,7 @@ def test_partial_com_jacobian_and_drift(robot):
     rng = np.random.default_rng(1)
     q = pin.integrate(model, robot.q_nominal, 0.1 * rng.standard_normal(model.nv))
     v = rng.standard_normal(model.nv)
-    pcm = PartialComModel(model, ARM_JOINTS[0])
+    pcm = PartialComModel(model, ARM[0])
 
     def evaluate(qq):
         data = model.createData()
@@ -134,12 +135,12 @@ def test_partial_com_jacobian_and_drift(robot):
         return pcm.evaluate(data, qq, v)
 
     pc = evaluate(q)
-    np.testing.assert_allclose(pc.position, partial_com_position(model, q, ARM_JOINTS[0]), atol=1e-14)
+    np.testing.assert_allclose(pc.position, partial_com_position(model, q, ARM[0]), atol=1e-14)
     h = 1e-6
     basis = np.eye(model.nv)
-    jac = np.column_stack([(partial_com_position(model, pin.integrate(model, q, h * basis[i]), ARM_JOINTS[0])
+    jac = np.column_stack([(partial_com_position(model, pin.integrate(model, q, h * basis[i]), ARM[0])
                             - partial_com_position(model, pin.integrate(model, q, -h * basis[i]),
-                                                   ARM_JOINTS[0])) / (2 * h) for i in range(model.nv)])
+                                                   ARM[0])) / (2 * h) for i in range(model.nv)])
     np.testing.assert_allclose(pc.jacobian, jac, atol=1e-8)
     drift = (evaluate(pin.integrate(model, q, h * v)).velocity
              - evaluate(pin.integrate(model, q, -h * v)).velocity) / (2 * h)
@@ -154,11 +155,11 @@ def test_null_space_posture_leaves_the_hand_free(robot):
     pin.computeJointJacobians(model, data, q)
     pin.updateFramePlacements(model, data)
     fid = model.getFrameId(robot.right_hand_frame)
-    task = NullSpacePostureTask(model, fid, ARM_JOINTS, q, TaskGains(400.0, 40.0, 10.0))
+    task = NullSpacePostureTask(model, fid, ARM, q, TaskGains(400.0, 40.0, 10.0))
     rows = task.rows(model, data, q, np.zeros(model.nv))
     Ja = pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3, task.idx_v]
     np.testing.assert_allclose(rows.A[:, task.idx_v] @ np.linalg.pinv(Ja), 0.0, atol=1e-12)
-    assert np.linalg.matrix_rank(rows.A) == len(ARM_JOINTS) - 3  # the elbow swivel
+    assert np.linalg.matrix_rank(rows.A) == len(ARM) - 3  # the elbow swivel
 
 
 def test_constrained_hand_mass_is_symmetric_positive(robot):

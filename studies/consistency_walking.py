@@ -1,0 +1,163 @@
+"""The walking plant of the consistency study: the robot walks, one hand bump, against a no-bump baseline.
+
+The robot walks the paper's short scenario (``studies.common.paper_scenario(robot, quick=True)``:
+two steps; the hand follows the scenario's path) under a C1-like preview whose gain references
+Kbar, Cbar are the case's K, C (held constant: C1 does not optimise them) and whose balance model
+sees no hand force (Fec = 0), so the preview does not know the bump. The preview reads the CoM
+reference it integrated itself (``com_feedback="reference"``): the CoM reference is then the same
+in the bump run and in the baseline, and every difference between them is the passive response of
+the whole-body QP and the robot to the bump, as on the standing robot (whose CoM reference is
+constant).
+
+One half-cosine bump, centred at a chosen instant of the walk (``PHASES``): ``single`` the middle
+of the first single support, ``double`` the middle of the second double support. The scenario's
+own force events are removed. Walking moves the ZMP, CoM and hand by themselves, so every
+measured shift is the bump run minus the baseline run with the same K, C and QP, sample by
+sample; samples where the two runs do not have the same feet in QP contact (a landing detected a
+step apart), widened by ``CONTACT_GUARD_S``, are left out of the peaks. The ground force is the
+momentum rate: the horizontal contact force is M cdd - F (CoM from the model at the simulated
+state, second derivative by a Savitzky-Golay filter).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pinocchio as pin
+from scipy.signal import medfilt, savgol_filter
+
+from ocp_preview.control.controllers import controller
+from ocp_preview.control.preview import PreviewSettings
+from ocp_preview.robot import Robot
+from ocp_preview.runs.walking import WalkLog, run_walking
+from ocp_preview.scenario.scenario import ForceEvent, Scenario
+from ocp_preview.sim.base import Simulator
+from ocp_preview.solvers.registry import make_solver
+from ocp_preview.studies.common import paper_scenario
+from ocp_preview.studies.walk_four_controllers import horizon_for, walking_params
+from ocp_preview.wbc.qp import WbcParams
+
+PHASES = ("single", "double")
+#: Samples within this time (s) of a contact mismatch between the bump run and the baseline are left out.
+CONTACT_GUARD_S = 0.02
+#: Time (s) measured after the end of the bump.
+SETTLE_S = 0.6
+#: Savitzky-Golay window (samples) of the CoM acceleration.
+SAVGOL_WINDOW = 31
+
+
+@dataclass(frozen=True)
+class WalkingCase:
+    """One walking bump: ``phase`` (PHASES), ``bump_s`` duration (s), ``axis`` (0 forward, 1
+    lateral), ``peak_n`` peak (N), gains ``k_s2``, ``c_s1``."""
+
+    phase: str
+    bump_s: float
+    axis: int
+    peak_n: float
+    k_s2: float
+    c_s1: float
+
+
+def walking_scenario(robot_name: str) -> Scenario:
+    """The short paper walk on the robot, without its own force events."""
+    return paper_scenario(robot_name, quick=True).with_changes(force_events=())
+
+
+def bump_centre_s(scenario: Scenario, phase: str) -> float:
+    """Centre (s) of the bump of ``phase``: middle of the first single support (``single``) or of
+    the second double support (``double``)."""
+    if phase == "single":
+        return scenario.t_first_s + scenario.t_ds_s + 0.5 * (scenario.t_step_s - scenario.t_ds_s)
+    if phase == "double":
+        return scenario.t_first_s + scenario.t_step_s + 0.5 * scenario.t_ds_s
+    raise ValueError(f"phase must be one of {PHASES}, got {phase!r}")
+
+
+def bump_event(scenario: Scenario, case: WalkingCase) -> ForceEvent:
+    vec = [0.0, 0.0, 0.0]
+    vec[case.axis] = case.peak_n
+    return ForceEvent(bump_centre_s(scenario, case.phase), case.bump_s, tuple(vec))
+
+
+def case_duration_s(scenario: Scenario, case: WalkingCase) -> float:
+    """Simulated time of a bump run (s): to the end of the bump plus SETTLE_S, within the walk."""
+    end = bump_centre_s(scenario, case.phase) + 0.5 * case.bump_s + SETTLE_S
+    return min(scenario.t_end_s, round(end / scenario.dt_s) * scenario.dt_s)
+
+
+def run_walk(robot: Robot, sim: Simulator, scenario: Scenario, k_s2: float, c_s1: float, wbc: WbcParams,
+             duration_s: float | None = None) -> WalkLog:
+    """One walk with constant gains (C1 with Kbar = k_s2, Cbar = c_s1), the CoM reference fed back."""
+    settings = PreviewSettings.for_robot(robot.geometry, n_steps=horizon_for(robot), kbar_s2=k_s2, cbar_s1=c_s1)
+    params = replace(walking_params(robot, "reference"), wbc=wbc)
+    return run_walking(robot, sim, scenario, controller("C1"), settings, make_solver("fast"), params,
+                       duration_s=duration_s)
+
+
+def hand_positions(robot: Robot, q: np.ndarray) -> np.ndarray:
+    """(n, 3) hand frame position (m) at each configuration of ``q`` (n, nq)."""
+    model = robot.model
+    data = model.createData()
+    fid = model.getFrameId(robot.hand_frame)
+    out = np.empty((q.shape[0], 3))
+    for i, qi in enumerate(q):
+        pin.forwardKinematics(model, data, qi)
+        out[i] = pin.updateFramePlacement(model, data, fid).translation
+    return out
+
+
+@dataclass(frozen=True)
+class WalkingDifference:
+    """Bump run minus baseline over the bump run's samples (n): ``t_s``, ``zmp_m`` (n, 2, the raw
+    ZMP median-filtered over 11 ms), ``com_m``, ``hand_m`` (n, 3), ``ground_force_n`` (n, 3,
+    momentum rate minus the hand force), ``hand_force_n`` (n, 3) the bump, ``valid`` (n,) the
+    samples with the same feet in QP contact in both runs (guarded), ``window`` (n,) from the bump
+    start on."""
+
+    t_s: np.ndarray
+    zmp_m: np.ndarray
+    com_m: np.ndarray
+    hand_m: np.ndarray
+    ground_force_n: np.ndarray
+    hand_force_n: np.ndarray
+    valid: np.ndarray
+    window: np.ndarray
+
+
+def walking_difference(robot: Robot, bump: WalkLog, base: WalkLog, t_bump_start_s: float,
+                       dt_s: float) -> WalkingDifference:
+    """The sample-by-sample difference of a bump run and its baseline (module docstring)."""
+    n = min(len(bump.t_s), len(base.t_s))
+    if not np.allclose(bump.t_s[:n], base.t_s[:n]):
+        raise ValueError("bump run and baseline are not on the same time grid")
+    zmp = np.column_stack([medfilt(np.nan_to_num(x.zmp_raw[:n, j]), 11) for x in (bump, base) for j in (0, 1)])
+    d_zmp = zmp[:, :2] - zmp[:, 2:]
+    d_com = bump.com[:n] - base.com[:n]
+    d_hand = hand_positions(robot, bump.q[:n]) - hand_positions(robot, base.q[:n])
+    d_cdd = savgol_filter(d_com, SAVGOL_WINDOW, 3, deriv=2, delta=dt_s, axis=0)
+    d_force = bump.hand_force[:n] - base.hand_force[:n]
+    ground = robot.mass_kg * d_cdd - d_force
+    mismatch = np.any(bump.qp_contacts[:n] != base.qp_contacts[:n], axis=1)
+    guard = int(round(CONTACT_GUARD_S / dt_s))
+    bad = np.convolve(mismatch.astype(float), np.ones(2 * guard + 1), mode="same") > 0
+    return WalkingDifference(bump.t_s[:n], d_zmp, d_com, d_hand, ground, d_force, ~bad,
+                             bump.t_s[:n] >= t_bump_start_s)
+
+
+def _signed_peak(x: np.ndarray) -> float:
+    i = int(np.nanargmax(np.abs(x)))
+    return float(x[i])
+
+
+def measure_walking(diff: WalkingDifference, axis: int) -> dict:
+    """Peak shifts along ``axis`` (signed), over the valid samples from the bump start on."""
+    sel = diff.valid & diff.window
+    return {
+        "zmp_shift_measured_m": _signed_peak(diff.zmp_m[sel, axis]),
+        "com_dev_measured_m": _signed_peak(diff.com_m[sel, axis]),
+        "hand_dev_measured_m": _signed_peak(diff.hand_m[sel, axis]),
+        "ground_force_measured_n": _signed_peak(diff.ground_force_n[sel, axis]),
+        "contact_mismatch_samples": int(np.sum(diff.window & ~diff.valid)),
+    }
