@@ -43,7 +43,6 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -55,7 +54,7 @@ from ocp_preview.io import json_safe, write_json_atomic
 from ocp_preview.models.arm_zmp import arm_momentum_terms, constrained_hand_mass
 from ocp_preview.models.standing_response import BALANCE_MODELS, predict_standing
 from ocp_preview.robots import load_robot
-from ocp_preview.runs.walking import WalkingParams
+from ocp_preview.runs import modes
 from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.standing import StandingLog, StandingRunConfig, run_standing
@@ -63,7 +62,6 @@ from ocp_preview.studies import consistency_walking as cw
 from ocp_preview.studies.common import PAPER_ROBOT, add_robot_option, same_config
 from ocp_preview.wbc.operational_space import hand_operational_space
 from ocp_preview.wbc.qp import WbcParams
-from ocp_preview.wbc.tasks import TaskGains
 
 MODES = ("paper", "consistent")
 PLANTS = ("standing", "walking")
@@ -75,14 +73,9 @@ SETTLE_S = 0.6
 
 
 def qp_params(mode: str, arm_joints: tuple[str, ...]) -> WbcParams:
-    """Whole-body QP of a mode (module docstring); ``arm_joints``: the hand's arm, shoulder first
-    (``Robot.arm_joints``)."""
-    paper = WalkingParams().wbc
-    if mode == "paper":
-        return paper
-    return replace(paper, com=TaskGains(400.0, 40.0, 100.0), hand_weight=1000.0,
-                   com_exclude_joint=arm_joints[0], null_space_joints=tuple(arm_joints),
-                   null_space_posture=TaskGains(400.0, 40.0, 10.0))
+    """Whole-body QP of a mode (module docstring; :func:`ocp_preview.runs.modes.qp_params`);
+    ``arm_joints``: the hand's arm, shoulder first (``Robot.arm_joints``)."""
+    return modes.qp_params(mode, arm_joints)
 
 
 #: Model of each mode: (balance model, hand mass).
