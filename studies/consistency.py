@@ -60,7 +60,9 @@ from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.standing import StandingLog, StandingRunConfig, run_standing
 from ocp_preview.studies import consistency_walking as cw
 from ocp_preview.studies.common import PAPER_ROBOT, add_robot_option, same_config
+from ocp_preview.wbc.closed_loop import StandingClosedLoop
 from ocp_preview.wbc.operational_space import hand_operational_space
+from ocp_preview.wbc.partial_com import partial_com_position
 from ocp_preview.wbc.qp import WbcParams
 
 MODES = ("paper", "consistent")
@@ -79,7 +81,31 @@ def qp_params(mode: str, arm_joints: tuple[str, ...]) -> WbcParams:
 
 
 #: Model of each mode: (balance model, hand mass).
-MODE_MODEL = {"paper": ("serial", "fixed-base"), "consistent": ("rigid-arm", "constrained")}
+MODE_MODEL = {"paper": ("serial", "fixed-base"), "consistent": ("closed-loop", "constrained")}
+#: ``--consistent-model``: the consistent mode's model, the linearised closed loop of the QP
+#: (:mod:`ocp_preview.wbc.closed_loop`) or the still body with a moving arm (Eq. A2).
+CONSISTENT_MODELS = {"closed-loop": ("closed-loop", "constrained"), "still-body": ("rigid-arm", "constrained")}
+
+
+class ClosedLoops:
+    """The linearised closed loop of each (mode, K, C), built once per process."""
+
+    def __init__(self, robot) -> None:
+        self.robot = robot
+        self._loops: dict[tuple, StandingClosedLoop] = {}
+
+    def __call__(self, mode: str, K: float, C: float) -> StandingClosedLoop:
+        key = (mode, float(K), float(C))
+        if key not in self._loops:
+            self._loops[key] = StandingClosedLoop(self.robot, qp_params(mode, self.robot.arm_joints), K, C)
+        return self._loops[key]
+
+
+def force_scale(robot_name: str) -> float:
+    """Factor (-) on the bump peaks on ``robot_name``: its mass over the paper robot's (1 on it)."""
+    if robot_name == PAPER_ROBOT:
+        return 1.0
+    return load_robot(robot_name).mass_kg / load_robot(PAPER_ROBOT).mass_kg
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -103,6 +129,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--phases", nargs="+", choices=cw.PHASES, default=list(cw.PHASES),
                    help="walking: bump centred in the middle of the first single support or of the second "
                    "double support (--quick: single)")
+    p.add_argument("--consistent-model", choices=tuple(CONSISTENT_MODELS), default="closed-loop",
+                   help="the consistent mode's model: the linearised closed loop of its QP (default) or the "
+                   "still body with a moving arm")
     p.add_argument("--no-progress", action="store_true")
     add_robot_option(p)
     return p
@@ -148,8 +177,26 @@ def measure(log: StandingLog, axis: int) -> dict:
     }
 
 
+def body_com_shift(robot, log: StandingLog, axis: int) -> float:
+    """Peak shift (m) along ``axis`` of the CoM of the body without the arm (``Robot.arm_joints``),
+    against its quiet mean before the bump (every 5th sample)."""
+    t = log.t_s[::5]
+    c = np.array([partial_com_position(robot.model, q, robot.arm_joints[0])[axis] for q in log.q[::5]])
+    base = (t >= BASELINE_S[0]) & (t < BASELINE_S[1])
+    return _signed_peak((c - c[base].mean())[t >= BASELINE_S[1]])
+
+
 def predict(K: float, C: float, force: np.ndarray, axis: int, terms: dict, balance: str,
-            hand_mass: str, inverse: str = "euclidean") -> dict:
+            hand_mass: str, inverse: str = "euclidean", loop: StandingClosedLoop | None = None) -> dict:
+    """Predicted peaks along ``axis`` of a balance model (``BALANCE_MODELS`` with a hand mass, or
+    ``closed-loop``: the response of ``loop``, which models the hand too) under ``force`` (n, 3)."""
+    if balance == "closed-loop":
+        r = loop.response(force, 1e-3)
+        return {"zmp_shift_predicted_m": _signed_peak(r.zmp_shift_m[:, axis]),
+                "com_dev_predicted_m": _signed_peak(r.com_shift_m[:, axis]),
+                "body_com_dev_predicted_m": _signed_peak(r.body_com_shift_m[:, axis]),
+                "hand_dev_predicted_m": _signed_peak(r.hand_dev_m[:, axis]),
+                "ground_force_predicted_n": _signed_peak(r.ground_force_n[:, axis])}
     pred = predict_standing(K, C, force, 1e-3, terms["me"][hand_mass], terms["arm"][inverse],
                             terms["z"], balance)
     return {
@@ -283,11 +330,14 @@ def model_terms(robot) -> dict:
     return {"arm": {"dynamic": arm, "euclidean": arm_qp}, "me": me, "z": z}
 
 
-def _variants(K: float, C: float, force: np.ndarray, axis: int, terms: dict) -> dict:
-    """The predictions of every balance model, hand mass (and arm inverse of ``rigid-arm``)."""
-    return {f"{b}/{m}/{i}": predict(K, C, force, axis, terms, b, m, i)
-            for b in BALANCE_MODELS for m in terms["me"]
-            for i in (("euclidean", "dynamic") if b == "rigid-arm" else ("euclidean",))}
+def _variants(K: float, C: float, force: np.ndarray, axis: int, terms: dict, loop: StandingClosedLoop) -> dict:
+    """The predictions of every balance model, hand mass (and arm inverse of ``rigid-arm``), and
+    of the closed loop of the case's QP."""
+    out = {f"{b}/{m}/{i}": predict(K, C, force, axis, terms, b, m, i)
+           for b in BALANCE_MODELS for m in terms["me"]
+           for i in (("euclidean", "dynamic") if b == "rigid-arm" else ("euclidean",))}
+    out["closed-loop"] = predict(K, C, force, axis, terms, "closed-loop", "constrained", loop=loop)
+    return out
 
 
 def _me_axis(terms: dict, hand_mass: str, axis: int) -> float:
@@ -295,7 +345,7 @@ def _me_axis(terms: dict, hand_mass: str, axis: int) -> float:
 
 
 def standing_case(robot, sim, terms: dict, mode: str, axis: int, bump: float, peak: float, K: float,
-                  C: float) -> dict:
+                  C: float, model: tuple[str, str], loop: StandingClosedLoop) -> dict:
     """One standing case: the run, its measured peaks, the mode's and every variant's prediction."""
     vec = [0.0, 0.0, 0.0]
     vec[axis] = peak
@@ -303,16 +353,19 @@ def standing_case(robot, sim, terms: dict, mode: str, axis: int, bump: float, pe
     run = StandingRunConfig(duration_s=BUMP_START_S + bump + SETTLE_S, stiffness=K, damping=C,
                             force_events=(event,), params=qp_params(mode, robot.arm_joints))
     log = run_standing(robot.model, sim, robot.wbc, robot.q_nominal, robot.sole_frames, robot.root_frame, run)
-    balance, hand_mass = MODE_MODEL[mode]
+    balance, hand_mass = model
     force = log.hand_force
+    horizon_balance = "rigid-arm" if balance == "closed-loop" else balance  # the closed loop starts at rest
     return {"fell": log.fell, "fall_reason": log.fall_reason, **measure(log, axis),
-            **predict(K, C, force, axis, terms, balance, hand_mass),
+            "body_com_dev_measured_m": body_com_shift(robot, log, axis),
+            **predict(K, C, force, axis, terms, balance, hand_mass, loop=loop),
             "realised": realised_impedance(log, axis, sim.dt_s, _me_axis(terms, hand_mass, axis)),
-            "horizon_check": horizon_check(log, axis, K, C, terms, balance, hand_mass, sim.dt_s),
-            "variants": _variants(K, C, force, axis, terms), "real_time_factor": log.real_time_factor}
+            "horizon_check": horizon_check(log, axis, K, C, terms, horizon_balance, hand_mass, sim.dt_s),
+            "variants": _variants(K, C, force, axis, terms, loop), "real_time_factor": log.real_time_factor}
 
 
-def walking_case(robot, sim, terms: dict, mode: str, case: cw.WalkingCase, scenario, baseline) -> dict:
+def walking_case(robot, sim, terms: dict, mode: str, case: cw.WalkingCase, scenario, baseline,
+                 model: tuple[str, str], loop: StandingClosedLoop) -> dict:
     """One walking case (``studies.consistency_walking``) against ``baseline`` (the no-bump walk of
     the same K, C and mode)."""
     event = cw.bump_event(scenario, case)
@@ -320,14 +373,14 @@ def walking_case(robot, sim, terms: dict, mode: str, case: cw.WalkingCase, scena
                       qp_params(mode, robot.arm_joints), cw.case_duration_s(scenario, case))
     t0 = event.t_center_s - event.duration_s / 2
     diff = cw.walking_difference(robot, log, baseline, t0, sim.dt_s)
-    balance, hand_mass = MODE_MODEL[mode]
+    balance, hand_mass = model
     force = diff.hand_force_n
     axis, K, C = case.axis, case.k_s2, case.c_s1
     fit = fit_impedance(diff.t_s, diff.hand_m[:, axis], force[:, axis], sim.dt_s, _me_axis(terms, hand_mass, axis),
                         t0 - 0.1)
     return {"fell": bool(log.fell or baseline.fell), "fall_reason": log.fall_reason or baseline.fall_reason,
-            **cw.measure_walking(diff, axis), **predict(K, C, force, axis, terms, balance, hand_mass),
-            "realised": fit, "variants": _variants(K, C, force, axis, terms),
+            **cw.measure_walking(diff, axis), **predict(K, C, force, axis, terms, balance, hand_mass, loop=loop),
+            "realised": fit, "variants": _variants(K, C, force, axis, terms, loop),
             "real_time_factor": log.real_time_factor}
 
 
@@ -372,9 +425,10 @@ def main(argv: list[str] | None = None) -> int:
         k_values, bumps, directions, peaks = args.k_values, args.bumps, args.directions, args.peaks
         phases = args.phases
     robot = load_robot(args.robot)
-    force_scale = robot.mass_kg / load_robot(PAPER_ROBOT).mass_kg if robot.name != PAPER_ROBOT else 1.0
-    peaks = [round(pk * force_scale, 2) for pk in peaks]
-    config = {"robot": robot.name, "plants": args.plants, "phases": phases, "k_values": k_values,
+    scale = force_scale(robot.name)
+    peaks = [round(pk * scale, 2) for pk in peaks]
+    config = {"robot": robot.name, "consistent_model": args.consistent_model, "plants": args.plants,
+              "phases": phases, "k_values": k_values,
               "bumps": bumps, "directions": directions, "peaks": peaks, "damping": args.damping}
     config_path = out / "config.json"
     results_path = out / "results.json"
@@ -401,7 +455,7 @@ def main(argv: list[str] | None = None) -> int:
     keys = {key_of(*t) for t in todo}
     cases: list[dict] = [c for k, c in done.items() if k not in keys]  # other modes, kept
     t_wall = time.perf_counter()
-    results: dict = {"config": config, "robot": robot.name, "force_scale": force_scale, "robot_terms": {
+    results: dict = {"config": config, "robot": robot.name, "force_scale": scale, "robot_terms": {
         "mass_kg": arm.mass_kg, "arm_mass_kg": arm.arm_mass_kg, "com_height_m": terms["z"],
         "arm_momentum_per_hand_velocity_kg": arm.momentum_per_hand_kg.tolist(),
         "arm_moment_per_hand_velocity_kg_m": arm.moment_per_hand_kg_m.tolist(),
@@ -411,6 +465,8 @@ def main(argv: list[str] | None = None) -> int:
                     "bump_centre_s": {ph: cw.bump_centre_s(scenario, ph) for ph in cw.PHASES},
                     "preview": "C1 with Kbar = K, Cbar = C, com_feedback = reference"}}
     baselines: dict[tuple, object] = {}
+    loops = ClosedLoops(robot)
+    models = {**MODE_MODEL, "consistent": CONSISTENT_MODELS[args.consistent_model]}
     for plant, phase, mode, direction, bump, peak, K in tqdm(todo, desc="cases", disable=args.no_progress):
         key = key_of(plant, phase, mode, direction, bump, peak, K)
         if key in done:
@@ -421,12 +477,14 @@ def main(argv: list[str] | None = None) -> int:
         case = {"key": key, "plant": plant, "phase": phase, "K": K, "C": C, "bump_s": bump,
                 "direction": direction, "peak_n": peak, "mode": mode}
         if plant == "standing":
-            case.update(standing_case(robot, sim, terms, mode, axis, bump, peak, K, C))
+            case.update(standing_case(robot, sim, terms, mode, axis, bump, peak, K, C, models[mode],
+                                      loops(mode, K, C)))
         else:
             if (mode, K, C) not in baselines:
                 baselines[(mode, K, C)] = cw.run_walk(robot, sim, scenario, K, C, qp_params(mode, robot.arm_joints))
             wcase = cw.WalkingCase(phase, bump, axis, peak, K, C)
-            case.update(walking_case(robot, sim, terms, mode, wcase, scenario, baselines[(mode, K, C)]))
+            case.update(walking_case(robot, sim, terms, mode, wcase, scenario, baselines[(mode, K, C)],
+                                     models[mode], loops(mode, K, C)))
         cases.append(case)
         results["cases"] = cases
         write_json_atomic(results_path, json_safe(results))

@@ -23,7 +23,7 @@ def robot():
 @pytest.fixture(scope="module")
 def runs(robot):
     """Two K values, one short 5 N forward bump, consistent mode (measured in the full sweep:
-    peak forward ZMP shift 9.96 / 12.47 mm for K = 20 / 200, the model 8.78 / 11.65 mm)."""
+    peak forward ZMP shift 9.96 / 12.47 mm for K = 20 / 200, the closed-loop model 7.97 / 11.99 mm)."""
     sim = DartSimulator(robot.urdf_xml, robot.model, robot.right_hand_frame)
     out = {}
     for K in (20.0, 200.0):
@@ -40,14 +40,15 @@ def terms(robot):
     return study.model_terms(robot)
 
 
-def test_consistent_mode_sign_of_dzmp_dk(runs, terms):
+def test_consistent_mode_sign_of_dzmp_dk(robot, runs, terms):
     balance, hand_mass = study.MODE_MODEL["consistent"]
+    loops = study.ClosedLoops(robot)
     measured, predicted = {}, {}
     for K, log in runs.items():
         assert not log.fell, log.fall_reason
         measured[K] = study.measure(log, AXIS)["zmp_shift_measured_m"]
-        predicted[K] = study.predict(K, 2 * np.sqrt(K), log.hand_force, AXIS, terms, balance,
-                                     hand_mass)["zmp_shift_predicted_m"]
+        predicted[K] = study.predict(K, 2 * np.sqrt(K), log.hand_force, AXIS, terms, balance, hand_mass,
+                                     loop=loops("consistent", K, 2 * np.sqrt(K)))["zmp_shift_predicted_m"]
         assert measured[K] > 0 and predicted[K] > 0  # the push moves the ZMP forward
     dm = abs(measured[200.0]) - abs(measured[20.0])
     dp = abs(predicted[200.0]) - abs(predicted[20.0])
@@ -74,15 +75,27 @@ def test_horizon_check_is_finite_and_depends_on_k(runs, terms):
 
 
 @pytest.mark.slow
-def test_study_quick_end_to_end(tmp_path):
+@pytest.mark.parametrize("robot_name", ["icub", "talos"])
+def test_study_quick_end_to_end(tmp_path, robot_name):
     from ocp_preview.cli import main
 
     out = tmp_path / "consistency"
-    assert main(["study", "consistency", "--quick", "--out", str(out), "--no-progress"]) == 0
+    argv = ["study", "consistency", "--quick", "--out", str(out), "--no-progress", "--robot", robot_name]
+    assert main(argv) == 0
     results = json.loads((out / "results.json").read_text())
     keys = {"plant", "K", "C", "bump_s", "direction", "peak_n", "mode", "zmp_shift_measured_m",
             "zmp_shift_predicted_m", "hand_dev_measured_m", "hand_dev_predicted_m"}
-    assert len(results["cases"]) == 6 and all(keys <= set(c) for c in results["cases"])
+    assert len(results["cases"]) == 12 and all(keys <= set(c) for c in results["cases"])
+    assert {c["plant"] for c in results["cases"]} == {"standing", "walking"}
+    assert results["robot"] == robot_name
+    assert {c["peak_n"] for c in results["cases"]} == {round(5.0 * study.force_scale(robot_name), 2)}
     assert set(results["summary"]) == {"paper", "consistent"}
     assert (out / "zmp_vs_K_consistent.png").is_file()
-    assert main(["study", "consistency", "--quick", "--out", str(out), "--no-progress", "--resume"]) == 0
+    assert main([*argv, "--resume"]) == 0
+
+
+def test_force_scale_is_the_mass_ratio():
+    masses = {name: sum(inertia.mass for inertia in load_robot(name).model.inertias) for name in ("icub", "talos")}
+    assert study.force_scale("icub") == 1.0
+    assert study.force_scale("talos") == pytest.approx(masses["talos"] / masses["icub"], rel=1e-12)
+    assert study.force_scale("talos") > 2.0  # Talos is the heavier robot

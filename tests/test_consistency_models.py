@@ -195,3 +195,41 @@ def test_prediction_rigid_hand_limit_and_summary(terms):
     s = summarise(cases)
     assert (s["sign_agreement"], s["sign_pairs"]) == (1, 2)
     assert s["rel_error_worst"] == pytest.approx(1.0 / 3.0)  # |2 - 3| / 3
+
+
+@pytest.fixture(scope="module")
+def closed_loop(robot):
+    from ocp_preview.runs.modes import qp_params
+    from ocp_preview.wbc.closed_loop import StandingClosedLoop
+
+    return StandingClosedLoop(robot, qp_params("consistent", robot.arm_joints), 50.0, 2 * np.sqrt(50.0))
+
+
+def test_closed_loop_force_map_and_static_compliance(robot, closed_loop):
+    """The force enters through the contact-constrained dynamics: the hand acceleration per unit
+    force is the inverse of the constrained hand mass (computed independently by arm_zmp); the QP's
+    hand task then realises the commanded static stiffness: displacement = Me^-1 F / K (to 1 %)."""
+    model, q = robot.model, robot.q_nominal
+    data = model.createData()
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    jh = pin.getFrameJacobian(model, data, model.getFrameId(robot.hand_frame), pin.LOCAL_WORLD_ALIGNED)[:3]
+    me = constrained_hand_mass(model, q, robot.hand_frame, robot.sole_frames)
+    np.testing.assert_allclose(jh @ closed_loop.b, np.linalg.inv(me), rtol=1e-6, atol=1e-8)
+    ideal = np.linalg.inv(me) / 50.0  # the weighted posture and null-space tasks add the rest (measured 0.3 %)
+    assert np.linalg.norm(closed_loop.static_compliance() - ideal) < 0.01 * np.linalg.norm(ideal)
+
+
+def test_closed_loop_response_ends_static(closed_loop):
+    """Under a slow ramp held constant, the response settles at the static compliance, the ground
+    takes the push back, and the ZMP read from the momentum rate is the static balance of the CoM
+    shift and the moment of the force at the hand, dc_y + e_z F / (M g)."""
+    n = 3000
+    f = np.zeros((n, 3))
+    f[:, 1] = 5.0 * np.clip(np.arange(n) / 1000.0, 0.0, 1.0)
+    r = closed_loop.response(f, 1e-3)
+    np.testing.assert_allclose(r.hand_dev_m[-1], closed_loop.static_compliance() @ f[-1], rtol=2e-2, atol=1e-5)
+    assert np.abs(r.ground_force_n[-1, 1] + 5.0) < 0.05  # the ground takes the push back
+    static = r.com_shift_m[-1, 1] + closed_loop.hand_0[2] * 5.0 / (closed_loop.mass_kg * G)
+    assert r.zmp_shift_m[-1, 1] == pytest.approx(static, rel=1e-2)
+    assert np.all(np.isfinite(r.body_com_shift_m))

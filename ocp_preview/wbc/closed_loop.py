@@ -1,0 +1,162 @@
+"""The linearised closed loop of the whole-body QP on the standing robot, driven by a hand force.
+
+The QP never sees the hand force (docs/formulation.md section 3): each step it computes the
+accelerations vdot_qp(q, v) of its tasks (CoM, hand impedance K, C, trunk, posture, ...) from the
+state, and the force adds the contact-constrained response to J_h^T F. Around the nominal
+standing posture q0 (state x = (dq, v), dq in the tangent space):
+
+    dq' = v,   v' = A_q dq + A_v v + B F,
+
+A_q, A_v: central finite differences of vdot_qp (the QP solved at a tight tolerance, so that the
+differences are not the solver's noise); B: the constrained forward dynamics of a force at the
+hand, [M  -Jc^T; Jc  0] [a; lambda] = [J_h^T F; 0] (both soles rigid, 6D). The response to a
+force history is integrated (semi-implicit Euler, the simulator's step) and read through the
+nonlinear model at q = q0 (+) dq: hand position, whole-body CoM, the CoM of the body without the
+arm, and the ZMP from the momentum rate (contact force f = M cdd - M g - F, contact moment about
+the CoM n_G = Ldot_G - (e - c) x F).
+
+This is the model of everything the QP realises: the hand mass it leaves to the force, the body
+motion its other tasks allow (the still-body model's assumption), their couplings through the
+weights. Nonlinear effects (large hand excursions) and the simulator's compliant contacts are
+what it leaves out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pinocchio as pin
+
+from ocp_preview.robot import Robot
+from ocp_preview.wbc.partial_com import partial_com_position
+from ocp_preview.wbc.qp import WbcInput, WbcParams, WholeBodyQP
+from ocp_preview.wbc.tasks import ComReference, HandReference
+
+LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+#: Tangent-space step of the finite differences (rad, m, and per second).
+FD_STEP = 1e-5
+#: QP tolerance used for the linearisation.
+FD_EPS_ABS = 1e-11
+GRAVITY_M_S2 = 9.81
+
+
+@dataclass(frozen=True)
+class ClosedLoopResponse:
+    """Response (n samples, from rest) to a hand force history: ``hand_dev_m`` (n, 3) hand minus
+    its start, ``com_shift_m`` (n, 3) whole-body CoM shift, ``body_com_shift_m`` (n, 3) shift of
+    the CoM without the arm, ``zmp_shift_m`` (n, 2), ``ground_force_n`` (n, 3) change of the
+    total contact force (N)."""
+
+    hand_dev_m: np.ndarray
+    com_shift_m: np.ndarray
+    body_com_shift_m: np.ndarray
+    zmp_shift_m: np.ndarray
+    ground_force_n: np.ndarray
+
+
+class StandingClosedLoop:
+    """The linearised closed loop (module docstring) of ``robot`` standing at ``robot.q_nominal``
+    under the QP ``params`` with hand gains ``k_s2``, ``c_s1``."""
+
+    def __init__(self, robot: Robot, params: WbcParams, k_s2: float, c_s1: float) -> None:
+        self.robot = robot
+        model = self.model = robot.model
+        self.q0 = np.array(robot.q_nominal, dtype=float)
+        nv = model.nv
+        data = model.createData()
+        pin.framesForwardKinematics(model, data, self.q0)
+        hand_id = self.hand_id = model.getFrameId(robot.hand_frame)
+        self.hand_0 = data.oMf[hand_id].translation.copy()
+        self.arm_root = params.com_exclude_joint or robot.arm_joints[0]
+        com_ref = (pin.centerOfMass(model, data, self.q0).copy() if params.com_exclude_joint is None
+                   else partial_com_position(model, self.q0, params.com_exclude_joint))
+        zero3 = np.zeros(3)
+        self.inp = WbcInput(com=ComReference(com_ref, zero3, zero3),
+                            hand=HandReference(self.hand_0, zero3, zero3, float(k_s2), float(c_s1)),
+                            contacts=tuple(robot.sole_frames))
+        qp = WholeBodyQP(model, robot.wbc, replace(params, eps_abs=FD_EPS_ABS))
+
+        def vdot(dq: np.ndarray, v: np.ndarray) -> np.ndarray:
+            return qp.solve(pin.integrate(model, self.q0, dq), v, self.inp).vdot
+
+        zero = np.zeros(nv)
+        a_q = np.empty((nv, nv))
+        a_v = np.empty((nv, nv))
+        for i in range(nv):
+            d = np.zeros(nv)
+            d[i] = FD_STEP
+            a_q[:, i] = (vdot(d, zero) - vdot(-d, zero)) / (2 * FD_STEP)
+            a_v[:, i] = (vdot(zero, d) - vdot(zero, -d)) / (2 * FD_STEP)
+        self.a_q, self.a_v = a_q, a_v
+        self.b = self._force_map(data)
+        self.mass_kg = float(sum(inertia.mass for inertia in model.inertias))
+        self._data = model.createData()
+        self.y_q, self.y_a, self.y_f = self._output_maps()
+
+    def _force_map(self, data: pin.Data) -> np.ndarray:
+        """(nv, 3) acceleration per unit hand force with both soles rigid."""
+        model, q0 = self.model, self.q0
+        pin.computeAllTerms(model, data, q0, np.zeros(model.nv))
+        pin.updateFramePlacements(model, data)
+        M = data.M
+        jc = np.vstack([pin.getFrameJacobian(model, data, model.getFrameId(f), LWA) for f in self.robot.sole_frames])
+        jh = pin.getFrameJacobian(model, data, self.hand_id, LWA)[:3]
+        nv, nc = model.nv, jc.shape[0]
+        kkt = np.block([[M, -jc.T], [jc, np.zeros((nc, nc))]])
+        rhs = np.vstack([jh.T, np.zeros((nc, 3))])
+        return np.linalg.solve(kkt, rhs)[:nv]
+
+    def _outputs(self, dq: np.ndarray, a: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """(14,) hand (3), CoM (3), CoM without the arm (3), contact force (3), ZMP (2) at
+        q0 (+) dq at rest with accelerations ``a`` and hand force ``f``."""
+        model, data = self.model, self._data
+        q = pin.integrate(model, self.q0, dq)
+        zero = np.zeros(model.nv)
+        c = pin.centerOfMass(model, data, q, zero, a).copy()
+        cdd = data.acom[0]
+        dh = pin.computeCentroidalMomentumTimeVariation(model, data, q, zero, a)
+        pin.updateFramePlacements(model, data)
+        e = data.oMf[self.hand_id].translation
+        ground = self.mass_kg * (cdd + np.array([0.0, 0.0, GRAVITY_M_S2])) - f
+        n_g = dh.angular - np.cross(e - c, f)
+        p = np.array([c[0] - (n_g[1] + c[2] * ground[0]) / ground[2],
+                      c[1] + (n_g[0] - c[2] * ground[1]) / ground[2]])
+        return np.concatenate([e, c, partial_com_position(model, q, self.arm_root), ground, p])
+
+    def _output_maps(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Linear output maps (Y_q, Y_a, Y_f) of ``_outputs`` at rest (velocity terms are second order)."""
+        nv = self.model.nv
+        zero = np.zeros(nv)
+        zf = np.zeros(3)
+
+        def fd(fun, n):
+            cols = []
+            for i in range(n):
+                d = np.zeros(n)
+                d[i] = FD_STEP
+                cols.append((fun(d) - fun(-d)) / (2 * FD_STEP))
+            return np.column_stack(cols)
+
+        return (fd(lambda d: self._outputs(d, zero, zf), nv), fd(lambda d: self._outputs(zero, d, zf), nv),
+                fd(lambda d: self._outputs(zero, zero, d), 3))
+
+    def response(self, force_n: np.ndarray, dt_s: float) -> ClosedLoopResponse:
+        """Integrate the linear loop under ``force_n`` (n, 3), one sample every ``dt_s``, from rest
+        (the force of sample k acts during step k; the outputs are read after it)."""
+        f = np.asarray(force_n, dtype=float)
+        n, nv = f.shape[0], self.model.nv
+        dq, v = np.zeros(nv), np.zeros(nv)
+        dqs, accs = np.empty((n, nv)), np.empty((n, nv))
+        for k in range(n):
+            a = self.a_q @ dq + self.a_v @ v + self.b @ f[k]
+            v = v + dt_s * a
+            dq = dq + dt_s * v
+            dqs[k], accs[k] = dq, a
+        y = dqs @ self.y_q.T + accs @ self.y_a.T + f @ self.y_f.T
+        return ClosedLoopResponse(y[:, 0:3], y[:, 3:6], y[:, 6:9], y[:, 12:14], y[:, 9:12])
+
+    def static_compliance(self) -> np.ndarray:
+        """(3, 3) static hand displacement per unit hand force (m/N): A_q dq = -B F."""
+        dq = -np.linalg.solve(self.a_q, self.b)
+        return self.y_q[0:3] @ dq
