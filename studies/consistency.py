@@ -60,7 +60,7 @@ from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.standing import StandingLog, StandingRunConfig, run_standing
 from ocp_preview.studies import consistency_walking as cw
 from ocp_preview.studies.common import PAPER_ROBOT, add_robot_option, same_config
-from ocp_preview.wbc.closed_loop import StandingClosedLoop
+from ocp_preview.wbc.closed_loop import StandingClosedLoop, rigid_closed_loop_response
 from ocp_preview.wbc.operational_space import hand_operational_space
 from ocp_preview.wbc.partial_com import partial_com_position
 from ocp_preview.wbc.qp import WbcParams
@@ -132,6 +132,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--consistent-model", choices=tuple(CONSISTENT_MODELS), default="closed-loop",
                    help="the consistent mode's model: the linearised closed loop of its QP (default) or the "
                    "still body with a moving arm")
+    p.add_argument("--rigid-closed-loop", action="store_true",
+                   help="standing: also the variant rigid-closed-loop (the QP on the rigid-body robot, not "
+                   "linearised; about as slow as the simulation)")
     p.add_argument("--no-progress", action="store_true")
     add_robot_option(p)
     return p
@@ -340,8 +343,27 @@ def _variants(K: float, C: float, force: np.ndarray, axis: int, terms: dict, loo
     return out
 
 
+def rigid_closed_loop_variant(robot, mode: str, K: float, C: float, force: np.ndarray, axis: int) -> dict:
+    """Peaks of the rigid (not linearised) closed loop (``wbc.closed_loop.rigid_closed_loop_response``)."""
+    r = rigid_closed_loop_response(robot, qp_params(mode, robot.arm_joints), K, C, force, 1e-3)
+    return {"zmp_shift_predicted_m": _signed_peak(r.zmp_shift_m[:, axis]),
+            "com_dev_predicted_m": _signed_peak(r.com_shift_m[:, axis]),
+            "body_com_dev_predicted_m": _signed_peak(r.body_com_shift_m[:, axis]),
+            "hand_dev_predicted_m": _signed_peak(r.hand_dev_m[:, axis]),
+            "ground_force_predicted_n": _signed_peak(r.ground_force_n[:, axis])}
+
+
 def _me_axis(terms: dict, hand_mass: str, axis: int) -> float:
     return float(1.0 / np.linalg.inv(terms["me"][hand_mass])[axis, axis])
+
+
+def standing_force(case: dict) -> np.ndarray:
+    """(n, 3) the hand force of a standing case at the simulator's samples (N)."""
+    vec = [0.0, 0.0, 0.0]
+    vec[DIRECTIONS[case["direction"]]] = case["peak_n"]
+    event = ForceEvent(BUMP_START_S + case["bump_s"] / 2, case["bump_s"], tuple(vec))
+    n = int(round((BUMP_START_S + case["bump_s"] + SETTLE_S) / 1e-3))
+    return np.array([event.value(k * 1e-3) for k in range(n)])
 
 
 def standing_case(robot, sim, terms: dict, mode: str, axis: int, bump: float, peak: float, K: float,
@@ -479,6 +501,9 @@ def main(argv: list[str] | None = None) -> int:
         if plant == "standing":
             case.update(standing_case(robot, sim, terms, mode, axis, bump, peak, K, C, models[mode],
                                       loops(mode, K, C)))
+            if args.rigid_closed_loop:
+                case["variants"]["rigid-closed-loop"] = rigid_closed_loop_variant(
+                    robot, mode, K, C, standing_force(case), axis)
         else:
             if (mode, K, C) not in baselines:
                 baselines[(mode, K, C)] = cw.run_walk(robot, sim, scenario, K, C, qp_params(mode, robot.arm_joints))

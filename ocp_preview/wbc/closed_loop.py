@@ -160,3 +160,59 @@ class StandingClosedLoop:
         """(3, 3) static hand displacement per unit hand force (m/N): A_q dq = -B F."""
         dq = -np.linalg.solve(self.a_q, self.b)
         return self.y_q[0:3] @ dq
+
+
+def rigid_closed_loop_response(robot: Robot, params: WbcParams, k_s2: float, c_s1: float, force_n: np.ndarray,
+                               dt_s: float) -> ClosedLoopResponse:
+    """The same closed loop without the linearisation: the QP solved at every step from the state,
+    the robot's rigid-body dynamics with both soles rigid (Pinocchio, no simulator) under its
+    torques and ``force_n`` (n, 3) at the hand, semi-implicit Euler at ``dt_s``. The ZMP is read
+    from the sole wrenches. It keeps what the linear loop drops: the posture-dependent hand mass,
+    Jacobians and task couplings over large hand excursions."""
+    model = robot.model
+    data = model.createData()
+    nv = model.nv
+    q0 = np.array(robot.q_nominal, dtype=float)
+    pin.framesForwardKinematics(model, data, q0)
+    hand_id = model.getFrameId(robot.hand_frame)
+    sole_ids = [model.getFrameId(f) for f in robot.sole_frames]
+    arm_root = params.com_exclude_joint or robot.arm_joints[0]
+    com_ref = (pin.centerOfMass(model, data, q0).copy() if params.com_exclude_joint is None
+               else partial_com_position(model, q0, params.com_exclude_joint))
+    zero3 = np.zeros(3)
+    hand_0 = data.oMf[hand_id].translation.copy()
+    inp = WbcInput(com=ComReference(com_ref, zero3, zero3),
+                   hand=HandReference(hand_0, zero3, zero3, float(k_s2), float(c_s1)),
+                   contacts=tuple(robot.sole_frames))
+    qp = WholeBodyQP(model, robot.wbc, params)
+    f = np.asarray(force_n, dtype=float)
+    n = f.shape[0]
+    q, v = q0.copy(), np.zeros(nv)
+    rows = np.empty((n, 14))
+    ref = None
+    for k in range(n + 1):
+        tau = qp.solve(q, v, inp).tau
+        fk = f[k - 1] if k else np.zeros(3)
+        pin.computeAllTerms(model, data, q, v)
+        pin.updateFramePlacements(model, data)
+        jc = np.vstack([pin.getFrameJacobian(model, data, i, LWA) for i in sole_ids])
+        drift = np.concatenate([pin.getFrameClassicalAcceleration(model, data, i, LWA).vector for i in sole_ids])
+        jh = pin.getFrameJacobian(model, data, hand_id, LWA)[:3]
+        gen = -data.nle + jh.T @ fk
+        gen[6:] += tau
+        nc = jc.shape[0]
+        sol = np.linalg.solve(np.block([[data.M, -jc.T], [jc, np.zeros((nc, nc))]]),
+                              np.concatenate([gen, -drift]))
+        a, lam = sol[:nv], sol[nv:].reshape(-1, 6)
+        total_f = lam[:, :3].sum(axis=0)
+        n_o = sum(np.cross(data.oMf[i].translation, w[:3]) + w[3:] for i, w in zip(sole_ids, lam, strict=True))
+        zmp = np.array([-n_o[1] / total_f[2], n_o[0] / total_f[2]])
+        row = np.concatenate([data.oMf[hand_id].translation, pin.centerOfMass(model, data, q),
+                              partial_com_position(model, q, arm_root), total_f, zmp])
+        if k == 0:
+            ref = row
+        else:
+            rows[k - 1] = row - ref
+        v = v + dt_s * a
+        q = pin.integrate(model, q, dt_s * v)
+    return ClosedLoopResponse(rows[:, 0:3], rows[:, 3:6], rows[:, 6:9], rows[:, 12:14], rows[:, 9:12])
