@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from ocp_preview.control.controllers import PAPER_CONTROLLERS
-from ocp_preview.runs.reduced_loop import RunLog
+from ocp_preview.runs.reduced_loop import PREDICTION_STEPS, RunLog
 from ocp_preview.scenario.scenario import Scenario, hand_force, support_margin, support_polygon
 
 
@@ -93,7 +93,35 @@ FORCE_ON_N = 1e-3
 
 def force_on(scenario: Scenario, t_s: np.ndarray) -> np.ndarray:
     """Control steps t_s[:-1] -> [t_s[k], t_s[k+1]] during which the scenario's hand force is on."""
-    return np.linalg.norm(hand_force(scenario, t_s[:-1]), axis=1) > FORCE_ON_N
+    return force_windows(scenario, t_s[:-1])
+
+
+def force_windows(scenario: Scenario, t_s: np.ndarray) -> np.ndarray:
+    """The force windows: the samples t_s during the scenario's force events (hand force on,
+    ``FORCE_ON_N``), the one definition of "under the force" for every metric (bool, len(t_s))."""
+    return np.linalg.norm(hand_force(scenario, np.asarray(t_s, dtype=float)), axis=1) > FORCE_ON_N
+
+
+def horizon_prediction(log: RunLog, steps: tuple[int, ...] = PREDICTION_STEPS) -> dict[str, dict]:
+    """Horizon-long prediction check: for i in ``steps``, the rms over the decisions k of
+    |previewed p_i - measured ZMP at t_k+i| and |previewed e_i - measured hand at t_k+i| (m), with
+    the number of (finite) pairs. The previews are the log's ``predicted_*_horizon_m`` (the applied
+    plans, ``ocp_preview.runs.reduced_loop.predicted_horizon``), ``steps`` a subset of theirs."""
+    out = {}
+    n_dec = len(log.k_s2)
+    for i in steps:
+        row = PREDICTION_STEPS.index(i)
+        k = np.arange(max(n_dec - i + 1, 0))  # decisions whose t_k + i dt was measured
+        if k.size == 0:
+            out[str(i)] = {"zmp_rms_m": float("nan"), "hand_rms_m": float("nan"), "samples": 0}
+            continue
+        dz = np.linalg.norm(log.predicted_zmp_horizon_m[k, row] - log.zmp_m[k + i], axis=1)
+        dh = np.linalg.norm(log.predicted_hand_horizon_m[k, row] - log.hand_m[k + i], axis=1)
+        ok = np.isfinite(dz) & np.isfinite(dh)
+        out[str(i)] = {"zmp_rms_m": float(np.sqrt(np.mean(dz[ok] ** 2))) if ok.any() else float("nan"),
+                       "hand_rms_m": float(np.sqrt(np.mean(dh[ok] ** 2))) if ok.any() else float("nan"),
+                       "samples": int(ok.sum())}
+    return out
 
 
 def run_metrics(log: RunLog, scenario: Scenario) -> dict:

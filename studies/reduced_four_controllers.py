@@ -21,10 +21,10 @@ from tqdm import tqdm
 
 from ocp_preview import plots
 from ocp_preview.argparsing import OneLineParser, positive_int
-from ocp_preview.control.controllers import PAPER_CONTROLLERS, controller
+from ocp_preview.control.controllers import DEFAULT_CONTROLLERS, PAPER_CONTROLLERS, controller
 from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.io import json_safe, write_json_atomic
-from ocp_preview.metrics import summarise
+from ocp_preview.metrics import horizon_prediction, summarise
 from ocp_preview.robots import DEFAULT_ROBOT, load_robot
 from ocp_preview.runs.reduced_loop import RunLog, run_reduced
 from ocp_preview.scenario.scenario import Scenario, check_vertical_force, support_y_limits
@@ -51,7 +51,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--solver", default="ipopt", choices=SOLVER_NAMES, help="solver for C3, C4")
     p.add_argument("--nm-budget", type=positive_int, default=2000, help="Nelder-Mead evaluations per solve")
     p.add_argument("--baselines", action="store_true",
-                   help="also run C1 and C2 with w_p = 1e7 (fairer baselines, beyond the paper)")
+                   help="run the baselines C1-wp1e7, C2-wp1e7 too (the default; kept for older command lines)")
+    p.add_argument("--no-baselines", action="store_true",
+                   help="only the paper's C1-C4 (C4's 'gains on both' against the baselines is then not judged)")
     p.add_argument("--scenario", type=Path, help="scenario JSON (default: the paper's experiment)")
     p.add_argument("--resume", action="store_true", help="keep finished runs with the same config")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -93,6 +95,17 @@ def print_table(summary: dict) -> None:
             print(f"  [{'holds' if c['holds'] else 'FAILS'}] {c['claim']}: {c['evidence']}")
 
 
+def print_horizon_table(horizon: dict[str, dict], plant: str) -> None:
+    """The horizon-long prediction check per controller (``ocp_preview.metrics.horizon_prediction``)."""
+    steps = list(next(iter(horizon.values()))) if horizon else []
+    print(f"\nhorizon-long prediction: rms of (previewed p_i, e_i of the applied plan - {plant} at t_k + i dt), mm")
+    print(f"{'controller':<10} " + " ".join(f"{'ZMP i=' + i:>9}" for i in steps) + "  "
+          + " ".join(f"{'hand i=' + i:>10}" for i in steps))
+    for name, h in horizon.items():
+        print(f"{name:<10} " + " ".join(f"{h[i]['zmp_rms_m'] * 1e3:9.2f}" for i in steps) + "  "
+              + " ".join(f"{h[i]['hand_rms_m'] * 1e3:10.2f}" for i in steps))
+
+
 #: The figures ``write_figures`` draws (Figs. 2-5), in order.
 FIGURES = ("fig2_cumulated_errors.png", "fig3_hand_force.png", "fig4_gains.png", "fig5_lateral_zmp.png")
 
@@ -119,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     settings = PreviewSettings(n_steps=args.horizon, mass_kg=terms.mass_kg, com_height_m=scenario.com_height_m)
     check_vertical_force(scenario, terms.mass_kg, horizon_s=settings.n_steps * scenario.dt_s)
     out = prepare_out_dir(args.out)
-    names = list(PAPER_CONTROLLERS) + (["C1-wp1e7", "C2-wp1e7"] if args.baselines else [])
+    names = list(PAPER_CONTROLLERS if args.no_baselines else DEFAULT_CONTROLLERS)
     solver = solver_for(args.solver, args.nm_budget)
     config = {"robot": args.robot, "scenario": scenario.to_dict(),
               "settings": {k: v for k, v in asdict(settings).items()},
@@ -149,9 +162,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nreduced closed loop, N = {settings.n_steps}, dt = {scenario.dt_s} s, T_end = {scenario.t_end_s:g} s, "
           f"solver for C3/C4: {args.solver}, wall time {wall:.1f} s")
     print_table(summary)
+    horizon = {name: horizon_prediction(log) for name, log in logs.items()}
+    print_horizon_table(horizon, "the reduced plant (the model itself: errors come from re-planning only)")
     # results first: a figure that cannot be drawn (matplotlib set-up, full disk) loses no result
     write_json_atomic(out / "results.json", json_safe({"robot": args.robot, "rows": summary["rows"],
                                                        "claims": summary["claims"],
+                                                       "horizon_prediction": horizon,
                                                        "config": config, "wall_time_s": wall,
                                                        "figures": [str(out / f) for f in FIGURES]}))
     print(f"\nwrote {out / 'results.json'} and runs/*.npz")

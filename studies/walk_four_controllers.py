@@ -34,10 +34,10 @@ from tqdm import tqdm
 
 from ocp_preview import plots
 from ocp_preview.argparsing import OneLineParser, positive_float, positive_int
-from ocp_preview.control.controllers import PAPER_CONTROLLERS, controller
+from ocp_preview.control.controllers import DEFAULT_CONTROLLERS, controller
 from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.io import json_safe, write_json_atomic
-from ocp_preview.metrics import summarise
+from ocp_preview.metrics import horizon_prediction, summarise
 from ocp_preview.robot import Robot
 from ocp_preview.runs.reduced_loop import RunLog
 from ocp_preview.runs.walking import COM_FEEDBACK, WalkingParams, WalkLog, run_walking
@@ -51,7 +51,13 @@ from ocp_preview.studies.common import (
     prepare_out_dir,
     same_config,
 )
-from ocp_preview.studies.reduced_four_controllers import FIGURES, load_scenario, solver_for, write_figures
+from ocp_preview.studies.reduced_four_controllers import (
+    FIGURES,
+    load_scenario,
+    print_horizon_table,
+    solver_for,
+    write_figures,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -65,7 +71,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rescue", choices=("ipopt", "none"), default="ipopt",
                    help="solver tried on the same instance when the main one fails (before the shifted fallback)")
     p.add_argument("--nm-budget", type=positive_int, default=300, help="Nelder-Mead evaluations per solve")
-    p.add_argument("--controllers", nargs="+", default=list(PAPER_CONTROLLERS))
+    p.add_argument("--controllers", nargs="+", default=list(DEFAULT_CONTROLLERS),
+                   help="controllers to run (default: C1-C4 and the w_p = 1e7 baselines C1-wp1e7, C2-wp1e7)")
     p.add_argument("--com-feedback", choices=COM_FEEDBACK, default="measured-pv",
                    help="CoM state the preview reads (see ocp_preview.runs.walking)")
     p.add_argument("--duration", type=positive_float, help="simulated time (s), default the whole scenario")
@@ -233,11 +240,13 @@ def main(argv: list[str] | None = None) -> int:
 
         print_table(summary)
     print_quality(rows)
+    horizon = {name: horizon_prediction(log.control) for name, log in logs.items()}
+    print_horizon_table(horizon, "DART (filtered ZMP; hand from the model at the simulated q)")
     planned = [] if summary is None else [*FIGURES, *(["fig2_reduced_vs_dart.png"] if args.reduced_dir else [])]
     # results first: a figure that cannot be drawn (matplotlib set-up, full disk) loses no result
     write_json_atomic(out / "results.json", json_safe({
         "robot": args.robot, "quality": rows, "config": config, "kbar_s2": kbar_s2, "wall_time_s": wall,
-        "figures": [str(out / f) for f in planned],
+        "figures": [str(out / f) for f in planned], "horizon_prediction": horizon,
         **({"rows": summary["rows"], "claims": summary["claims"]} if summary else {}),
     }))
     print(f"\nwrote {out / 'results.json'}, runs/*.npz")

@@ -44,6 +44,10 @@ CONTROLLERS: tuple[ControllerConfig, ...] = (
 )
 
 PAPER_CONTROLLERS = ("C1", "C2", "C3", "C4")
+#: C1, C2 with C4's w_p = 1e7: the fair baselines of C4's "gains on both tasks" (docs/formulation.md section 6).
+BASELINE_CONTROLLERS = ("C1-wp1e7", "C2-wp1e7")
+#: What the four-controller studies run by default.
+DEFAULT_CONTROLLERS = PAPER_CONTROLLERS + BASELINE_CONTROLLERS
 
 
 def controller(name: str) -> ControllerConfig:

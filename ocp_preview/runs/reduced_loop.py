@@ -17,11 +17,15 @@ from ocp_preview.control.controllers import ControllerConfig
 from ocp_preview.control.preview import PreviewController, PreviewDecision, PreviewSettings, PreviewState
 from ocp_preview.io import load_npz, save_npz_atomic
 from ocp_preview.models.balance import com_step, zmp
-from ocp_preview.problem.cost import preview_hand_for
+from ocp_preview.problem.cost import evaluate_cost, preview_hand_for
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.scenario.scenario import Scenario, hand_reference, zmp_reference
 from ocp_preview.sim.reduced_plant import ReducedPlant, ReducedState
 from ocp_preview.solvers.base import Solver
+
+#: Preview steps i at which every decision's previewed ZMP and hand position are logged, to be
+#: compared with what the plant then did at t_k + i dt (``ocp_preview.metrics.horizon_prediction``).
+PREDICTION_STEPS = (10, 25, 50)
 
 
 @dataclass(frozen=True)
@@ -50,6 +54,10 @@ class RunLog:
     status: np.ndarray  # (K,) str: the primary solver's SolveStatus value
     rescue_status: np.ndarray | None = None  # (K,) str: the rescue's SolveStatus value ('' when not tried)
     rescue_time_s: np.ndarray | None = None  # (K,) the rescue's solve time (0 when not tried)
+    # (K, len(PREDICTION_STEPS), 2) and (K, len(PREDICTION_STEPS), 3): the applied plan's previewed
+    # ZMP p_i (Eq. 1) and hand e_i (Eq. 10) at i = PREDICTION_STEPS (NaN beyond the horizon)
+    predicted_zmp_horizon_m: np.ndarray | None = None
+    predicted_hand_horizon_m: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         # logs written before the rescue columns existed: no rescue recorded
@@ -57,6 +65,10 @@ class RunLog:
             object.__setattr__(self, "rescue_status", np.full(len(self.status), "", dtype=str))
         if self.rescue_time_s is None:
             object.__setattr__(self, "rescue_time_s", np.zeros(len(self.status)))
+        # logs written before the horizon-long predictions: none recorded
+        for name, dim in (("predicted_zmp_horizon_m", 2), ("predicted_hand_horizon_m", 3)):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, np.full((len(self.status), len(PREDICTION_STEPS), dim), np.nan))
 
     @property
     def hand_error_m(self) -> np.ndarray:
@@ -146,7 +158,8 @@ class RunLogBuilder:
         self._states: dict[str, list] = {name: [] for name in self._STATE_SHAPES}
         self._decisions: dict[str, list] = {name: [] for name in (
             "k_s2", "c_s1", "u_m_s3", "predicted_zmp_m", "cost", "solve_time_s", "iterations", "success",
-            "fallback", "status", "rescue_status", "rescue_time_s")}
+            "fallback", "status", "rescue_status", "rescue_time_s", "predicted_zmp_horizon_m",
+            "predicted_hand_horizon_m")}
 
     @property
     def n_states(self) -> int:
@@ -163,14 +176,17 @@ class RunLogBuilder:
     def add_decision(self, decision: PreviewDecision, predicted_zmp_m: np.ndarray) -> None:
         """The decision applied over [t_k, t_k+1] and the preview's p_1 for it: applied K_1, C_1, u_1;
         the primary solver's cost, iterations, applicability and status; primary + rescue solve
-        time; the fallback; the rescue's status and time."""
+        time; the fallback; the rescue's status and time; the applied plan's previewed ZMP and
+        hand at i = PREDICTION_STEPS (``predicted_horizon``)."""
         d, r = decision, decision.result
         rescue_time = 0.0 if d.rescue_result is None else d.rescue_result.solve_time_s
+        zmp_h, hand_h = predicted_horizon(d)
         for name, value in (("k_s2", d.k_s2), ("c_s1", d.c_s1), ("u_m_s3", np.array(d.u_m_s3, dtype=float)),
                             ("predicted_zmp_m", predicted_zmp_m), ("cost", r.cost), ("solve_time_s", d.solve_time_s),
                             ("iterations", r.iterations), ("success", r.status.applicable),
                             ("fallback", d.fallback or ""), ("status", r.status.value),
-                            ("rescue_status", d.rescue_status), ("rescue_time_s", rescue_time)):
+                            ("rescue_status", d.rescue_status), ("rescue_time_s", rescue_time),
+                            ("predicted_zmp_horizon_m", zmp_h), ("predicted_hand_horizon_m", hand_h)):
             self._decisions[name].append(value)
 
     def build(self) -> RunLog:
@@ -194,6 +210,10 @@ class RunLogBuilder:
             status=np.array(dec["status"], dtype=str)[:n_dec],
             rescue_status=np.array(dec["rescue_status"], dtype=str)[:n_dec],
             rescue_time_s=np.array(dec["rescue_time_s"], dtype=float)[:n_dec],
+            predicted_zmp_horizon_m=np.array(dec["predicted_zmp_horizon_m"], dtype=float).reshape(
+                -1, len(PREDICTION_STEPS), 2)[:n_dec],
+            predicted_hand_horizon_m=np.array(dec["predicted_hand_horizon_m"], dtype=float).reshape(
+                -1, len(PREDICTION_STEPS), 3)[:n_dec],
         )
 
 
@@ -205,3 +225,22 @@ def predicted_first_step(inst: PreviewInstance, k_s2: float, c_s1: float, u_m_s3
     chat = com_step(inst.chat0, u_m_s3, inst.dt_s)
     p1 = zmp(chat[0], chat[2], hp.fec_n[0], inst.mass_kg, inst.com_height_m, inst.gravity_m_s2)
     return p1, hp.e_m[0]
+
+
+def predicted_horizon(decision: PreviewDecision, steps: Sequence[int] = PREDICTION_STEPS
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """The applied plan's previewed ZMP p_i (Eq. 1, the p of the cost) and hand position e_i
+    (Eq. 10) at preview steps i = ``steps``, from the decision's instance and the plan's K, C, u
+    (``evaluate_cost`` on the horizon cut at max(steps)): arrays (len(steps), 2) and
+    (len(steps), 3) in m, NaN for i beyond the horizon or a plan without those steps."""
+    inst, plan = decision.instance, decision.applied
+    zmp_i = np.full((len(steps), 2), np.nan)
+    hand_i = np.full((len(steps), 3), np.nan)
+    if plan is None:
+        return zmp_i, hand_i
+    n = min(max(steps), inst.n_steps, len(plan.k_s2))
+    ev = evaluate_cost(inst.truncated(n), plan.k_s2[:n], plan.c_s1[:n], plan.u_m_s3[:n])
+    for row, i in enumerate(steps):
+        if i <= n:
+            zmp_i[row], hand_i[row] = ev.zmp_m[i - 1], ev.hand_preview.e_m[i - 1]
+    return zmp_i, hand_i
