@@ -1,13 +1,13 @@
-"""Metrics of the paper's Fig. 2 (docs/formulation.md section 7) and checks of its claims (section 6)."""
+"""Metrics of the paper's Fig. 2 (docs/formulation.md section 7); the claims are judged in ``ocp_preview.claims``."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 
 import numpy as np
 
-from ocp_preview.control.controllers import PAPER_CONTROLLERS
+from ocp_preview.claims import check_claims
 from ocp_preview.runs.reduced_loop import PREDICTION_STEPS, RunLog
 from ocp_preview.scenario.scenario import Scenario, hand_force, support_margin, support_polygon
 
@@ -37,54 +37,6 @@ def normalised(cumulated: Mapping[str, np.ndarray], reference: str = "C1") -> di
     if not scale > 0:
         raise ValueError(f"reference run {reference!r} has zero cumulated error: cannot normalise")
     return {k: np.asarray(v) / scale for k, v in cumulated.items()}
-
-
-@dataclass(frozen=True)
-class ClaimCheck:
-    """One of the paper's findings, checked on a set of runs."""
-
-    claim: str
-    holds: bool
-    evidence: str
-
-
-def check_claims(hand: Mapping[str, float], balance: Mapping[str, float],
-                 mean_k_during_force: Mapping[str, float], kbar_s2: float,
-                 c1_zmp_error_near_events_ratio: float | None) -> list[ClaimCheck]:
-    """The paper's qualitative findings (docs/formulation.md section 6) on normalised final errors.
-
-    hand, balance: normalised cumulated errors at T_end per controller (C1 = 1);
-    mean_k_during_force: mean applied K while the hand force is non-zero;
-    c1_zmp_error_near_events_ratio: C1's mean lateral ZMP error near the force events divided
-    by its mean elsewhere (None to skip that claim).
-    """
-    out = [
-        ClaimCheck("C2 balances better than C1", balance["C2"] < balance["C1"],
-                   f"balance C2 {balance['C2']:.3f} vs C1 {balance['C1']:.3f}"),
-        ClaimCheck("C3 tracks the hand much better than C1 and C2 (< 0.8 of both)",
-                   hand["C3"] < 0.8 * min(hand["C1"], hand["C2"]),
-                   f"hand C3 {hand['C3']:.3f} vs C1 {hand['C1']:.3f}, C2 {hand['C2']:.3f}"),
-        ClaimCheck("C3 pays a small price in balance vs C2 (worse, within +50 %)",
-                   balance["C2"] < balance["C3"] <= 1.5 * balance["C2"],
-                   f"balance C3 {balance['C3']:.3f} vs C2 {balance['C2']:.3f}"),
-        ClaimCheck("C4 gains on both tasks vs C1 (hand and balance both < C1)",
-                   hand["C4"] < hand["C1"] and balance["C4"] < balance["C1"],
-                   f"C4 hand {hand['C4']:.3f}, balance {balance['C4']:.3f}"),
-        ClaimCheck("C4 gains more modestly on the hand than C3",
-                   hand["C3"] < hand["C4"], f"hand C3 {hand['C3']:.3f} vs C4 {hand['C4']:.3f}"),
-        ClaimCheck("C3 raises K above Kbar while the force acts",
-                   mean_k_during_force["C3"] > kbar_s2,
-                   f"mean K under force C3 {mean_k_during_force['C3']:.1f} vs Kbar {kbar_s2:g}"),
-        ClaimCheck("C4 lowers K below Kbar while the force acts",
-                   mean_k_during_force["C4"] < kbar_s2,
-                   f"mean K under force C4 {mean_k_during_force['C4']:.1f} vs Kbar {kbar_s2:g}"),
-    ]
-    if c1_zmp_error_near_events_ratio is not None:
-        out.append(ClaimCheck("C1's lateral ZMP error is worst around the force events",
-                              c1_zmp_error_near_events_ratio > 1.0,
-                              f"C1 lateral ZMP error near events / elsewhere = "
-                              f"{c1_zmp_error_near_events_ratio:.2f}"))
-    return out
 
 
 #: A hand force counts as "on" above this norm (N), for the gains "under the force".
@@ -124,6 +76,13 @@ def horizon_prediction(log: RunLog, steps: tuple[int, ...] = PREDICTION_STEPS) -
     return out
 
 
+def balance_in_force(log: RunLog, scenario: Scenario) -> float:
+    """The cumulated ZMP error over the samples after the first that lie in the force windows (m s;
+    NaN if one of them is undefined, 0 without force)."""
+    inside = force_windows(scenario, log.t_s[1:])
+    return float(np.sum(np.abs(log.zmp_error_m[1:][inside])) * scenario.dt_s)
+
+
 def run_metrics(log: RunLog, scenario: Scenario) -> dict:
     """The metrics of one closed-loop run (the one set every study reports).
 
@@ -142,6 +101,7 @@ def run_metrics(log: RunLog, scenario: Scenario) -> dict:
         "hand_cumulated_m_s": float(cumulated_error(log.hand_error_m[1:], dt)[-1]),
         "balance_cumulated_m_s": float(cumulated_error(log.zmp_error_m[1:], dt)[-1]),
         "hand_undefined_samples": undefined_samples(log.hand_error_m[1:]),
+        "balance_in_force_cumulated_m_s": balance_in_force(log, scenario),
         "balance_undefined_samples": undefined_samples(log.zmp_error_m[1:]),
         "max_hand_error_m": float(np.nanmax(log.hand_error_m)),
         "max_zmp_error_m": float(np.nanmax(log.zmp_error_m)) if zmp_finite else float("nan"),
@@ -160,8 +120,10 @@ def run_metrics(log: RunLog, scenario: Scenario) -> dict:
 
 
 def summarise(logs: dict[str, RunLog], scenario: Scenario, kbar_s2: float) -> dict:
-    """Normalised cumulated errors (C1 = 1), per-run maxima and solver statistics, and the paper's
-    claims, of a set of closed-loop runs of one scenario (keys: controller names, C1 required)."""
+    """Normalised cumulated errors (C1 = 1; balance also inside the force windows only), per-run
+    maxima and solver statistics, and the paper's claims judged with margins
+    (``ocp_preview.claims``), of a set of closed-loop runs of one scenario (keys: controller
+    names, C1 required)."""
     dt = scenario.dt_s
     hand_cum = {k: cumulated_error(v.hand_error_m[1:], dt) for k, v in logs.items()}
     bal_cum = {k: cumulated_error(v.zmp_error_m[1:], dt) for k, v in logs.items()}
@@ -170,18 +132,19 @@ def summarise(logs: dict[str, RunLog], scenario: Scenario, kbar_s2: float) -> di
     t = logs["C1"].t_s
     per_run = {k: run_metrics(v, scenario) for k, v in logs.items()}
     mean_k = {k: r["mean_K_under_force"] for k, r in per_run.items()}
-    near = np.zeros(t.size - 1, dtype=bool)
-    for ev in scenario.force_events:
-        near |= np.abs(t[1:] - ev.t_center_s) <= ev.duration_s
+    in_force_n = normalised({k: np.array([r["balance_in_force_cumulated_m_s"]]) for k, r in per_run.items()}) \
+        if per_run["C1"]["balance_in_force_cumulated_m_s"] > 0 else {k: np.array([np.nan]) for k in per_run}
+    inside = force_windows(scenario, t[1:])
     walking = t[1:] >= scenario.t_first_s
     c1 = logs["C1"]
     lat_err = np.abs(c1.zmp_m[1:, 1] - c1.zmp_ref_m[1:, 1])
-    ratio = (float(lat_err[near & walking].mean() / lat_err[~near & walking].mean())
-             if (near & walking).any() and (~near & walking).any() else None)
-    rows = {k: {"hand_normalised": float(hand_n[k][-1]), "balance_normalised": float(bal_n[k][-1]), **r}
+    ratio = (float(lat_err[inside & walking].mean() / lat_err[~inside & walking].mean())
+             if (inside & walking).any() and (~inside & walking).any() else None)
+    rows = {k: {"hand_normalised": float(hand_n[k][-1]), "balance_normalised": float(bal_n[k][-1]),
+                "balance_in_force_normalised": float(in_force_n[k][-1]), **r}
             for k, r in per_run.items()}
-    claims = []
-    if all(c in logs for c in PAPER_CONTROLLERS):
-        claims = check_claims({k: r["hand_normalised"] for k, r in rows.items()},
-                              {k: r["balance_normalised"] for k, r in rows.items()}, mean_k, kbar_s2, ratio)
-    return {"rows": rows, "claims": [asdict(c) for c in claims], "hand_norm": hand_n, "balance_norm": bal_n}
+    claims = check_claims({k: r["hand_normalised"] for k, r in rows.items()},
+                          {k: r["balance_normalised"] for k, r in rows.items()},
+                          {k: r["balance_in_force_normalised"] for k, r in rows.items()}, mean_k, kbar_s2, ratio)
+    return {"rows": rows, "claims": [asdict(c) | {"text": c.describe()} for c in claims],
+            "hand_norm": hand_n, "balance_norm": bal_n}

@@ -21,6 +21,7 @@ from tqdm import tqdm
 
 from ocp_preview import plots
 from ocp_preview.argparsing import OneLineParser, positive_int
+from ocp_preview.claims import ClaimRules
 from ocp_preview.control.controllers import DEFAULT_CONTROLLERS, PAPER_CONTROLLERS, controller
 from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.io import json_safe, write_json_atomic
@@ -78,10 +79,11 @@ def load_scenario(args: argparse.Namespace) -> Scenario:
 
 
 def print_table(summary: dict) -> None:
-    print(f"{'controller':<10} {'hand':>8} {'balance':>8} {'max|e-e*|':>10} {'max|p-pbar|':>12} "
+    print(f"{'controller':<10} {'hand':>8} {'balance':>8} {'bal(F)':>8} {'max|e-e*|':>10} {'max|p-pbar|':>12} "
           f"{'mean K(F)':>10} {'solve med':>10} {'fails':>6}")
     for k, r in summary["rows"].items():
         print(f"{k:<10} {r['hand_normalised']:8.3f} {r['balance_normalised']:8.3f} "
+              f"{r['balance_in_force_normalised']:8.3f} "
               f"{r['max_hand_error_m'] * 1e3:8.1f}mm {r['max_zmp_error_m'] * 1e3:10.1f}mm "
               f"{r['mean_K_under_force']:10.1f} {r['solve_time_median_s'] * 1e3:8.2f}ms "
               f"{r['solver_failures']:6d}")
@@ -90,9 +92,12 @@ def print_table(summary: dict) -> None:
             print(f"{'':<10} {undefined} undefined error samples (e.g. no contact: no measured ZMP): "
                   "the cumulated errors are undefined (nan)")
     if summary["claims"]:
-        print("\npaper's claims (docs/formulation.md section 6):")
+        print(f"\npaper's claims (docs/formulation.md section 6; 'better' = at least "
+              f"{ClaimRules().better_margin:.0%} lower; the margin measured beside each):")
         for c in summary["claims"]:
-            print(f"  [{'holds' if c['holds'] else 'FAILS'}] {c['claim']}: {c['evidence']}")
+            print(f"  {c['text']}")
+        print(f"  {sum(c['holds'] for c in summary['claims'])} of {len(summary['claims'])} hold; "
+              "bal(F): balance in the force windows only (C1 = 1)")
 
 
 def print_horizon_table(horizon: dict[str, dict], plant: str) -> None:

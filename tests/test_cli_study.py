@@ -16,14 +16,15 @@ def test_reduced_study_quick_and_resume(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "paper's claims" in text and "C4" in text
     res = json.loads((out / "results.json").read_text())
-    assert set(res["rows"]) == {"C1", "C2", "C3", "C4"}
+    assert set(res["rows"]) == {"C1", "C2", "C3", "C4", "C1-wp1e7", "C2-wp1e7"}  # the baselines by default
     assert res["rows"]["C1"]["hand_normalised"] == 1.0 and res["rows"]["C1"]["balance_normalised"] == 1.0
-    assert len(res["claims"]) == 8
+    assert len(res["claims"]) == 13 and all("margin" in c and "needs" in c["text"] for c in res["claims"])
+    assert set(res["horizon_prediction"]["C4"]) == {"10", "25", "50"}
     for fig in ("fig2_cumulated_errors", "fig3_hand_force", "fig4_gains", "fig5_lateral_zmp"):
         assert (out / f"{fig}.png").stat().st_size > 10_000
     # --resume reuses every finished run
     assert study_main(["--quick", "--out", str(out), "--no-progress", "--resume"]) == 0
-    assert capsys.readouterr().out.count("resumed from") == 4
+    assert capsys.readouterr().out.count("resumed from") == 6
 
 
 def test_cli_solve_compare_export(tmp_path, capsys):
