@@ -38,6 +38,7 @@ STUDIES = {
     "tradeoff": "ocp_preview.studies.tradeoff_weights",
     "max-force": "ocp_preview.studies.max_force",
     "consistency": "ocp_preview.studies.consistency",
+    "c4-counterfactuals": "ocp_preview.studies.c4_counterfactuals",
 }
 #: Aliases kept for the iCub commands of earlier versions: alias -> the study it runs.
 STUDY_ALIASES = {"icub": "walk", "icub-standing": "standing"}

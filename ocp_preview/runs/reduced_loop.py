@@ -114,15 +114,19 @@ def run_reduced(
     on_step: Callable[[int], None] | None = None,
     capture_times_s: Sequence[float] = (),
     rescue: Solver | None = None,
+    plant: ReducedPlant | None = None,
+    stop_after_capture: bool = True,
 ) -> tuple[RunLog, list[PreviewInstance]]:
     """Run one controller on the reduced plant over the scenario (``rescue``: the controller's
-    rescue solver, tried on the instances the primary solver fails).
+    rescue solver, tried on the instances the primary solver fails; ``plant``: another reduced
+    plant of the same scenario, default the paper's with the settings' mass, height, gravity).
 
     Returns the log and the instances the controller faced at the first control step with
-    t_k >= each of ``capture_times_s`` (the run stops after the last capture).
+    t_k >= each of ``capture_times_s`` (the run stops after the last capture unless
+    ``stop_after_capture`` is False).
     """
-    plant = ReducedPlant(scenario, settings.mass_kg, settings.com_height_m, me_kg, g_s1,
-                         settings.gravity_m_s2)
+    if plant is None:
+        plant = ReducedPlant(scenario, settings.mass_kg, settings.com_height_m, me_kg, g_s1, settings.gravity_m_s2)
     ctrl = PreviewController(config, scenario, settings, solver, rescue)
     n = scenario.n_control_steps if n_control_steps is None else n_control_steps
     state = plant.reset(settings.kbar_s2, settings.cbar_s1)
@@ -134,7 +138,7 @@ def run_reduced(
         while pending and state.t_s >= pending[0] - 1e-9:
             captured.append(ctrl.instance(preview_state(state, me_kg, g_s1)))
             pending.pop(0)
-        if capture_times_s and not pending:
+        if capture_times_s and not pending and stop_after_capture:
             break
         d = ctrl.update(preview_state(state, me_kg, g_s1))
         state = plant.step(state, d.u_m_s3, d.k_s2, d.c_s1)

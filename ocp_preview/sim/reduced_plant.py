@@ -3,7 +3,9 @@
 The hand follows one step of Eqs. 10-12 with the applied gains K_1, C_1 (so the constant
 b = edd - Me^-1 F - a + G ed of Eq. 12 is invariant along the run), the CoM one step of Eq. 2
 under u_1, and the ZMP is Eq. 1 with the true transmitted force Fec = F - Me edd (Eq. 9),
-whatever the controller assumed.
+whatever the controller assumed. With ``force_feedforward`` the hand controller compensates the
+known force (the Me^-1 F of Eq. 12 is cancelled): the hand does not yield to F and the body
+receives all of it (a counterfactual of docs/formulation.md section 6, not the paper's plant).
 """
 
 from __future__ import annotations
@@ -36,17 +38,23 @@ class ReducedState:
 
 
 class ReducedPlant:
-    """Reduced models of Eqs. 1-2 and 9-12 as the simulated system (no model mismatch)."""
+    """Reduced models of Eqs. 1-2 and 9-12 as the simulated system (no model mismatch);
+    ``force_feedforward``: the hand's Me^-1 F compensated (module docstring)."""
 
     def __init__(self, scenario: Scenario, mass_kg: float, com_height_m: float, me_kg: np.ndarray,
-                 g_s1: np.ndarray, gravity_m_s2: float = 9.81) -> None:
+                 g_s1: np.ndarray, gravity_m_s2: float = 9.81, force_feedforward: bool = False) -> None:
         self.scenario = scenario
         self.mass_kg = mass_kg
         self.com_height_m = com_height_m
         self.me_kg = np.asarray(me_kg, dtype=float)
         self.g_s1 = np.asarray(g_s1, dtype=float)
         self.gravity_m_s2 = gravity_m_s2
+        self.force_feedforward = force_feedforward
         self._offset = np.zeros(3)
+
+    def _yield(self, f_n: np.ndarray) -> np.ndarray:
+        """The hand acceleration the force causes, Me^-1 F of Eq. 12 (zero when compensated)."""
+        return np.zeros(3) if self.force_feedforward else np.linalg.solve(self.me_kg, f_n)
 
     def _zmp(self, chat: np.ndarray, fec: np.ndarray) -> np.ndarray:
         return zmp(chat[0], chat[2], fec, self.mass_kg, self.com_height_m, self.gravity_m_s2)
@@ -58,9 +66,9 @@ class ReducedPlant:
         chat[0] = zmp_reference(sc, np.array([0.0]))[0]
         e, ed, edd_ref = (x[0] for x in hand_reference(sc, np.array([0.0])))
         f = hand_force(sc, np.array([0.0]))[0]
-        edd = edd_ref + np.linalg.solve(self.me_kg, f)  # Eq. 7 with a = edd*, nu = ed
+        edd = edd_ref + self._yield(f)  # Eq. 7 with a = edd*, nu = ed
         a = desired_acceleration(k_s2, c_s1, e, ed, e, ed, edd_ref)
-        self._offset = edd - np.linalg.solve(self.me_kg, f) - a + self.g_s1 @ ed
+        self._offset = edd - self._yield(f) - a + self.g_s1 @ ed
         fec = f - self.me_kg @ edd
         return ReducedState(0.0, chat, e, ed, edd, k_s2, c_s1, f, fec, self._zmp(chat, fec))
 
@@ -73,7 +81,7 @@ class ReducedPlant:
         eref, edref, eddref = (x[0] for x in hand_reference(self.scenario, np.array([t])))
         a = desired_acceleration(k_s2, c_s1, e, ed, eref, edref, eddref)  # Eq. 4
         f = hand_force(self.scenario, np.array([t]))[0]
-        edd = self._offset + np.linalg.solve(self.me_kg, f) + a - self.g_s1 @ ed  # Eq. 12
+        edd = self._offset + self._yield(f) + a - self.g_s1 @ ed  # Eq. 12
         fec = f - self.me_kg @ edd  # Eq. 9: what the body really receives
         chat = com_step(state.chat, np.asarray(u_m_s3, dtype=float), dt)
         return ReducedState(t, chat, e, ed, edd, k_s2, c_s1, f, fec, self._zmp(chat, fec))
