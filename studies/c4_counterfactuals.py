@@ -27,9 +27,18 @@ from typing import Any
 
 import numpy as np
 
+from ocp_preview.argparsing import OneLineParser, positive_int
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.io import json_safe, write_json_atomic
-from ocp_preview.studies.robustness_common import N_DEFAULT, base_parser, code_state, robot_params, scenario_for
+from ocp_preview.solvers.registry import SOLVER_NAMES
+from ocp_preview.studies.common import add_robot_option, out_folder
+from ocp_preview.studies.robustness_common import (
+    DEFAULT_SOLVER,
+    N_DEFAULT,
+    code_state,
+    robot_params,
+    scenario_for,
+)
 from ocp_preview.sweeps import Case, run_sweep
 
 
@@ -70,9 +79,19 @@ QUICK_DURATION_S = 1.15
 QUICK_HORIZON = 100
 
 
-def build_parser():
-    p = base_parser("ocp-preview study c4-counterfactuals", __doc__.splitlines()[0], "out/c4_counterfactuals")
-    p.set_defaults(plant="reduced", horizon=None)
+def build_parser() -> OneLineParser:
+    p = OneLineParser(prog="ocp-preview study c4-counterfactuals", description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true",
+                   help=f"C4 and one counterfactual into the quick walk's first force event (N = {QUICK_HORIZON})")
+    p.add_argument("--out", type=out_folder, default="out/c4_counterfactuals", help="output folder")
+    p.add_argument("--resume", action="store_true", help="keep finished cases with the same parameters")
+    p.add_argument("--workers", type=positive_int, default=1, help="local processes (default 1: the machine is shared)")
+    p.add_argument("--solver", default=DEFAULT_SOLVER, choices=SOLVER_NAMES,
+                   help=f"solver of C4 (default {DEFAULT_SOLVER})")
+    p.add_argument("--horizon", type=positive_int, default=None,
+                   help=f"preview steps N (default {N_DEFAULT}; --quick {QUICK_HORIZON})")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_robot_option(p)
     return p
 
 
@@ -222,8 +241,6 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.horizon is None:
         args.horizon = QUICK_HORIZON if args.quick else N_DEFAULT
-    if args.plant != "reduced":
-        raise InvalidInputError("--plant", "the counterfactuals run on the reduced plant only")
     code_start = code_state()
     cases, chosen = cases_for(args)
     bar = tqdm(total=len(cases), desc="C4 counterfactuals", disable=args.no_progress, file=sys.stderr)
