@@ -44,7 +44,7 @@ class ClaimCheck:
         need = f">= {self.required:+.0%}" if self.required_max is None else (
             f"in [{self.required:+.0%}, {self.required_max:+.0%}]")
         return (f"[{'holds' if self.holds else 'FAILS'}] {self.claim}: {self.evidence} "
-                f"(margin {self.margin:+.1%}, needs {need})")
+                f"(margin {self.margin:+.2%}, needs {need})")
 
 
 def _lower(claim: str, x: float, y: float, required: float, evidence: str) -> ClaimCheck:
