@@ -35,6 +35,7 @@ from ocp_preview.studies.common import add_robot_option, out_folder
 from ocp_preview.studies.robustness_common import (
     DEFAULT_SOLVER,
     N_DEFAULT,
+    case_params,
     code_state,
     robot_params,
     scenario_for,
@@ -90,6 +91,9 @@ def build_parser() -> OneLineParser:
                    help=f"solver of C4 (default {DEFAULT_SOLVER})")
     p.add_argument("--horizon", type=positive_int, default=None,
                    help=f"preview steps N (default {N_DEFAULT}; --quick {QUICK_HORIZON})")
+    p.add_argument("--dart", nargs="+", default=[], metavar="CASE",
+                   help="also walk these counterfactuals (and C4) in DART, 7 s each (a few minutes per case); "
+                        f"one of {[c.key for c in COUNTERFACTUALS if not c.force_feedforward]}")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_robot_option(p)
     return p
@@ -132,6 +136,12 @@ def counterfactual_case(params: Mapping[str, Any]) -> dict[str, Any]:
     """One closed-loop run on the reduced plant (picklable): the metrics of ``run_metrics``, the
     K under the force (mean, min, max) and, for ``first_order_at_s``, the first-order analysis."""
     from threadpoolctl import threadpool_limits
+
+    if params.get("plant") == "dart":
+        from ocp_preview.studies.robustness_common import dart_walk_case
+
+        with threadpool_limits(1):
+            return dart_walk_case(params)
 
     from ocp_preview.control.controllers import controller
     from ocp_preview.control.preview import PreviewSettings
@@ -230,6 +240,18 @@ def cases_for(args: Any) -> tuple[list[Case], list[Counterfactual]]:
         if c.key in ("C4", "feed-forward", "w_ph-1e5", "w_ph-1e5-w_e-1e3"):
             params["first_order_at_s"] = _first_order_times(sc, duration)
         cases.append(Case(c.key, params))
+    by_key = {c.key: c for c in COUNTERFACTUALS}
+    for key in dict.fromkeys(["C4", *args.dart]) if args.dart else []:
+        c = by_key.get(key)
+        if c is None or c.force_feedforward:
+            raise InvalidInputError("--dart", f"expected counterfactuals without feed-forward, one of "
+                                    f"{[k for k, v in by_key.items() if not v.force_feedforward]}, got {key!r}")
+        from ocp_preview.control.controllers import controller
+
+        weights = {**controller("C4").weights.to_dict(), **c.weights}
+        cases.append(Case(f"dart-{key}", case_params("C4", scaled_scenario(sc.to_dict(), c.force_factor), robot,
+                                                     n_steps=args.horizon, solver=args.solver, weights=weights,
+                                                     plant="dart")))
     return cases, chosen
 
 
@@ -266,11 +288,21 @@ def main(argv: list[str] | None = None) -> int:
                      "max_K_under_force": r["max_K_under_force"], "kbar_s2": kbar,
                      "lowers_K": bool(r["mean_K_under_force"] <= 0.98 * kbar),
                      "first_order": r.get("first_order", [])})
+    dart = {k[5:]: {"mean_K_under_force": r["mean_K_under_force"], "K_range": r["K_range"],
+                    "hand_cumulated_m_s": r["hand_cumulated_m_s"], "balance_cumulated_m_s": r["balance_cumulated_m_s"],
+                    "balance_in_force_cumulated_m_s": r["balance_in_force_cumulated_m_s"], "fell": r["fell"]}
+            for k, r in res.items() if k.startswith("dart-") and r is not None}
     print_tables(rows, wall)
+    if dart:
+        print("\nin DART (iCub walking, 7 s): absolute cumulated errors (m s)")
+        print(f"{'case':<22} {'hand':>8} {'balance':>8} {'bal(F)':>8} {'mean K(F)':>10} fell")
+        for k, r in dart.items():
+            print(f"{k:<22} {r['hand_cumulated_m_s']:8.4f} {r['balance_cumulated_m_s']:8.4f} "
+                  f"{r['balance_in_force_cumulated_m_s']:8.4f} {r['mean_K_under_force']:10.2f} {r['fell']}")
     out = Path(args.out)
     write_json_atomic(out / "results.json", json_safe({
         "study": "c4-counterfactuals", "robot": args.robot, "quick": args.quick, "n_steps": args.horizon,
-        "solver": args.solver, "rows": rows, "wall_time_s": wall,
+        "solver": args.solver, "rows": rows, "dart": dart, "wall_time_s": wall,
         "normalisation": "cumulated errors / C1's with the same force (feed-forward: C1 of the paper's plant)",
         "code": {"start": code_start, "end": code_state()},
         "failed_cases": [k for k, o in outcomes.items() if not o.ok]}))
