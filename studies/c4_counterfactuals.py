@@ -288,17 +288,18 @@ def main(argv: list[str] | None = None) -> int:
                      "max_K_under_force": r["max_K_under_force"], "kbar_s2": kbar,
                      "lowers_K": bool(r["mean_K_under_force"] <= 0.98 * kbar),
                      "first_order": r.get("first_order", [])})
-    dart = {k[5:]: {"mean_K_under_force": r["mean_K_under_force"], "K_range": r["K_range"],
-                    "hand_cumulated_m_s": r["hand_cumulated_m_s"], "balance_cumulated_m_s": r["balance_cumulated_m_s"],
-                    "balance_in_force_cumulated_m_s": r["balance_in_force_cumulated_m_s"], "fell": r["fell"]}
-            for k, r in res.items() if k.startswith("dart-") and r is not None}
+    dart = {k[5:]: {name: (float("nan") if r.get(name) is None else r[name]) for name in (
+        "hand_cumulated_m_s", "balance_cumulated_m_s", "balance_in_force_cumulated_m_s", "mean_K_under_force",
+        "simulated_s")} | {"K_range": r["K_range"], "fell": r["fell"], "fall_reason": r["fall_reason"]}
+        for k, r in res.items() if k.startswith("dart-") and r is not None}
     print_tables(rows, wall)
     if dart:
         print("\nin DART (iCub walking, 7 s): absolute cumulated errors (m s)")
-        print(f"{'case':<22} {'hand':>8} {'balance':>8} {'bal(F)':>8} {'mean K(F)':>10} fell")
+        print(f"{'case':<22} {'hand':>8} {'balance':>8} {'bal(F)':>8} {'mean K(F)':>10} {'walked':>7}")
         for k, r in dart.items():
             print(f"{k:<22} {r['hand_cumulated_m_s']:8.4f} {r['balance_cumulated_m_s']:8.4f} "
-                  f"{r['balance_in_force_cumulated_m_s']:8.4f} {r['mean_K_under_force']:10.2f} {r['fell']}")
+                  f"{r['balance_in_force_cumulated_m_s']:8.4f} {r['mean_K_under_force']:10.2f} "
+                  f"{r['simulated_s']:6.2f}s" + (f"  fell: {r['fall_reason']}" if r["fell"] else ""))
     out = Path(args.out)
     write_json_atomic(out / "results.json", json_safe({
         "study": "c4-counterfactuals", "robot": args.robot, "quick": args.quick, "n_steps": args.horizon,
