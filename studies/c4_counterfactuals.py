@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from ocp_preview.argparsing import OneLineParser, positive_int
+from ocp_preview.claims import ClaimRules
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.io import json_safe, write_json_atomic
 from ocp_preview.solvers.registry import SOLVER_NAMES
@@ -286,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
                      "balance_normalised": r["balance_cumulated_m_s"] / ref["balance_cumulated_m_s"],
                      "mean_K_under_force": r["mean_K_under_force"], "min_K_under_force": r["min_K_under_force"],
                      "max_K_under_force": r["max_K_under_force"], "kbar_s2": kbar,
-                     "lowers_K": bool(r["mean_K_under_force"] <= 0.98 * kbar),
+                     "lowers_K": bool(r["mean_K_under_force"] <= (1.0 - ClaimRules().better_margin) * kbar),
                      "first_order": r.get("first_order", [])})
     dart = {k[5:]: {name: (float("nan") if r.get(name) is None else r[name]) for name in (
         "hand_cumulated_m_s", "balance_cumulated_m_s", "balance_in_force_cumulated_m_s", "mean_K_under_force",
