@@ -107,8 +107,8 @@ def print_horizon_table(horizon: dict[str, dict], plant: str) -> None:
     print(f"{'controller':<10} " + " ".join(f"{'ZMP i=' + i:>9}" for i in steps) + "  "
           + " ".join(f"{'hand i=' + i:>10}" for i in steps))
     for name, h in horizon.items():
-        print(f"{name:<10} " + " ".join(f"{h[i]['zmp_rms_m'] * 1e3:9.2f}" for i in steps) + "  "
-              + " ".join(f"{h[i]['hand_rms_m'] * 1e3:10.2f}" for i in steps))
+        print(f"{name:<10} " + " ".join(f"{h[i]['zmp_rms_m'] * 1e3:9.3f}" for i in steps) + "  "
+              + " ".join(f"{h[i]['hand_rms_m'] * 1e3:10.3f}" for i in steps))
 
 
 #: The figures ``write_figures`` draws (Figs. 2-5), in order.
