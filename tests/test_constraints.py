@@ -22,7 +22,7 @@ from ocp_preview.problem.cost import constant_gains
 from ocp_preview.problem.examples import random_instance, with_box_constraints
 from ocp_preview.problem.instance import PreviewInstance, load_instance, save_instance
 from ocp_preview.robots import load_robot
-from ocp_preview.scenario.scenario import Scenario
+from ocp_preview.scenario.scenario import Scenario, support_polygon
 from ocp_preview.scenario.support import preview_constraints, preview_support_polygons
 
 ICUB = load_robot("icub").geometry
@@ -191,3 +191,20 @@ def test_export_instance_with_constraints(tmp_path):
     assert cli_main(["export-instance", "--controller", "C2", "--time", "0.3", "--quick", "--horizon", "40",
                      "-o", str(plain)]) == 0
     assert "constraints" not in json.loads(plain.read_text())
+
+
+def test_horizon_polygons_are_the_support_polygon_of_each_step():
+    """The per-contact-set hulls of a horizon equal ``support_polygon`` evaluated at every step
+    (walk start, transfers, landings, the end of the run)."""
+    sc = Scenario.for_robot(ICUB)
+    for t_k in (0.0, 1.17, 2.04, 3.333, sc.t_end_s - 0.5):
+        polys = preview_support_polygons(sc, t_k, 150)
+        for i, p in enumerate(polys, start=1):
+            np.testing.assert_array_equal(p, support_polygon(sc, t_k + sc.dt_s * i))
+
+
+def test_a_repeated_bad_polygon_is_named_at_its_first_step():
+    good = np.array([[0.0, 0.0], [0.1, 0.0], [0.1, 0.1], [0.0, 0.1]])
+    bad = good[::-1].copy()  # clockwise
+    with pytest.raises(InvalidInputError, match=r"support_polygons\[1\].*clockwise"):
+        PreviewConstraints(0.005, (good, bad, bad, good))

@@ -145,8 +145,13 @@ class PreviewConstraints:
         if not isinstance(polys, (list, tuple)):
             raise InvalidInputError("constraints.support_polygons", f"expected a list of polygons, got "
                                     f"{type(polys).__name__}")
-        object.__setattr__(self, "support_polygons_m", tuple(
-            validate_polygon(f"constraints.support_polygons[{i}]", p) for i, p in enumerate(polys)))
+        checked: dict[int, np.ndarray] = {}  # a polygon object repeated over steps is checked once
+        out = []
+        for i, p in enumerate(polys):
+            if id(p) not in checked:
+                checked[id(p)] = validate_polygon(f"constraints.support_polygons[{i}]", p)
+            out.append(checked[id(p)])
+        object.__setattr__(self, "support_polygons_m", tuple(out))
         if self.terminal is not None and not isinstance(self.terminal, TerminalDcm):
             raise InvalidInputError("constraints.terminal", f"expected TerminalDcm or None, got {self.terminal!r}")
 

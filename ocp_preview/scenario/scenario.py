@@ -277,10 +277,18 @@ def zmp_reference(sc: Scenario, t_s: np.ndarray) -> np.ndarray:
     return np.column_stack([np.interp(t, knots_t, knots_p[:, 0]), np.interp(t, knots_t, knots_p[:, 1])])
 
 
+#: Tolerance (s) of the contact test: knot times are sums of floats (1.2 + 7 * 0.8 is not exactly 6.8).
+CONTACT_EPS_S = 1e-9
+
+
+def in_contact(foot: Footstep, t_s: float) -> bool:
+    """Whether a placement is in contact at t (its landing and lift-off instants included)."""
+    return foot.t_on_s - CONTACT_EPS_S <= t_s <= foot.t_off_s + CONTACT_EPS_S
+
+
 def feet_in_contact(sc: Scenario, t_s: float) -> list[Footstep]:
     """Placements in contact at t (a landing instant counts as double support)."""
-    eps = 1e-9  # knot times are sums of floats: 1.2 + 7 * 0.8 is not exactly 6.8
-    return [f for f in footsteps(sc) if f.t_on_s - eps <= t_s <= f.t_off_s + eps]
+    return [f for f in footsteps(sc) if in_contact(f, t_s)]
 
 
 def sole_corners_world(sc: Scenario, foot: Footstep) -> np.ndarray:
