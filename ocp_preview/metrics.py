@@ -101,7 +101,8 @@ def run_metrics(log: RunLog, scenario: Scenario) -> dict:
 
     Cumulated errors over the control steps after the first (m s; NaN once a sample is undefined,
     with the undefined samples counted), the worst errors (m), the measured ZMP's smallest signed
-    distance to the real support (m; its time, and whether it left the support), the gains under
+    distance to the real support (m; its time, whether it left the support, the samples outside and
+    the first time outside, None if never), the gains under
     the force (NaN where the scenario has no force), solver statistics, and the number of steps run.
     """
     dt, t = scenario.dt_s, log.t_s
@@ -109,6 +110,7 @@ def run_metrics(log: RunLog, scenario: Scenario) -> dict:
     margins = np.array([support_margin(support_polygon(scenario, min(tk, scenario.t_end_s)), p)
                         if np.all(np.isfinite(p)) else np.nan for tk, p in zip(t, log.zmp_m, strict=True)])
     worst = int(np.nanargmin(margins)) if np.isfinite(margins).any() else 0
+    outside = margins < 0.0  # NaN (undefined ZMP) is not counted outside
     zmp_finite = np.isfinite(log.zmp_error_m).any()
     return {
         "hand_cumulated_m_s": float(cumulated_error(log.hand_error_m[1:], dt)[-1]),
@@ -120,6 +122,8 @@ def run_metrics(log: RunLog, scenario: Scenario) -> dict:
         "min_support_margin_m": float(margins[worst]),
         "min_support_margin_t_s": float(t[worst]),
         "zmp_left_support": bool(margins[worst] < 0.0),
+        "steps_outside_support": int(outside.sum()),
+        "first_outside_support_t_s": float(t[np.argmax(outside)]) if outside.any() else None,
         "mean_K_under_force": float(np.mean(log.k_s2[on])) if on.any() else float("nan"),
         "K_range": [float(log.k_s2.min()), float(log.k_s2.max())],
         "solve_time_median_s": float(np.median(log.solve_time_s)),

@@ -53,6 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--baselines", action="store_true",
                    help="also run C1 and C2 with w_p = 1e7 (fairer baselines, beyond the paper)")
     p.add_argument("--scenario", type=Path, help="scenario JSON (default: the paper's experiment)")
+    p.add_argument("--constraints", action="store_true",
+                   help="hard ZMP-in-support (margin 5 mm) and terminal DCM constraints in every preview "
+                        "(C1, C2 then solve their fixed-gain problem with --solver)")
     p.add_argument("--resume", action="store_true", help="keep finished runs with the same config")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_robot_option(p)
@@ -76,13 +79,17 @@ def load_scenario(args: argparse.Namespace) -> Scenario:
 
 
 def print_table(summary: dict) -> None:
-    print(f"{'controller':<10} {'hand':>8} {'balance':>8} {'max|e-e*|':>10} {'max|p-pbar|':>12} "
-          f"{'mean K(F)':>10} {'solve med':>10} {'fails':>6}")
+    """The normalised errors, worst errors, the measured ZMP's smallest distance to the real support
+    (margin, < 0: outside), mean K under the force, solve time, failed and infeasible previews and
+    the fallbacks applied."""
+    print(f"{'controller':<10} {'hand':>8} {'balance':>8} {'max|e-e*|':>10} {'max|p-pbar|':>12} {'margin':>9} "
+          f"{'mean K(F)':>10} {'solve med':>10} {'fails':>6} {'infeas':>6} {'fallbk':>6}")
     for k, r in summary["rows"].items():
         print(f"{k:<10} {r['hand_normalised']:8.3f} {r['balance_normalised']:8.3f} "
               f"{r['max_hand_error_m'] * 1e3:8.1f}mm {r['max_zmp_error_m'] * 1e3:10.1f}mm "
+              f"{r['min_support_margin_m'] * 1e3:7.1f}mm "
               f"{r['mean_K_under_force']:10.1f} {r['solve_time_median_s'] * 1e3:8.2f}ms "
-              f"{r['solver_failures']:6d}")
+              f"{r['solver_failures']:6d} {r['infeasible_previews']:6d} {r['fallbacks']:6d}")
         undefined = r.get("balance_undefined_samples", 0) + r.get("hand_undefined_samples", 0)
         if undefined:
             print(f"{'':<10} {undefined} undefined error samples (e.g. no contact: no measured ZMP): "
@@ -116,7 +123,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     scenario = load_scenario(args)
     terms = load_robot(args.robot).reduced_terms()
-    settings = PreviewSettings(n_steps=args.horizon, mass_kg=terms.mass_kg, com_height_m=scenario.com_height_m)
+    settings = PreviewSettings(n_steps=args.horizon, mass_kg=terms.mass_kg, com_height_m=scenario.com_height_m,
+                               constraints=args.constraints)
     check_vertical_force(scenario, terms.mass_kg, horizon_s=settings.n_steps * scenario.dt_s)
     out = prepare_out_dir(args.out)
     names = list(PAPER_CONTROLLERS) + (["C1-wp1e7", "C2-wp1e7"] if args.baselines else [])
@@ -147,10 +155,11 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.perf_counter() - t_start
     summary = summarise(logs, scenario, settings.kbar_s2)
     print(f"\nreduced closed loop, N = {settings.n_steps}, dt = {scenario.dt_s} s, T_end = {scenario.t_end_s:g} s, "
-          f"solver for C3/C4: {args.solver}, wall time {wall:.1f} s")
+          f"solver for C3/C4: {args.solver}, constraints {'on' if args.constraints else 'off'}, wall time {wall:.1f} s")
     print_table(summary)
     # results first: a figure that cannot be drawn (matplotlib set-up, full disk) loses no result
-    write_json_atomic(out / "results.json", json_safe({"robot": args.robot, "rows": summary["rows"],
+    write_json_atomic(out / "results.json", json_safe({"robot": args.robot, "constraints": args.constraints,
+                                                       "rows": summary["rows"],
                                                        "claims": summary["claims"],
                                                        "config": config, "wall_time_s": wall,
                                                        "figures": [str(out / f) for f in FIGURES]}))

@@ -52,6 +52,18 @@ def base_parser(prog: str, description: str, default_out: str) -> argparse.Argum
     return p
 
 
+#: ``--constraints`` values: the hard constraints off (the paper's problem) or on.
+CONSTRAINT_SWITCH = ("off", "on")
+
+
+def add_constraints_option(p: argparse.ArgumentParser) -> None:
+    """``--constraints off on``: run every case without and/or with the hard ZMP-in-support and
+    terminal DCM constraints (margin 5 mm, ``PreviewSettings.constraints``)."""
+    p.add_argument("--constraints", nargs="+", choices=CONSTRAINT_SWITCH, default=["off"],
+                   help="hard ZMP-in-support and terminal DCM constraints in the previews: off (default), on, "
+                        "or both (off on)")
+
+
 def scenario_for(args: argparse.Namespace) -> Any:
     """The paper's experiment (``--quick``: the short one) on ``--robot`` (``studies.common.paper_scenario``)."""
     return paper_scenario(args.robot, quick=args.quick)
@@ -67,12 +79,17 @@ def robot_params(name: str = "icub") -> dict[str, Any]:
 
 def case_params(controller: str, scenario: Mapping[str, Any], robot: Mapping[str, Any], *, n_steps: int,
                 solver: str, force_scale: float = 1.0, force_shift_s: float = 0.0,
-                weights: Mapping[str, float] | None = None, plant: str = "reduced") -> dict[str, Any]:
-    """Parameters of one closed-loop case (JSON); ``plant`` 'reduced' or 'dart'."""
+                weights: Mapping[str, float] | None = None, plant: str = "reduced",
+                constraints: bool = False) -> dict[str, Any]:
+    """Parameters of one closed-loop case (JSON); ``plant`` 'reduced' or 'dart'; ``constraints``:
+    the hard ZMP-in-support and terminal DCM constraints in every preview (``PreviewSettings.constraints``,
+    default margin)."""
     d: dict[str, Any] = {"controller": controller, "scenario": dict(scenario), **robot, "n_steps": n_steps,
                          "solver": solver, "force_scale": force_scale, "force_shift_s": force_shift_s}
     if weights is not None:
         d["weights"] = dict(weights)
+    if constraints:  # unconstrained cases keep their parameters (and their --resume files)
+        d["constraints"] = True
     if plant != "reduced":  # reduced cases keep their parameters (and their --resume files)
         d["plant"] = plant
     return d
@@ -110,6 +127,7 @@ def reduced_case(params: Mapping[str, Any]) -> dict[str, Any]:
         n_steps=n, mass_kg=params["mass_kg"], com_height_m=sc.com_height_m,
         bounds=GainBounds(c_max=min(100.0, 1.0 / sc.dt_s)),  # C dt <= 1 (Eq. 10)
         force_scale=params["force_scale"], force_shift_s=params["force_shift_s"],
+        constraints=bool(params.get("constraints", False)),
     )
     log, _ = run_reduced(cfg, sc, settings, make_solver(params["solver"]), np.asarray(params["me_kg"]),
                          np.asarray(params["g_s1"]))
@@ -138,6 +156,7 @@ def dart_walk_case(params: Mapping[str, Any]) -> dict[str, Any]:
         r.geometry, n_steps=int(params["n_steps"]),
         bounds=GainBounds(c_max=min(100.0, 1.0 / sc.dt_s)),
         force_scale=params["force_scale"], force_shift_s=params["force_shift_s"],
+        constraints=bool(params.get("constraints", False)),
     )
     log = run_walking(r, DartSimulator(r.urdf_xml, r.model, r.hand_frame), sc, cfg, settings,
                       make_solver(params["solver"]), WalkingParams())

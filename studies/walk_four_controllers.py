@@ -70,6 +70,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="CoM state the preview reads (see ocp_preview.runs.walking)")
     p.add_argument("--duration", type=positive_float, help="simulated time (s), default the whole scenario")
     p.add_argument("--scenario", type=Path, help="scenario JSON (default: the paper's experiment)")
+    p.add_argument("--constraints", action="store_true",
+                   help="hard ZMP-in-support (margin 5 mm) and terminal DCM constraints in every preview")
     p.add_argument("--reduced-dir", type=Path, help="a reduced study's --out, for side-by-side figures")
     p.add_argument("--workers", type=positive_int, default=1, help="controllers run in this many processes")
     p.add_argument("--resume", action="store_true", help="keep finished runs with the same config")
@@ -115,7 +117,7 @@ def run_one(name: str, scenario: Scenario, args: argparse.Namespace, out_npz: Pa
     """One controller's walk; writes its npz and returns its walking-quality row."""
     with threadpool_limits(1):
         robot, sim, z0 = _setup(args.robot)
-        settings = PreviewSettings.for_robot(robot.geometry, n_steps=args.horizon)
+        settings = PreviewSettings.for_robot(robot.geometry, n_steps=args.horizon, constraints=args.constraints)
         n = int(round((args.duration or scenario.t_end_s) / scenario.dt_s))
         bar = tqdm(total=n, desc=name, disable=not progress, file=sys.stderr)
         log = run_walking(robot, sim, scenario, controller(name), settings, solver_for(args.solver, args.nm_budget),
@@ -193,7 +195,8 @@ def main(argv: list[str] | None = None) -> int:
     runs_dir = out / "runs"
     config = {"robot": args.robot, "scenario": scenario.to_dict(),
               "horizon": args.horizon, "solver": args.solver, "rescue": args.rescue,
-              "nm_budget": args.nm_budget, "com_feedback": args.com_feedback, "duration": args.duration}
+              "nm_budget": args.nm_budget, "com_feedback": args.com_feedback, "duration": args.duration,
+              "constraints": args.constraints}
     for name in args.controllers:
         controller(name)  # unknown names fail before any run
     todo, rows = [], {}
@@ -236,7 +239,8 @@ def main(argv: list[str] | None = None) -> int:
     planned = [] if summary is None else [*FIGURES, *(["fig2_reduced_vs_dart.png"] if args.reduced_dir else [])]
     # results first: a figure that cannot be drawn (matplotlib set-up, full disk) loses no result
     write_json_atomic(out / "results.json", json_safe({
-        "robot": args.robot, "quality": rows, "config": config, "kbar_s2": kbar_s2, "wall_time_s": wall,
+        "robot": args.robot, "constraints": args.constraints,
+        "quality": rows, "config": config, "kbar_s2": kbar_s2, "wall_time_s": wall,
         "figures": [str(out / f) for f in planned],
         **({"rows": summary["rows"], "claims": summary["claims"]} if summary else {}),
     }))

@@ -10,7 +10,11 @@ same variant shifted; the chain's first instance is left out of the warm rows). 
 clock of the whole ``solve`` call (perf_counter around it: data preparation, warm-start rollout,
 every iteration, the result and the fallback if any; the libraries are built before timing).
 Cost gap = cost / IPOPT cold cost - 1 (same constraints); active = edge rows (Eqs. C1, C3) with
-|slack| <= 1e-6 m at the solution, by the numpy check of Eq. 1.
+|slack| <= 1e-6 m at the solution, by the numpy check of Eq. 1 (median and largest over the chain;
+"zmp st": median count of previewed steps with an active ZMP row; "term": solutions with the terminal
+DCM row active). With the default 5 mm margin the ZMP rows of the default chain are inactive; a
+margin near the sole's lateral half-width (e.g. ``--zmp-margin 0.024`` on the iCub: 25 mm) makes
+some active.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ocp_preview.io import write_json_atomic
-from ocp_preview.problem.constraints import check_constraints
+from ocp_preview.problem.constraints import ACTIVE_TOL_M, check_constraints
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.solvers.base import SolveResult, shift_solution
 from ocp_preview.solvers.fast import FastSolver
@@ -47,6 +51,9 @@ class ConstrainedBenchRow:
     max_abs_cost_gap: float
     max_kkt_residual: float
     median_active: float
+    max_active: int
+    median_active_zmp_steps: float  # previewed steps whose ZMP sits on an edge of its shrunk polygon (Eq. C1)
+    terminal_active: int  # solutions whose terminal DCM row is active (Eq. C3)
     min_slack_m: float  # smallest constraint slack at the solutions (numpy check; nan when off)
     successes: int
     samples: int
@@ -98,26 +105,32 @@ def rows_for(n: int, label: str, chain: list[PreviewInstance], results: dict[str
         if chain[0].constraints is not None:
             checks = [check_constraints(chain[i], res[i].k_s2, res[i].c_s1, res[i].u_m_s3) for i in idx]
             active, slack = float(np.median([c.n_active for c in checks])), min(c.worst_m for c in checks)
+            most = max(c.n_active for c in checks)
+            zmp_steps = float(np.median([np.count_nonzero(np.abs(c.zmp_slack_m) <= ACTIVE_TOL_M) for c in checks]))
+            terminal = sum(bool(abs(c.dcm_slack_m) <= ACTIVE_TOL_M) for c in checks)
         else:
-            active, slack = 0.0, float("nan")
+            active, slack, most, zmp_steps, terminal = 0.0, float("nan"), 0, 0.0, 0
         rows.append(ConstrainedBenchRow(
             n, label, name, float(np.median(t)), float(np.percentile(t, 95)),
             float(np.median([res[i].iterations for i in idx])), float(np.median(gaps)),
-            float(np.max(np.abs(gaps))), float(max(res[i].kkt_residual for i in idx)), active, slack,
+            float(np.max(np.abs(gaps))), float(max(res[i].kkt_residual for i in idx)), active, most, zmp_steps,
+            terminal, slack,
             sum(res[i].success for i in idx), len(idx)))
     return rows
 
 
 def format_header() -> str:
     return (f"{'N':>4} {'cons':<4} {'variant':<11} {'median':>9} {'p95':>9} {'iter':>5} {'gap med':>10} "
-            f"{'|gap| max':>10} {'kkt max':>9} {'active':>6} {'min slack':>10} {'ok':>6}")
+            f"{'|gap| max':>10} {'kkt max':>9} {'active':>6} {'max':>4} {'zmp st':>6} {'term':>4} {'min slack':>10} "
+            f"{'ok':>6}")
 
 
 def format_row(r: ConstrainedBenchRow) -> str:
     return (f"{r.n_steps:4d} {r.constraints:<4} {r.variant:<11} {r.median_time_s * 1e3:7.2f}ms "
             f"{r.p95_time_s * 1e3:7.2f}ms {r.median_iterations:5.0f} {r.median_cost_gap:10.2e} "
-            f"{r.max_abs_cost_gap:10.2e} {r.max_kkt_residual:9.1e} {r.median_active:6.0f} "
-            f"{r.min_slack_m:10.2e} {r.successes:3d}/{r.samples}")
+            f"{r.max_abs_cost_gap:10.2e} {r.max_kkt_residual:9.1e} {r.median_active:6.0f} {r.max_active:4d} "
+            f"{r.median_active_zmp_steps:6.0f} {r.terminal_active:4d} {r.min_slack_m:10.2e} "
+            f"{r.successes:3d}/{r.samples}")
 
 
 def main_constrained(horizons: list[int], length: int, t_start_s: float, quick: bool, margin_m: float,
