@@ -7,6 +7,7 @@ import numpy as np
 from ocp_preview.cli import main as cli_main
 from ocp_preview.problem.examples import random_instance
 from ocp_preview.problem.instance import save_instance
+from ocp_preview.runs.reduced_loop import RunLog
 from ocp_preview.studies.reduced_four_controllers import main as study_main
 
 
@@ -66,3 +67,24 @@ def test_study_rejects_a_lifting_scenario_force_by_event(tmp_path, capsys):
     assert cli_main(["study", "reduced", "--scenario", str(scenario), "--out", str(out)]) == 2
     assert "force_events[0].peak_n[2]" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_reduced_study_quick_with_constraints(tmp_path, capsys):
+    """--constraints: every controller's previews carry the hard constraints (C1, C2 through the
+    solver, not Eq. 14); the measured ZMP of the controllers whose model carries the hand force
+    (C2-C4) stays inside the real support; the counts are printed. (C1's model ignores the force:
+    its previewed ZMP is constrained, the plant's is not.)"""
+    out = tmp_path / "study"
+    assert study_main(["--quick", "--constraints", "--solver", "fast", "--horizon", "50", "--out", str(out),
+                       "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "constraints on" in text and "infeas" in text and "fallbk" in text
+    res = json.loads((out / "results.json").read_text())
+    assert res["constraints"] is True and res["config"]["settings"]["constraints"] is True
+    for name, row in res["rows"].items():
+        assert row["infeasible_previews"] <= row["fallbacks"], name
+        if name != "C1":
+            assert row["min_support_margin_m"] > 0.0, name
+    c1 = RunLog.load(out / "runs" / "C1.npz")
+    assert "not_optimised" not in set(c1.status.astype(str))  # C1 solved its fixed-gain problem, not Eq. 14
+    assert np.all(c1.k_s2 == c1.k_s2[0])  # at Kbar

@@ -47,6 +47,28 @@ def test_horizon_quick(tmp_path: Path) -> None:
     assert rows["C4_N=150_dt=0.01"]["balance_normalised"] < 1.0
 
 
+def test_horizon_quick_with_constraints(tmp_path: Path) -> None:
+    """C4 at N = 100 leaves the support without the hard constraints and stays inside with them
+    (the terminal DCM in every preview); every count the rows report comes from the run files."""
+    res = _run("horizon", tmp_path, "--constraints", "off", "on", "--controllers", "C4", "--horizons", "100",
+               "--periods", "--solver", "fast")
+    assert res["constraints"] == ["off", "on"] and not res["failed_cases"]
+    rows = {r["key"]: r for r in res["rows"]}
+    assert set(rows) == {"C4_N=100_dt=0.01", "C4_N=100_dt=0.01_constraints=on"}
+    off, on = rows["C4_N=100_dt=0.01"], rows["C4_N=100_dt=0.01_constraints=on"]
+    assert off["constraints"] == "off" and on["constraints"] == "on"
+    assert off["min_support_margin_m"] < 0 and off["steps_outside_support"] > 0
+    assert on["min_support_margin_m"] > 0 and on["steps_outside_support"] == 0
+    assert on["first_outside_support_t_s"] is None and off["first_outside_support_t_s"] > 0
+    case = json.loads((tmp_path / "cases" / "C4_N=100_dt=0.01_constraints=on.json").read_text())
+    assert case["params"]["constraints"] is True
+    assert "constraints" not in json.loads((tmp_path / "cases" / "C4_N=100_dt=0.01.json").read_text())["params"]
+    for r in (off, on):
+        result = json.loads((tmp_path / "cases" / f"{r['key']}.json").read_text())["result"]
+        assert (r["infeasible_previews"], r["fallbacks"]) == (result["infeasible_previews"], result["fallbacks"])
+        assert r["infeasible_previews"] <= r["fallbacks"]  # no rescue: every infeasible preview falls back
+
+
 def test_tradeoff_quick_and_resume(tmp_path: Path) -> None:
     res = _run("tradeoff", tmp_path)
     _figures_exist(res)
@@ -71,6 +93,42 @@ def test_max_force_quick(tmp_path: Path) -> None:
     assert by["C1"]["smallest_scale_failed"] is not None  # C1 (blind to the force) falls first
     for c in ("C2", "C3", "C4"):
         assert (by[c]["largest_scale_withstood"] or 0.0) > by["C1"]["largest_scale_withstood"]
+
+
+def test_max_force_feasibility_bracket_from_the_runs() -> None:
+    """With constraints, two brackets on the same runs: ZMP inside the support, and no preview
+    reported infeasible; a run that raised counts as neither."""
+    from ocp_preview.studies.max_force import Bracket, feasible, withstood
+    from ocp_preview.sweeps import CaseOutcome
+
+    def run(left: bool, infeasible: int, status: str = "ok") -> CaseOutcome:
+        result = None if status == "error" else {"zmp_left_support": left, "infeasible_previews": infeasible}
+        return CaseOutcome("k", {}, status, result, "boom" if status == "error" else None, 0.0)
+
+    inside = Bracket()
+    feas = Bracket()
+    for scale, o in ((1.0, run(False, 0)), (4.0, run(False, 3)), (16.0, run(True, 40)), (2.5, run(False, 0))):
+        inside.record(scale, withstood(o))
+        feas.record(scale, feasible(o))
+    assert (inside.ok, inside.fail) == (4.0, 16.0)  # the constraints kept the ZMP inside at x4 ...
+    assert (feas.ok, feas.fail) == (2.5, 4.0)  # ... but a preview was already infeasible there
+    assert feas.next_scale(0.25, 1 / 64) == pytest.approx(3.25) and inside.next_scale(0.25, 1 / 64) == 10.0
+    failed = run(False, 0, "error")
+    assert not withstood(failed) and not feasible(failed)
+
+
+def test_max_force_quick_with_constraints_records_every_fallback(tmp_path: Path) -> None:
+    res = _run("max-force", tmp_path, "--controllers", "C3", "--constraints", "on", "--max-rounds", "1")
+    (row,) = res["rows"]
+    assert row["controller"] == "C3" and row["constraints"] == "on" and res["constraints"] == ["on"]
+    (entry,) = row["history"]
+    case = json.loads((tmp_path / "cases" / "C3_x1_constraints=on.json").read_text())
+    assert case["params"]["constraints"] is True
+    for name in ("solver_failures", "infeasible_previews", "fallbacks"):
+        assert entry[name] == case["result"][name]
+    assert row["fallbacks_total"] == entry["fallbacks"]
+    assert entry["feasible"] == (entry["infeasible_previews"] == 0)
+    assert (row["largest_scale_feasible"] == 1.0) == entry["feasible"]
 
 
 @pytest.mark.parametrize("name", ["force-estimate", "horizon", "tradeoff", "max-force"])
