@@ -82,6 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(ocp_preview.runs.modes)")
     p.add_argument("--duration", type=positive_float, help="simulated time (s), default the whole scenario")
     p.add_argument("--scenario", type=Path, help="scenario JSON (default: the paper's experiment)")
+    p.add_argument("--constraints", action="store_true",
+                   help="hard ZMP-in-support (margin 5 mm) and terminal DCM constraints in every preview")
     p.add_argument("--reduced-dir", type=Path, help="a reduced study's --out, for side-by-side figures")
     p.add_argument("--workers", type=positive_int, default=1, help="controllers run in this many processes")
     p.add_argument("--resume", action="store_true", help="keep finished runs with the same config")
@@ -127,7 +129,8 @@ def run_one(name: str, scenario: Scenario, args: argparse.Namespace, out_npz: Pa
     """One controller's walk; writes its npz and returns its walking-quality row."""
     with threadpool_limits(1):
         robot, sim, z0 = _setup(args.robot)
-        settings = mode_settings(PreviewSettings.for_robot(robot.geometry, n_steps=args.horizon), args.mode, robot)
+        settings = mode_settings(PreviewSettings.for_robot(robot.geometry, n_steps=args.horizon,
+                                                           constraints=args.constraints), args.mode, robot)
         n = int(round((args.duration or scenario.t_end_s) / scenario.dt_s))
         bar = tqdm(total=n, desc=name, disable=not progress, file=sys.stderr)
         log = run_walking(robot, sim, scenario, mode_controller(name, args.mode), settings,
@@ -208,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
     config = {"robot": args.robot, "scenario": scenario.to_dict(),
               "horizon": args.horizon, "solver": args.solver, "rescue": args.rescue,
               "nm_budget": args.nm_budget, "com_feedback": args.com_feedback, "duration": args.duration,
-              "mode": args.mode}
+              "mode": args.mode, "constraints": args.constraints}
     for name in args.controllers:
         controller(name)  # unknown names fail before any run
     todo, rows = [], {}
@@ -253,8 +256,9 @@ def main(argv: list[str] | None = None) -> int:
     planned = [] if summary is None else [*FIGURES, *(["fig2_reduced_vs_dart.png"] if args.reduced_dir else [])]
     # results first: a figure that cannot be drawn (matplotlib set-up, full disk) loses no result
     write_json_atomic(out / "results.json", json_safe({
-        "robot": args.robot, "mode": args.mode, "quality": rows, "config": config, "kbar_s2": kbar_s2,
-        "wall_time_s": wall, "figures": [str(out / f) for f in planned], "horizon_prediction": horizon,
+        "robot": args.robot, "mode": args.mode, "constraints": args.constraints, "quality": rows, "config": config,
+        "kbar_s2": kbar_s2, "wall_time_s": wall, "figures": [str(out / f) for f in planned],
+        "horizon_prediction": horizon,
         **({"rows": summary["rows"], "claims": summary["claims"]} if summary else {}),
     }))
     print(f"\nwrote {out / 'results.json'}, runs/*.npz")
