@@ -33,7 +33,7 @@ import numpy as np
 
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.io import load_npz, save_npz_atomic, write_text_atomic
-from ocp_preview.problem.validation import as_array
+from ocp_preview.validation import as_array
 
 #: Length of the force arrow per newton (m / N).
 FORCE_SCALE_M_PER_N = 0.02

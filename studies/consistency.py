@@ -57,10 +57,10 @@ from ocp_preview.robots import load_robot
 from ocp_preview.runs import modes
 from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.dart import DartSimulator
+from ocp_preview.sim.qp_closed_loop import StandingClosedLoop, rigid_closed_loop_response
 from ocp_preview.sim.standing import StandingLog, StandingRunConfig, run_standing
 from ocp_preview.studies import consistency_walking as cw
 from ocp_preview.studies.common import PAPER_ROBOT, add_robot_option, same_config
-from ocp_preview.wbc.closed_loop import StandingClosedLoop, rigid_closed_loop_response
 from ocp_preview.wbc.operational_space import hand_operational_space
 from ocp_preview.wbc.partial_com import partial_com_position
 from ocp_preview.wbc.qp import WbcParams
@@ -83,7 +83,7 @@ def qp_params(mode: str, arm_joints: tuple[str, ...]) -> WbcParams:
 #: Model of each mode: (balance model, hand mass).
 MODE_MODEL = {"paper": ("serial", "fixed-base"), "consistent": ("closed-loop", "constrained")}
 #: ``--consistent-model``: the consistent mode's model, the linearised closed loop of the QP
-#: (:mod:`ocp_preview.wbc.closed_loop`) or the still body with a moving arm (Eq. A2).
+#: (:mod:`ocp_preview.sim.qp_closed_loop`) or the still body with a moving arm (Eq. A2).
 CONSISTENT_MODELS = {"closed-loop": ("closed-loop", "constrained"), "still-body": ("rigid-arm", "constrained")}
 
 
@@ -344,7 +344,7 @@ def _variants(K: float, C: float, force: np.ndarray, axis: int, terms: dict, loo
 
 
 def rigid_closed_loop_variant(robot, mode: str, K: float, C: float, force: np.ndarray, axis: int) -> dict:
-    """Peaks of the rigid (not linearised) closed loop (``wbc.closed_loop.rigid_closed_loop_response``)."""
+    """Peaks of the rigid (not linearised) closed loop (``sim.qp_closed_loop.rigid_closed_loop_response``)."""
     r = rigid_closed_loop_response(robot, qp_params(mode, robot.arm_joints), K, C, force, 1e-3)
     return {"zmp_shift_predicted_m": _signed_peak(r.zmp_shift_m[:, axis]),
             "com_dev_predicted_m": _signed_peak(r.com_shift_m[:, axis]),

@@ -200,7 +200,7 @@ def test_prediction_rigid_hand_limit_and_summary(terms):
 @pytest.fixture(scope="module")
 def closed_loop(robot):
     from ocp_preview.runs.modes import qp_params
-    from ocp_preview.wbc.closed_loop import StandingClosedLoop
+    from ocp_preview.sim.qp_closed_loop import StandingClosedLoop
 
     return StandingClosedLoop(robot, qp_params("consistent", robot.arm_joints), 50.0, 2 * np.sqrt(50.0))
 

@@ -17,12 +17,12 @@ REPO = Path(__file__).resolve().parents[1]
 #: unit -> rank; units of equal rank must not import each other.
 RANKS = {
     "errors": 0, "argparsing": 0,
-    "io": 1, "geometry": 1,
+    "io": 1, "geometry": 1, "validation": 1,
     "models": 2, "wbc": 2, "sweeps": 2, "plots": 2,
     "problem": 3, "robot": 3,
     "solvers": 4, "scenario": 4, "replay": 4,
     "control": 5, "sim": 5,
-    "runs": 6,
+    "runs": 6, "claims": 6,
     "metrics": 7,
     "robots": 8,
     "studies": 9, "bench": 9,

@@ -94,13 +94,17 @@ def test_walk_log_replays_as_html(c1_walk, icub, tmp_path):
 
 
 def test_icub_walk_study_quick(tmp_path, capsys):
-    """`ocp-preview study icub --quick`: four controllers walk the short scenario in DART."""
+    """`ocp-preview study icub --quick`: the paper's four controllers walk the short scenario in
+    DART (the default also runs the baselines C1-wp1e7, C2-wp1e7: checked on the parser)."""
     import json
 
     from ocp_preview.cli import main as cli_main
+    from ocp_preview.studies.walk_four_controllers import build_parser
 
+    assert build_parser().parse_args([]).controllers == ["C1", "C2", "C3", "C4", "C1-wp1e7", "C2-wp1e7"]
     out = tmp_path / "walk"
-    assert cli_main(["study", "icub", "--quick", "--out", str(out), "--no-progress"]) == 0
+    four = ["--controllers", "C1", "C2", "C3", "C4"]
+    assert cli_main(["study", "icub", "--quick", "--out", str(out), "--no-progress", *four]) == 0
     text = capsys.readouterr().out
     assert "paper's claims" in text and "acceptance" in text
     res = json.loads((out / "results.json").read_text())
@@ -110,5 +114,5 @@ def test_icub_walk_study_quick(tmp_path, capsys):
         assert q["max_stance_slip_m"] < 1e-3 and abs(q["com_height_min_m"]) < 0.01
     for fig in ("fig2_cumulated_errors", "fig4_gains", "fig5_lateral_zmp"):
         assert (out / f"{fig}.png").is_file()
-    assert cli_main(["study", "icub", "--quick", "--out", str(out), "--no-progress", "--resume"]) == 0
+    assert cli_main(["study", "icub", "--quick", "--out", str(out), "--no-progress", "--resume", *four]) == 0
     assert capsys.readouterr().out.count("resumed from") == 4

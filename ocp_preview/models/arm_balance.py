@@ -28,7 +28,7 @@ import numpy as np
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.models.arm_zmp import ArmMomentumTerms
 from ocp_preview.models.balance import zmp_alpha
-from ocp_preview.problem.validation import as_array
+from ocp_preview.validation import as_array
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from ocp_preview.errors import InvalidInputError
-from ocp_preview.problem.validation import as_float
+from ocp_preview.validation import as_float
 
 MAX_POLYGON_VERTICES = 8
 #: Relative tolerance of the convexity test (cross products of consecutive edges, m^2 scale).

@@ -15,7 +15,7 @@ from ocp_preview.models.arm_balance import zmp_rigid_arm
 from ocp_preview.models.balance import com_step, zmp
 from ocp_preview.models.hand import FecMode, HandPreview, preview_hand
 from ocp_preview.problem.instance import PreviewInstance
-from ocp_preview.problem.validation import as_array
+from ocp_preview.validation import as_array
 
 
 @dataclass(frozen=True)

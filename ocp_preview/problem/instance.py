@@ -18,7 +18,7 @@ from ocp_preview.io import read_json_object, write_json_atomic
 from ocp_preview.models.arm_balance import RigidArm
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.constraints import PreviewConstraints
-from ocp_preview.problem.validation import as_array, as_float, as_int
+from ocp_preview.validation import as_array, as_float, as_int
 
 
 @dataclass(frozen=True)

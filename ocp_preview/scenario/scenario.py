@@ -18,8 +18,8 @@ import numpy as np
 
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.geometry import convex_hull_2d, polygon_margin
-from ocp_preview.problem.validation import as_array, as_float, as_int
 from ocp_preview.robot import RobotGeometry
+from ocp_preview.validation import as_array, as_float, as_int
 
 
 @dataclass(frozen=True)
