@@ -505,8 +505,9 @@ class FastSolver:
 
         worker = threading.Thread(target=run, name="fatrop", daemon=True)
         worker.start()
-        try:
-            worker.join(max(0.0, deadline_s - timer.now_s()))
+        try:  # short joins: a process-directed SIGINT delivered to another thread still reaches us
+            while worker.is_alive() and timer.now_s() < deadline_s:
+                worker.join(min(0.05, max(0.0, deadline_s - timer.now_s())))
         except KeyboardInterrupt:
             self._abandon(instance)
             raise
