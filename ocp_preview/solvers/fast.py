@@ -11,14 +11,14 @@ on first use and cached):
   Warm start: the previous solution shifted (gains, jerks, equality multipliers
   ``stagewise_lam_g``, bound multipliers ``stagewise_lam_x``; IPOPT's results use the same
   layout), states re-simulated in the library (``warm_start_x``). The barrier parameter starts at
-  ``mu_init`` (cold: ``mu_init_cold``) and is cut to max(mu_min, min(mu / 10, mu^1.5)) after a
-  step longer than 0.5, raised tenfold (up to its start value) after a step shorter than 0.05.
-  No line search: from a shifted solution the full Newton steps converge quadratically (2-4
-  iterations). When a warm-started step is cut below ``projected_rescue_below`` by the
+  ``mu_init`` (cold: ``mu_init_cold``) and decreases monotonically once the barrier problem is
+  solved (``mu_update``; :mod:`ocp_preview.solvers.ipm_schedule`). No line search: from a
+  shifted solution the full Newton steps converge quadratically (2-4 iterations). When a warm-started step is cut below ``projected_rescue_below`` by the
   fraction-to-boundary rule (a gain wants to cross its bound: the iterate sticks to the
   boundary), the full Newton step is taken instead with the gains projected into the bounds
   (measured on a receding chain at N = 50: 5-13 iterations -> 4). When the inertia is wrong (a
-  Cholesky pivot of the Riccati recursion <= 0) the step is retried with a primal regularisation.
+  Cholesky pivot of the Riccati recursion <= 0) the step is retried with a primal regularisation
+  (IPOPT's inertia-correction rule, :class:`ocp_preview.solvers.ipm_schedule.InertiaCorrection`).
 - ``fatrop``: CasADi's fatrop plugin on the same compiled oracle, with its own line search and
   inertia correction. It runs only where the Newton engine cannot, a choice made before solving
   and never after a failure: ``engine="fatrop"``, N = 1, a gain fixed by equal bounds (no
@@ -79,9 +79,9 @@ from ocp_preview.solvers.barrier_start import initial_barrier, initial_bound_mul
 from ocp_preview.solvers.base import SolveResult, SolveStatus, Timer, check_warm_start, support_margin_n
 from ocp_preview.solvers.closed_form import ClosedFormOptions, ClosedFormSolver
 from ocp_preview.solvers.fatrop_oracle import MAX_COMPILED_N, NZ, OracleLibrary, fatrop_structure, oracle_library
+from ocp_preview.solvers.ipm_schedule import InertiaCorrection, monotone_barrier, step_length_barrier
 
 _BOUND_ACTIVE = 1e-6  # relative distance below which a gain counts as sitting on its bound
-_DELTAS = (1e-4, 1e-2, 1.0, 1e2, 1e4, 1e6)  # primal regularisations tried on a wrong inertia
 
 
 @dataclass(frozen=True)
@@ -91,7 +91,8 @@ class FastOptions:
     tol: convergence tolerance on the KKT residual (module docstring; fatrop: its own scaled
     test); max_iter: fatrop's iteration limit; newton_max_iter: Newton iterations before handing
     over to fatrop; mu_init: initial barrier parameter of a warm start (Newton and fatrop, cost
-    units); mu_min: final barrier parameter of the Newton engine; mu_init_cold: Newton's initial
+    units); mu_min: final barrier parameter of the Newton engine; mu_update: "monotone" or
+    "step-length" (docs/solvers.md section 4); mu_init_cold: Newton's initial
     barrier parameter without a warm start (large: keeps the first iterates central; capped at
     1e-3 of the initial cost for problems of small cost scale);
     fatrop_mu_init_cold: fatrop's one; engine: "newton" (fatrop only where Newton cannot run, module
@@ -109,7 +110,7 @@ class FastOptions:
 
     tol: float = 1e-9
     max_iter: int = 100
-    newton_max_iter: int = 40
+    newton_max_iter: int = 100
     mu_init: float = 1e-6
     mu_min: float = 1e-9
     mu_init_cold: float = 1e3
@@ -124,6 +125,7 @@ class FastOptions:
     max_wall_time_s: float = 300.0
     print_level: int = 0
     constrained_max_iter: int = 100
+    mu_update: str = "monotone"
     constrained_slack_floor_cold_m: float = 1e-2
     constrained_slack_floor_warm_m: float = 1e-6
 
@@ -141,6 +143,8 @@ class FastOptions:
             raise InvalidInputError("mu_min", f"must be <= mu_init = {self.mu_init}, got {self.mu_min}")
         if self.rti_step not in ("projected", "interior"):
             raise InvalidInputError("rti_step", f"expected 'projected' or 'interior', got {self.rti_step!r}")
+        if self.mu_update not in ("monotone", "step-length"):
+            raise InvalidInputError("mu_update", f"expected 'monotone' or 'step-length', got {self.mu_update!r}")
         if self.engine not in ("newton", "fatrop"):
             raise InvalidInputError("engine", f"expected 'newton' or 'fatrop', got {self.engine!r}")
 
@@ -156,6 +160,17 @@ def _bound_multiplier_violation(v: np.ndarray, lam: np.ndarray, lb: np.ndarray, 
         sign = np.where(lower, np.maximum(lam, 0.0), np.maximum(-lam, 0.0))
         compl = np.where(np.isfinite(dist), np.abs(lam) * np.maximum(dist, 0.0), np.abs(lam))
     return float(np.max(np.maximum(sign, compl))) if lam.size else 0.0
+
+
+def _complementarity_error(v: np.ndarray, zl: np.ndarray, zu: np.ndarray, lb2: np.ndarray, ub2: np.ndarray,
+                           mu: float) -> float:
+    """max |z s - mu| over the finite gain bounds (s: distance of the gain to its bound)."""
+    n = lb2.shape[0]
+    gains = v.reshape(n, NZ)[:, :2]
+    with np.errstate(invalid="ignore"):
+        cl = np.where(np.isfinite(lb2), np.abs(zl.reshape(n, 2) * (gains - lb2) - mu), 0.0)
+        cu = np.where(np.isfinite(ub2), np.abs(zu.reshape(n, 2) * (ub2 - gains) - mu), 0.0)
+    return float(max(cl.max(), cu.max()))
 
 
 class _Buffered:
@@ -385,10 +400,10 @@ class FastSolver:
         zl.reshape(n, 2)[:] = zl2
         zu.reshape(n, 2)[:] = zu2
         warm = warm_start is not None
-        iters, kkt, converged, retries = 0, float("inf"), False, 0
+        iters, kkt, converged = 0, float("inf"), False
         status, detail = SolveStatus.MAX_ITERATIONS, f"newton_max_iter = {o.newton_max_iter} reached"
         max_iter = 1 if rti else o.newton_max_iter
-        delta = 0.0
+        inertia = InertiaCorrection()
         res = ipm.res
         history: list[tuple[float, float, float, float]] = []  # (kkt, mu, alpha_pr, alpha_du)
         if not np.all(np.isfinite(v)):
@@ -398,24 +413,22 @@ class FastSolver:
             if timer.now_s() > deadline_s:
                 status, detail = SolveStatus.TIME_LIMIT, f"max_wall_time_s = {o.max_wall_time_s} s reached"
                 break
-            mu_arg[0], delta_arg[0] = mu, delta
+            mu_arg[0], delta_arg[0] = mu, inertia.delta
             ipm()
             if not res[4][0] > 0.0:  # wrong inertia (or nan): regularise and retry this step
-                bigger = [d for d in _DELTAS if d > delta]
-                if not bigger:
+                if not inertia.wrong_inertia():
                     status, detail = SolveStatus.NUMERICAL_FAILURE, "wrong inertia after regularisation"
                     break
-                delta = bigger[0]
-                retries += 1
                 continue
             iters += 1
             if res[5][0] < 1.0 and ((rti and o.rti_step == "projected")
                                     or (not rti and warm and res[5][0] < o.projected_rescue_below)):
-                kkt = self._projected_step(prob, v, lam, zl, zu, lb2, ub2, mu)
+                kkt = kkt_mu = self._projected_step(prob, v, lam, zl, zu, lb2, ub2, mu)
             else:
                 v[:], lam[:], zl[:], zu[:] = v_new, lam_new, zl_new, zu_new
                 scale = max(1.0, res[9][0])
                 kkt = float(np.max([res[7][0], res[8][0] / scale, res[10][0] / scale]))  # nan propagates
+                kkt_mu = max(res[7][0], res[8][0] / scale)  # the barrier problem's error without complementarity
             history.append((kkt, mu, res[5][0], res[6][0]))
             if not (np.isfinite(kkt) and np.all(np.isfinite(v))):  # CasADi's norm_inf skips nan
                 status, detail = SolveStatus.NUMERICAL_FAILURE, "non-finite iterate"
@@ -426,12 +439,13 @@ class FastSolver:
             if kkt <= o.tol and mu <= mu_target * (1 + 1e-12):
                 converged, status, detail = True, SolveStatus.CONVERGED, f"kkt {kkt:.2g} <= tol"
                 break
-            alpha = min(res[5][0], res[6][0])
-            if alpha >= 0.5:  # the barrier problem is being solved: tighten it
-                mu = max(mu_target, min(0.1 * mu, mu**1.5))
-            elif alpha < 0.05:  # stuck at the boundary: relax the barrier
-                mu = min(mu_max, 10.0 * mu)
-            delta = 0.0 if delta <= _DELTAS[0] else delta / 100
+            if o.mu_update == "monotone":
+                scale = max(1.0, res[9][0])
+                mu = monotone_barrier(mu, lambda m, e=kkt_mu, s=scale: max(
+                    e, _complementarity_error(v, zl, zu, lb2, ub2, m) / s), mu_target)
+            else:
+                mu = step_length_barrier(mu, min(res[5][0], res[6][0]), mu_target, mu_max)
+            inertia.accepted()
         if rti and iters == 1 and status is SolveStatus.MAX_ITERATIONS:
             status, detail = SolveStatus.REAL_TIME_ITERATION, f"one Newton iteration, kkt {kkt:.2g}"
         x = v.reshape(n, NZ).copy()
@@ -450,7 +464,7 @@ class FastSolver:
         nf()
         return _Outcome("newton", x, lam.reshape(n, NX).copy(), lam_x, float(nf.res[0][0]), converged, iters,
                         kkt, status, detail,
-                        {"newton_regularisations": retries, "mu_final": mu, "newton_history": history}, states)
+                        {"newton_regularisations": inertia.retries, "mu_final": mu, "newton_history": history}, states)
 
     def _projected_step(self, prob: _Problem, v: np.ndarray, lam: np.ndarray, zl: np.ndarray, zu: np.ndarray,
                         lb2: np.ndarray, ub2: np.ndarray, mu: float) -> float:

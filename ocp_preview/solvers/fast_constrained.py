@@ -4,8 +4,9 @@
 primal-dual interior-point Newton method as the unconstrained engine (compiled, one call per
 iteration, Riccati recursion for the step), with the stage inequalities h_i(x_i) >= 0 held by
 slacks under the same log barrier (:mod:`ocp_preview.solvers.riccati_constrained`), the same
-barrier update (cut to max(mu_min, min(mu / 10, mu^1.5)) after a step longer than 0.5, raised
-tenfold after one shorter than 0.05), the same inertia retries and the same convergence test:
+step-length barrier update (:func:`ocp_preview.solvers.ipm_schedule.step_length_barrier`; the
+unconstrained engine's default monotone update is not used here, it was not measured on
+constrained walks), the same inertia correction and the same convergence test:
 KKT residual <= tol at the final barrier, the residual now including the inequality multipliers
 (stationarity with -J_h' y, |h - s| in the primal part, s y in the complementarity).
 
@@ -47,13 +48,13 @@ from ocp_preview.problem.symbolic import NW, NX, parameter_vector
 from ocp_preview.solvers.barrier_start import initial_barrier, initial_bound_multipliers
 from ocp_preview.solvers.base import SolveResult, SolveStatus, Timer, check_warm_start
 from ocp_preview.solvers.fatrop_oracle import CFLAGS, CFLAGS_PORTABLE, _compiler, _machine_key, cache_dir
+from ocp_preview.solvers.ipm_schedule import InertiaCorrection, step_length_barrier
 from ocp_preview.solvers.riccati_constrained import constrained_functions
 
 if TYPE_CHECKING:
     from ocp_preview.solvers.fast import FastSolver
 
 NZ = NW + NX
-_DELTAS = (1e-4, 1e-2, 1.0, 1e2, 1e4, 1e6)  # primal regularisations tried on a wrong inertia (as fast.py)
 _VIOLATION_TOL_M = 1e-6  # a failed solve whose last iterate violates a row by more is reported "infeasible"
 
 
@@ -206,23 +207,20 @@ def _newton(solver: FastSolver, prob, engine: _Engine, instance: PreviewInstance
     y_warm = np.maximum(-np.asarray(lam_h0), 0.0) if lam_h0 is not None else np.zeros((n, N_ROWS))
     y2[:] = np.maximum(y_warm, mu / s2)
 
-    iters, kkt, status, converged, retries = 0, float("inf"), "max_iter", False, 0
-    delta = 0.0
+    iters, kkt, status, converged = 0, float("inf"), "max_iter", False
+    inertia = InertiaCorrection()
     violation = float(np.max(np.maximum(-h0, 0.0)))  # of the last finite iterate
     history: list[tuple[float, float, float, float]] = []
     while iters < o.constrained_max_iter:
         if timer.now_s() > deadline_s:
             status = "time_limit"
             break
-        mu_arg[0], delta_arg[0] = mu, delta
+        mu_arg[0], delta_arg[0] = mu, inertia.delta
         it()
         if not res[6][0] > 0.0:  # wrong inertia (or nan): regularise and retry this step
-            bigger = [d for d in _DELTAS if d > delta]
-            if not bigger:
+            if not inertia.wrong_inertia():
                 status = "wrong inertia after regularisation"
                 break
-            delta = bigger[0]
-            retries += 1
             continue
         iters += 1
         scale = max(1.0, res[11][0])
@@ -242,12 +240,8 @@ def _newton(solver: FastSolver, prob, engine: _Engine, instance: PreviewInstance
         if kkt <= o.tol and mu <= mu_target * (1 + 1e-12):
             converged, status = True, "converged"
             break
-        alpha = min(res[7][0], res[8][0])
-        if alpha >= 0.5:
-            mu = max(mu_target, min(0.1 * mu, mu**1.5))
-        elif alpha < 0.05:
-            mu = min(mu_max, 10.0 * mu)
-        delta = 0.0 if delta <= _DELTAS[0] else delta / 100
+        mu = step_length_barrier(mu, min(res[7][0], res[8][0]), mu_target, mu_max)
+        inertia.accepted()
     typed = {"converged": SolveStatus.CONVERGED, "max_iter": SolveStatus.MAX_ITERATIONS,
              "time_limit": SolveStatus.TIME_LIMIT}.get(status, SolveStatus.NUMERICAL_FAILURE)
     if not converged and np.isfinite(violation) and violation > _VIOLATION_TOL_M:
@@ -264,7 +258,7 @@ def _newton(solver: FastSolver, prob, engine: _Engine, instance: PreviewInstance
     vals.args[0][:] = v
     vals()
     h = vals.res[0].reshape(n, N_ROWS)
-    info = {"newton_regularisations": retries, "mu_final": mu, "newton_history": history,
+    info = {"newton_regularisations": inertia.retries, "mu_final": mu, "newton_history": history,
             "stagewise_lam_h": -y.reshape(n, N_ROWS).copy(), "constraint_violation_m": violation,
             "active_constraints": int(np.count_nonzero(real & (np.abs(h) <= 1e-6))),
             "constrained": True}
