@@ -110,7 +110,7 @@ class FastOptions:
 
     tol: float = 1e-9
     max_iter: int = 100
-    newton_max_iter: int = 100
+    newton_max_iter: int = 200
     mu_init: float = 1e-6
     mu_min: float = 1e-9
     mu_init_cold: float = 1e3
