@@ -14,11 +14,12 @@ on first use and cached):
   ``mu_init`` (cold: ``mu_init_cold``) and decreases monotonically once the barrier problem is
   solved (``mu_update``; :mod:`ocp_preview.solvers.ipm_schedule`). No line search: from a
   shifted solution the full Newton steps converge quadratically (2-4 iterations). When a
-  warm-started step is cut below ``projected_rescue_below`` by the fraction-to-boundary rule (a gain wants to cross its bound: the iterate sticks to the
-  boundary), the full Newton step is taken instead with the gains projected into the bounds
-  (measured on a receding chain at N = 50: 5-13 iterations -> 4). When the inertia is wrong (a
-  Cholesky pivot of the Riccati recursion <= 0) the step is retried with a primal regularisation
-  (IPOPT's inertia-correction rule, :class:`ocp_preview.solvers.ipm_schedule.InertiaCorrection`).
+  warm-started step is cut below ``projected_rescue_below`` by the fraction-to-boundary rule (a
+  gain wants to cross its bound: the iterate sticks to the boundary), the full Newton step is
+  taken instead with the gains projected into the bounds (measured on a receding chain at N = 50:
+  5-13 iterations -> 4). When the inertia is wrong (a Cholesky pivot of the Riccati recursion
+  <= 0) the step is retried with a primal regularisation (IPOPT's inertia-correction rule,
+  :class:`ocp_preview.solvers.ipm_schedule.InertiaCorrection`).
 - ``fatrop``: CasADi's fatrop plugin on the same compiled oracle, with its own line search and
   inertia correction. It runs only where the Newton engine cannot, a choice made before solving
   and never after a failure: ``engine="fatrop"``, N = 1, a gain fixed by equal bounds (no
