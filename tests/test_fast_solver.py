@@ -193,7 +193,7 @@ def test_real_time_iteration(fast: FastSolver, step: str) -> None:
 
 
 def test_interpreted_oracle_when_no_compiler(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(fatrop_oracle, "_compiler", lambda: None)
+    monkeypatch.setattr(fatrop_oracle, "compiler", lambda: None)
     inst = random_instance(np.random.default_rng(8), 9)
     r = FastSolver().solve(inst)
     assert "no C compiler" in r.extra["oracle"] and "no C compiler" in r.detail

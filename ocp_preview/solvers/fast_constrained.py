@@ -27,11 +27,6 @@ constrained instance is refused with ``SolverError``.
 
 from __future__ import annotations
 
-import hashlib
-import os
-import shutil
-import subprocess
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,7 +42,7 @@ from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.problem.symbolic import NW, NX, parameter_vector
 from ocp_preview.solvers.barrier_start import initial_barrier, initial_bound_multipliers
 from ocp_preview.solvers.base import SolveResult, SolveStatus, Timer, check_warm_start
-from ocp_preview.solvers.fatrop_oracle import CFLAGS, CFLAGS_PORTABLE, _compiler, _machine_key, cache_dir
+from ocp_preview.solvers.codegen import BuildError, cached_library, compiler
 from ocp_preview.solvers.ipm_schedule import InertiaCorrection, step_length_barrier
 from ocp_preview.solvers.riccati_constrained import constrained_functions
 
@@ -80,37 +75,16 @@ def constrained_library(n_steps: int, fec_mode: FecMode, kkt_stationarity: ca.Fu
         return _LIBRARIES[key]
     t0 = time.perf_counter()
     fns = constrained_functions(n_steps, key[1], kkt_stationarity)
-    cc = _compiler()
+    cc = compiler()
     if cc is None:
         raise SolverError("the fast solver's constrained engine needs a C compiler (gcc); none found")
     stem = f"preview_constrained_{key[1].name.lower()}_{n_steps}"
-    with tempfile.TemporaryDirectory(prefix="ocp-preview-") as tmp:
-        c_name = f"{stem}.c"
-        gen = ca.CodeGenerator(c_name, {"with_header": False})
-        for f in fns:
-            gen.add(f)
-        gen.generate(tmp + os.sep)
-        code = Path(tmp, c_name).read_bytes()
-        digest = hashlib.sha256(code + " ".join(CFLAGS).encode() + ca.__version__.encode()
-                                + _machine_key().encode()).hexdigest()[:16]
-        target = cache_dir() / f"{stem}_{digest}.so"
-        note = f"compiled (cached {target})"
-        if not target.is_file():
-            target.parent.mkdir(parents=True, exist_ok=True)
-            out = Path(tmp, f"{stem}.so")
-            errors = []
-            for flags in (CFLAGS, CFLAGS_PORTABLE):
-                proc = subprocess.run([cc, *flags, str(Path(tmp, c_name)), "-o", str(out), "-lm"],
-                                      capture_output=True, text=True, timeout=900)
-                if proc.returncode == 0:
-                    break
-                errors.append(proc.stderr.strip()[-300:])
-            else:
-                raise SolverError(f"compiling the constrained engine failed: {errors[-1]}")
-            part = target.with_suffix(f".{os.getpid()}.part")
-            shutil.copyfile(out, part)
-            os.replace(part, target)
-            note = f"compiled (built {target})"
+    try:
+        build = cached_library(stem, fns, cc)
+    except BuildError as exc:
+        raise SolverError(f"compiling the constrained engine failed: {exc}") from exc
+    target = build.path
+    note = f"compiled ({'built' if build.built else 'cached'} {target})"
     lib = ConstrainedLibrary(target, note, time.perf_counter() - t0)
     _LIBRARIES[key] = lib
     return lib

@@ -29,12 +29,7 @@ w_{k+1}); Eq. 13 is separable in that sense and the build checks it structurally
 
 from __future__ import annotations
 
-import hashlib
-import os
-import shutil
-import subprocess
 import sys
-import tempfile
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -45,12 +40,11 @@ import numpy as np
 from ocp_preview.errors import SolverError
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.symbolic import NP_GLOBAL, NP_STAGE, NW, NX, stage_functions
+from ocp_preview.solvers.codegen import BuildError, cached_library, compiler
 from ocp_preview.solvers.riccati import ipm_iteration_function, newton_functions
 
 NZ = NW + NX  # variables per step: w_i then x_i
 MAX_COMPILED_N = 1000  # longest horizon the fast solver builds (compile time grows with N, module docstring)
-CFLAGS = ("-O3", "-march=native", "-shared", "-fPIC")  # measured: -march=native 0.36 -> 0.24 ms per
-CFLAGS_PORTABLE = ("-O3", "-shared", "-fPIC")  # Newton step at N = 100; used if -march=native fails
 
 
 def fatrop_structure(n_steps: int) -> dict[str, object]:
@@ -224,14 +218,6 @@ def nlp_functions(n_steps: int, fec_mode: FecMode) -> list[ca.Function]:
     ]
 
 
-def cache_dir() -> Path:
-    """Per-user cache of compiled oracles: $OCP_PREVIEW_CACHE or ~/.cache/ocp-preview."""
-    env = os.environ.get("OCP_PREVIEW_CACHE")
-    if env:
-        return Path(env)
-    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "ocp-preview"
-
-
 @dataclass(frozen=True)
 class OracleLibrary:
     """Where the oracle of one (N, fec_mode) lives.
@@ -259,25 +245,6 @@ class OracleLibrary:
         return ca.external(name, str(self.path))
 
 
-def _compiler() -> str | None:
-    return os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
-
-
-@lru_cache(maxsize=1)
-def _machine_key() -> str:
-    """What a -march=native binary depends on: architecture and CPU model (part of the cache key)."""
-    import platform
-
-    model = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith(("model name", "flags")):
-                model += line
-    except OSError:
-        pass
-    return f"{platform.machine()}|{platform.processor()}|{model}"
-
-
 @lru_cache(maxsize=16)
 def oracle_library(n_steps: int, fec_mode: FecMode, compile_code: bool = True) -> OracleLibrary:
     """Generate, compile (once per code hash) and locate the oracle of (n_steps, fec_mode)."""
@@ -289,42 +256,23 @@ def oracle_library(n_steps: int, fec_mode: FecMode, compile_code: bool = True) -
     by_name = {f.name(): f for f in fns}
     if not compile_code:
         return OracleLibrary(n_steps, fec_mode, None, by_name, "interpreted (compile_code=False)", 0.0)
-    cc = _compiler()
+    cc = compiler()
     if cc is None:
         return OracleLibrary(n_steps, fec_mode, None, by_name, "interpreted: no C compiler (gcc) found", 0.0)
     stem = f"preview_oracle_{fec_mode.name.lower()}_{n_steps}"
-    with tempfile.TemporaryDirectory(prefix="ocp-preview-") as tmp:
-        c_name = f"{stem}.c"
-        gen = ca.CodeGenerator(c_name, {"with_header": False})
-        for f in fns:
-            gen.add(f)
-        gen.generate(tmp + os.sep)
-        code = Path(tmp, c_name).read_bytes()
-        key = code + " ".join(CFLAGS).encode() + ca.__version__.encode() + _machine_key().encode()
-        digest = hashlib.sha256(key).hexdigest()[:16]
-        target = cache_dir() / f"{stem}_{digest}.so"
-        if target.is_file():
-            return OracleLibrary(n_steps, fec_mode, target, by_name, f"compiled (cached {target})", 0.0)
+
+    def announce(target: Path) -> None:
         print(f"ocp-preview: compiling the fast solver for N = {n_steps} ({fec_mode.value}; once, cached in "
               f"{target.parent}) ...", file=sys.stderr, flush=True)
-        try:
-            target.parent.mkdir(parents=True, exist_ok=True)
-            out = Path(tmp, f"{stem}.so")
-            errors = []
-            for flags in (CFLAGS, CFLAGS_PORTABLE):
-                proc = subprocess.run([cc, *flags, str(Path(tmp, c_name)), "-o", str(out), "-lm"],
-                                      capture_output=True, text=True, timeout=900)
-                if proc.returncode == 0:
-                    break
-                errors.append(proc.stderr.strip()[-300:])
-            else:
-                return OracleLibrary(n_steps, fec_mode, None, by_name,
-                                     f"interpreted: {cc} failed: {errors[-1]}", 0.0)
-            part = target.with_suffix(f".{os.getpid()}.part")
-            shutil.copyfile(out, part)
-            os.replace(part, target)  # atomic: concurrent builders never load a partial file
-        except (OSError, subprocess.SubprocessError) as exc:
-            return OracleLibrary(n_steps, fec_mode, None, by_name, f"interpreted: build failed: {exc}", 0.0)
+
+    try:
+        build = cached_library(stem, fns, cc, announce)
+    except BuildError as exc:
+        return OracleLibrary(n_steps, fec_mode, None, by_name, f"interpreted: {exc}", 0.0)
+    except OSError as exc:
+        return OracleLibrary(n_steps, fec_mode, None, by_name, f"interpreted: build failed: {exc}", 0.0)
+    if not build.built:
+        return OracleLibrary(n_steps, fec_mode, build.path, by_name, f"compiled (cached {build.path})", 0.0)
     build_s = time.perf_counter() - t0
     print(f"ocp-preview: fast solver for N = {n_steps} compiled in {build_s:.1f} s", file=sys.stderr, flush=True)
-    return OracleLibrary(n_steps, fec_mode, target, by_name, f"compiled (built {target})", build_s)
+    return OracleLibrary(n_steps, fec_mode, build.path, by_name, f"compiled (built {build.path})", build_s)
