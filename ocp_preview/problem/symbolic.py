@@ -126,6 +126,33 @@ def stage_functions(fec_mode: FecMode) -> tuple[ca.Function, ca.Function]:
 
 
 @dataclass(frozen=True)
+class LiftedSplit:
+    """The lifted variables and parameters of an N-step horizon cut into their parts (MX):
+    z (NW + NX, N) all variables, ws (NW, N) decisions w_i, xs (NX, N) states x_i, xp (NX, N)
+    the previous states x_{i-1} (x_0 from the parameters), lam (NX, N) equality multipliers, ps
+    (NP_STAGE, N) stage parameters, pg global parameters."""
+
+    z: ca.MX
+    ws: ca.MX
+    xs: ca.MX
+    xp: ca.MX
+    lam: ca.MX | None
+    ps: ca.MX
+    pg: ca.MX
+
+
+def split_lifted(v: ca.MX, p: ca.MX, n: int, lam_g: ca.MX | None = None) -> LiftedSplit:
+    """``v`` (N (NW + NX)), ``p`` (parameter_vector layout) and ``lam_g`` (N NX) cut by step."""
+    z = ca.reshape(v, NW + NX, n)
+    ws, xs = z[:NW, :], z[NW:, :]
+    pg = p[:NP_GLOBAL]
+    ps = ca.reshape(p[NP_GLOBAL:], NP_STAGE, n)
+    x0 = pg[NP_GLOBAL - NX:]
+    xp = ca.horzcat(x0, xs[:, : n - 1]) if n > 1 else x0
+    return LiftedSplit(z, ws, xs, xp, None if lam_g is None else ca.reshape(lam_g, NX, n), ps, pg)
+
+
+@dataclass(frozen=True)
 class LiftedNlp:
     """The lifted NLP of one (N, fec_mode): variables, cost, equality constraints, parameters."""
 

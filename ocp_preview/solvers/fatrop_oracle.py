@@ -39,7 +39,7 @@ import numpy as np
 
 from ocp_preview.errors import SolverError
 from ocp_preview.models.hand import FecMode
-from ocp_preview.problem.symbolic import NP_GLOBAL, NP_STAGE, NW, NX, stage_functions
+from ocp_preview.problem.symbolic import NP_GLOBAL, NP_STAGE, NW, NX, split_lifted, stage_functions
 from ocp_preview.solvers.codegen import BuildError, cached_library, compiler
 from ocp_preview.solvers.riccati import ipm_iteration_function, newton_functions
 
@@ -157,13 +157,9 @@ def nlp_functions(n_steps: int, fec_mode: FecMode) -> list[ca.Function]:
     p = ca.MX.sym("p", NP_GLOBAL + NP_STAGE * n)
     lam_f = ca.MX.sym("lam_f")
     lam_g = ca.MX.sym("lam_g", NX * n)
-    z = ca.reshape(v, NZ, n)
-    ws, xs = z[:NW, :], z[NW:, :]
-    pg = p[:NP_GLOBAL]
-    ps = ca.reshape(p[NP_GLOBAL:], NP_STAGE, n)
+    sp = split_lifted(v, p, n, lam_g)
+    ws, xs, xp, lam, ps, pg = sp.ws, sp.xs, sp.xp, sp.lam, sp.ps, sp.pg
     x0 = pg[NP_GLOBAL - NX:]
-    xp = ca.horzcat(x0, xs[:, : n - 1]) if n > 1 else x0
-    lam = ca.reshape(lam_g, NX, n)
 
     f = ca.sum2(sf["cost"].map(n)(xs, ws, ps, pg))
     g = ca.vec(sf["g"].map(n)(xp, ws, xs, ps, pg))

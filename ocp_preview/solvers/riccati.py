@@ -28,7 +28,7 @@ from functools import lru_cache
 import casadi as ca
 
 from ocp_preview.models.hand import FecMode
-from ocp_preview.problem.symbolic import NP_GLOBAL, NP_STAGE, NW, NX, stage_functions
+from ocp_preview.problem.symbolic import NP_GLOBAL, NP_STAGE, NW, NX, split_lifted, stage_functions
 
 NZ = NW + NX
 
@@ -179,14 +179,8 @@ def newton_functions(n_steps: int, fec_mode: FecMode) -> list[ca.Function]:
     dgrad = ca.MX.sym("dgrad", NW, n)
     dhess = ca.MX.sym("dhess", NW, n)
     delta = ca.MX.sym("delta")
-    z = ca.reshape(v, NZ, n)
-    ws, xs = z[:NW, :], z[NW:, :]
-    pg = p[:NP_GLOBAL]
-    ps = ca.reshape(p[NP_GLOBAL:], NP_STAGE, n)
-    x0 = pg[NP_GLOBAL - NX:]
-    xp = ca.horzcat(x0, xs[:, : n - 1])
-    lam = ca.reshape(lam_g, NX, n)
-    blocks = stage.map(n)(xp, ws, xs, lam, ps, pg)
+    sp = split_lifted(v, p, n, lam_g)
+    blocks = stage.map(n)(sp.xp, sp.ws, sp.xs, sp.lam, sp.ps, sp.pg)
     step, lam_new, min_pivot = riccati_solve(n, stage, backward, forward, blocks, dgrad, dhess, delta)
     return [ca.Function("newton_step", [v, lam_g, p, dgrad, dhess, delta], [step, lam_new, min_pivot],
                         ["x", "lam_g", "p", "dgrad", "dhess", "delta"], ["dx", "lam_g_new", "min_pivot"])]

@@ -30,7 +30,7 @@ import casadi as ca
 
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.constraints import N_ROWS, N_ZMP_ROWS, NP_CONSTRAINT_STAGE
-from ocp_preview.problem.symbolic import NP_GLOBAL, NP_STAGE, NW, NX, _unpack_global, stage_functions
+from ocp_preview.problem.symbolic import NP_GLOBAL, NP_STAGE, NW, NX, _unpack_global, split_lifted, stage_functions
 from ocp_preview.solvers.riccati import _fraction_to_boundary, riccati_solve, riccati_steps_for
 
 NZ = NW + NX
@@ -148,13 +148,8 @@ def constrained_functions(n_steps: int, fec_mode: FecMode, kkt_stationarity: ca.
     mu = ca.MX.sym("mu")
     delta = ca.MX.sym("delta")
 
-    z = ca.reshape(v, NZ, n)
-    ws, xs = z[:NW, :], z[NW:, :]
-    pg = p[:NP_GLOBAL]
-    ps = ca.reshape(p[NP_GLOBAL:], NP_STAGE, n)
-    x0 = pg[NP_GLOBAL - NX:]
-    xp = ca.horzcat(x0, xs[:, : n - 1])
-    lam = ca.reshape(lam_g, NX, n)
+    sp = split_lifted(v, p, n, lam_g)
+    z, ws, xs, xp, lam, ps, pg = sp.z, sp.ws, sp.xs, sp.xp, sp.lam, sp.ps, sp.pg
 
     free = 1 - fixed
     sl = ca.if_else(fixed, 1.0, z[0:2, :] - lb)  # fixed gains: no barrier (placeholder distances)
@@ -213,8 +208,5 @@ def constrained_functions(n_steps: int, fec_mode: FecMode, kkt_stationarity: ca.
 def kkt_point_defects(v: ca.MX, p: ca.MX, n: int, fec_mode: FecMode) -> ca.MX:
     """|x_i - f(x_{i-1}, w_i)|_inf over the horizon (the dynamics defects)."""
     dyn, _ = stage_functions(fec_mode)
-    z = ca.reshape(v, NZ, n)
-    pg = p[:NP_GLOBAL]
-    ps = ca.reshape(p[NP_GLOBAL:], NP_STAGE, n)
-    xp = ca.horzcat(pg[NP_GLOBAL - NX:], z[NW:, : n - 1])
-    return ca.mmax(ca.fabs(z[NW:, :] - dyn.map(n)(xp, z[:NW, :], ps, pg)))
+    sp = split_lifted(v, p, n)
+    return ca.mmax(ca.fabs(sp.xs - dyn.map(n)(sp.xp, sp.ws, sp.ps, sp.pg)))
