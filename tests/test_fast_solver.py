@@ -233,7 +233,11 @@ def test_bench_measure_and_fit() -> None:
     chain = [base.with_changes(n_steps=10, eref_m=base.eref_m[k:k + 10], edref_m_s=base.edref_m_s[k:k + 10],
                                eddref_m_s2=base.eddref_m_s2[k:k + 10], f_n=base.f_n[k:k + 10],
                                pref_m=base.pref_m[k:k + 10]) for k in range(3)]
-    rows = rows_for(10, measure(chain))
+    results = measure(chain)
+    for name, res in results.items():  # timings cover the whole call: at least the solver's own timer
+        assert all(r.extra["call_time_s"] >= r.solve_time_s for r in res), name
+    assert results["fast warm"][1].iterations < results["fast cold"][1].iterations  # warm from its predecessor
+    rows = rows_for(10, results)
     assert [r.variant for r in rows] == list(VARIANTS)
     by = {r.variant: r for r in rows}
     assert by["fast warm"].samples == 2 and by["fast cold"].samples == 3

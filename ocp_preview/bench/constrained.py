@@ -19,7 +19,6 @@ some active.
 
 from __future__ import annotations
 
-import dataclasses
 import platform
 import time
 from dataclasses import asdict, dataclass
@@ -27,10 +26,11 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from ocp_preview.bench.chain import run_interleaved
 from ocp_preview.io import write_json_atomic
 from ocp_preview.problem.constraints import ACTIVE_TOL_M, check_constraints
 from ocp_preview.problem.instance import PreviewInstance
-from ocp_preview.solvers.base import SolveResult, shift_solution
+from ocp_preview.solvers.base import SolveResult
 from ocp_preview.solvers.fast import FastSolver
 from ocp_preview.solvers.ipopt import IpoptSolver
 
@@ -71,27 +71,8 @@ def measure(chain: list[PreviewInstance]) -> dict[str, list[SolveResult]]:
     ipopt, fast = IpoptSolver(), FastSolver()
     ipopt.solve(chain[0])  # build (and compile) outside the timings
     fast.solve(chain[0])
-    out: dict[str, list[SolveResult]] = {v: [] for v in VARIANTS}
-    prev: dict[str, SolveResult | None] = dict.fromkeys(VARIANTS)
-    for inst in chain:
-        runs = {
-            "ipopt cold": lambda i=inst: ipopt.solve(i),
-            "ipopt warm": lambda i=inst: ipopt.solve(i, _shifted(prev["ipopt warm"])),
-            "fast cold": lambda i=inst: fast.solve(i),
-            "fast warm": lambda i=inst: fast.solve(i, _shifted(prev["fast warm"])),
-        }
-        for name, run in runs.items():
-            t0 = time.perf_counter()
-            r = run()
-            wall = time.perf_counter() - t0  # the whole call, result assembly included
-            r = dataclasses.replace(r, extra={**r.extra, "call_time_s": wall})
-            out[name].append(r)
-            prev[name] = r
-    return out
-
-
-def _shifted(r: SolveResult | None) -> SolveResult | None:
-    return None if r is None else shift_solution(r)
+    return run_interleaved(chain, {"ipopt cold": (ipopt, False), "ipopt warm": (ipopt, True),
+                                   "fast cold": (fast, False), "fast warm": (fast, True)})
 
 
 def rows_for(n: int, label: str, chain: list[PreviewInstance], results: dict[str, list[SolveResult]]

@@ -30,10 +30,11 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ocp_preview.argparsing import OneLineParser, positive_float, positive_int, positive_int_list
+from ocp_preview.bench.chain import run_interleaved
 from ocp_preview.bench.solvers import default_scenario, instance_chain
 from ocp_preview.io import checked_output, write_json_atomic
 from ocp_preview.problem.instance import PreviewInstance
-from ocp_preview.solvers.base import SolveResult, shift_solution
+from ocp_preview.solvers.base import SolveResult
 from ocp_preview.solvers.fast import FastOptions, FastSolver
 from ocp_preview.solvers.ipopt import IpoptSolver
 
@@ -73,27 +74,10 @@ def measure(chain: list[PreviewInstance]) -> dict[str, list[SolveResult]]:
     for s in (fast, fatrop, rti):  # build (and compile) outside the timings
         s.problem(chain[0].n_steps, chain[0].fec_mode)
     ipopt.solve(chain[0])
-    out: dict[str, list[SolveResult]] = {v: [] for v in VARIANTS}
-    prev: dict[str, SolveResult | None] = dict.fromkeys(VARIANTS)
-    for inst in chain:
-        # Every chain starts cold (a warm or RTI solver without a warm start converges from cold).
-        runs = {
-            "ipopt cold": lambda i=inst: ipopt.solve(i),
-            "ipopt warm": lambda i=inst: ipopt.solve(i, _shifted(prev["ipopt warm"])),
-            "fast cold": lambda i=inst: fast.solve(i),
-            "fast warm": lambda i=inst: fast.solve(i, _shifted(prev["fast warm"])),
-            "fatrop warm": lambda i=inst: fatrop.solve(i, _shifted(prev["fatrop warm"])),
-            "fast rti": lambda i=inst: rti.solve(i, _shifted(prev["fast rti"])),
-        }
-        for name, run in runs.items():
-            r = run()
-            out[name].append(r)
-            prev[name] = r
-    return out
-
-
-def _shifted(r: SolveResult | None) -> SolveResult | None:
-    return None if r is None else shift_solution(r)
+    # Every chain starts cold (a warm or RTI solver without a warm start converges from cold).
+    return run_interleaved(chain, {"ipopt cold": (ipopt, False), "ipopt warm": (ipopt, True),
+                                   "fast cold": (fast, False), "fast warm": (fast, True),
+                                   "fatrop warm": (fatrop, True), "fast rti": (rti, True)})
 
 
 def rows_for(n: int, results: dict[str, list[SolveResult]], skip_first: bool = True) -> list[FastBenchRow]:
@@ -102,7 +86,7 @@ def rows_for(n: int, results: dict[str, list[SolveResult]], skip_first: bool = T
     rows = []
     for name, res in results.items():
         idx = list(range(1 if skip_first and ("warm" in name or "rti" in name) else 0, len(res)))
-        t = np.array([res[i].solve_time_s for i in idx])
+        t = np.array([res[i].extra['call_time_s'] for i in idx])  # the whole solve() call
         gaps = np.array([res[i].cost / ref[i] - 1.0 for i in idx])
         rows.append(FastBenchRow(
             n, name, float(np.median(t)), float(np.percentile(t, 95)),
