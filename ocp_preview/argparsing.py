@@ -50,6 +50,17 @@ def positive_float(text: str) -> float:
     return x
 
 
+def non_negative_float(text: str) -> float:
+    """argparse type: a finite number >= 0."""
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not (math.isfinite(x) and x >= 0.0):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return x
+
+
 def positive_int_list(text: str) -> list[int]:
     """argparse type: comma-separated integers >= 1 (``25,50,100``)."""
     return [positive_int(part.strip()) for part in text.split(",")]

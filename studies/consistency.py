@@ -49,7 +49,7 @@ import numpy as np
 from scipy.signal import medfilt, savgol_filter
 from tqdm import tqdm
 
-from ocp_preview.argparsing import OneLineParser
+from ocp_preview.argparsing import OneLineParser, non_negative_float, positive_float
 from ocp_preview.io import json_safe, write_json_atomic
 from ocp_preview.models.arm_zmp import arm_momentum_terms, constrained_hand_mass
 from ocp_preview.models.standing_response import BALANCE_MODELS, predict_standing
@@ -117,13 +117,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true",
                    help="keep finished cases (every mode) of the same sweep configuration")
     p.add_argument("--mode", choices=(*MODES, "both"), default="both")
-    p.add_argument("--k-values", type=float, nargs="+", default=[10.0, 20.0, 50.0, 100.0, 200.0, 500.0])
-    p.add_argument("--bumps", type=float, nargs="+", default=[0.2, 0.5], help="bump durations (s)")
+    p.add_argument("--k-values", type=positive_float, nargs="+", default=[10.0, 20.0, 50.0, 100.0, 200.0, 500.0])
+    p.add_argument("--bumps", type=positive_float, nargs="+", default=[0.2, 0.5], help="bump durations (s)")
     p.add_argument("--directions", nargs="+", choices=tuple(DIRECTIONS), default=list(DIRECTIONS))
-    p.add_argument("--peaks", type=float, nargs="+", default=[5.0, 10.0],
+    p.add_argument("--peaks", type=positive_float, nargs="+", default=[5.0, 10.0],
                    help="bump peaks (N) on the paper's robot; on another robot scaled by the mass ratio "
                    "(to 0.01 N), as the walking study scales its forces")
-    p.add_argument("--damping", type=float, default=None, help="C (s^-1); default 2 sqrt(K)")
+    p.add_argument("--damping", type=non_negative_float, default=None, help="C (s^-1); default 2 sqrt(K)")
     p.add_argument("--plants", nargs="+", choices=PLANTS, default=list(PLANTS),
                    help="standing, walking (studies.consistency_walking) or both (default)")
     p.add_argument("--phases", nargs="+", choices=cw.PHASES, default=list(cw.PHASES),

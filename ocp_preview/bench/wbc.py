@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ocp_preview.argparsing import OneLineParser, positive_float
+from ocp_preview.argparsing import OneLineParser, non_negative_float, positive_float
 from ocp_preview.io import checked_output, json_safe, write_json_atomic
 from ocp_preview.robots import DEFAULT_ROBOT, ROBOT_NAMES, load_robot
 from ocp_preview.scenario.scenario import ForceEvent
@@ -62,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, default=Path("results/wbc_bench.json"),
                         help="JSON output (default: %(default)s)")
     parser.add_argument("--robot", choices=ROBOT_NAMES, default=DEFAULT_ROBOT, help="robot (default %(default)s)")
-    parser.add_argument("--walk-duration", type=float, default=2.0,
+    parser.add_argument("--walk-duration", type=non_negative_float, default=2.0,
                         help="simulated seconds of the walking profile (default: %(default)s; "
                              "--quick: 0.3; 0 skips it)")
     parser.add_argument("--walk-controller", default="C3", help="controller of the walking profile")
