@@ -44,7 +44,9 @@ from ocp_preview.solvers.registry import SOLVER_NAMES, make_solver
 
 PROPERTY_SETTINGS = settings(max_examples=100, derandomize=True, deadline=None, database=None,
                              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-HORIZONS = (1, 2, 3, 5, 8, 12)
+#: N = 1 (fatrop only), 2 (the shortest Riccati horizon), 5, 12; each (N, mode) pair compiles one
+#: fast-solver library (~7 s) on a fresh machine, so the set is kept small.
+HORIZONS = (1, 2, 5, 12)
 COST_RTOL = 1e-8
 #: IPOPT vs fast: both stop at tol 1e-9 (scaled KKT error); a relative cost gap of 1e-6 is far
 #: above what two converged solves of the same local optimum show (measured ~1e-8 at most).
