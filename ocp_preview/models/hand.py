@@ -71,6 +71,31 @@ def transmitted_force(f_n: np.ndarray, edd_m_s2: np.ndarray, me_kg: np.ndarray, 
     return np.asarray(f_n) - np.asarray(edd_m_s2) @ np.asarray(me_kg).T
 
 
+def _hand_recursion(k: np.ndarray, c: np.ndarray, drive: np.ndarray, eref_m: np.ndarray, edref_m_s: np.ndarray,
+                    g_s1: np.ndarray, e0_m: np.ndarray, ed0_m_s: np.ndarray, edd0_m_s2: np.ndarray, dt_s: float
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """e_i, ed_i, edd_i (N x 3) of Eqs. 10 and 12, stepped on Python floats (per step a few
+    3-vector operations, for which numpy's per-call cost dominates); ``drive``: b + Me^-1 F_i +
+    edd*_i (N x 3)."""
+    (g00, g01, g02), (g10, g11, g12), (g20, g21, g22) = np.asarray(g_s1, dtype=float).tolist()
+    ex, ey, ez = np.asarray(e0_m, dtype=float).tolist()
+    vx, vy, vz = np.asarray(ed0_m_s, dtype=float).tolist()
+    ax, ay, az = np.asarray(edd0_m_s2, dtype=float).tolist()
+    h = dt_s**2 / 2.0
+    rows = []
+    for ki, ci, (dx, dy, dz), (rx, ry, rz), (sx, sy, sz) in zip(
+            k.tolist(), c.tolist(), drive.tolist(), eref_m.tolist(), edref_m_s.tolist(), strict=True):
+        ex, ey, ez = ex + dt_s * vx + h * ax, ey + dt_s * vy + h * ay, ez + dt_s * vz + h * az  # Eq. 10
+        vx, vy, vz = vx + dt_s * ax, vy + dt_s * ay, vz + dt_s * az
+        # Eq. 12 with a_i of Eq. 4 (the edd*_i of a_i is inside ``drive``), minus G ed_i
+        ax = dx + ki * (rx - ex) + ci * (sx - vx) - (g00 * vx + g01 * vy + g02 * vz)
+        ay = dy + ki * (ry - ey) + ci * (sy - vy) - (g10 * vx + g11 * vy + g12 * vz)
+        az = dz + ki * (rz - ez) + ci * (sz - vz) - (g20 * vx + g21 * vy + g22 * vz)
+        rows.append((ex, ey, ez, vx, vy, vz, ax, ay, az))
+    out = np.array(rows, dtype=float).reshape(-1, 9)
+    return out[:, :3].copy(), out[:, 3:6].copy(), out[:, 6:].copy()
+
+
 def preview_hand(
     k_s2: np.ndarray,
     c_s1: np.ndarray,
@@ -92,22 +117,11 @@ def preview_hand(
     """Recursion of Eqs. 10-12 over the horizon for gains K_i, C_i (N,) and force F_i (N x 3)."""
     k = np.asarray(k_s2, dtype=float)
     c = np.asarray(c_s1, dtype=float)
-    n = k.shape[0]
     g_s1 = np.asarray(g_s1, dtype=float)
     b = acceleration_offset(edd0_m_s2, a0_m_s2, f0_n, ed0_m_s, me_kg, g_s1)
     # Everything in edd_i that does not depend on the state: b + Me^-1 F_i + edd*_i.
     drive = b + np.linalg.solve(me_kg, np.asarray(f_n, dtype=float).T).T + eddref_m_s2
-    e_prev, ed_prev, edd_prev = (np.asarray(x, dtype=float) for x in (e0_m, ed0_m_s, edd0_m_s2))
-    e = np.empty((n, 3))
-    ed = np.empty((n, 3))
-    edd = np.empty((n, 3))
-    half_dt2 = dt_s**2 / 2.0
-    for i in range(n):
-        e_prev = e_prev + dt_s * ed_prev + half_dt2 * edd_prev  # Eq. 10
-        ed_prev = ed_prev + dt_s * edd_prev
-        # Eq. 12 with a_i of Eq. 4 (the edd*_i of a_i is inside ``drive``)
-        edd_prev = (drive[i] + k[i] * (eref_m[i] - e_prev) + c[i] * (edref_m_s[i] - ed_prev)
-                    - g_s1 @ ed_prev)
-        e[i], ed[i], edd[i] = e_prev, ed_prev, edd_prev
+    e, ed, edd = _hand_recursion(k, c, drive, np.asarray(eref_m, dtype=float), np.asarray(edref_m_s, dtype=float),
+                                 g_s1, e0_m, ed0_m_s, edd0_m_s2, dt_s)
     a = desired_acceleration(k, c, e, ed, eref_m, edref_m_s, eddref_m_s2)
     return HandPreview(e, ed, edd, a, transmitted_force(f_n, edd, me_kg, fec_mode))

@@ -12,7 +12,7 @@ import numpy as np
 
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.models.arm_balance import zmp_rigid_arm
-from ocp_preview.models.balance import com_step, zmp
+from ocp_preview.models.balance import com_step_matrices, zmp
 from ocp_preview.models.hand import FecMode, HandPreview, preview_hand
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.validation import as_array
@@ -51,12 +51,15 @@ def preview_hand_for(instance: PreviewInstance, k_s2: np.ndarray, c_s1: np.ndarr
 
 def rollout_com(instance: PreviewInstance, u_m_s3: np.ndarray) -> np.ndarray:
     """CoM states after each step by Eq. 2, shape (N, 3, 2)."""
-    chat = np.array(instance.chat0)
-    out = np.empty((instance.n_steps, 3, 2))
-    for i in range(instance.n_steps):
-        chat = com_step(chat, u_m_s3[i], instance.dt_s)
-        out[i] = chat
-    return out
+    (_, a01, a02), (_, _, a12), _ = com_step_matrices(instance.dt_s)[0].tolist()
+    b0, b1, b2 = com_step_matrices(instance.dt_s)[1].tolist()
+    (cx, cy), (vx, vy), (ax, ay) = np.asarray(instance.chat0, dtype=float).tolist()
+    rows = []
+    for ux, uy in np.asarray(u_m_s3, dtype=float)[: instance.n_steps].tolist():  # Eq. 2 on Python floats
+        cx, vx, ax = cx + a01 * vx + a02 * ax + b0 * ux, vx + a12 * ax + b1 * ux, ax + b2 * ux
+        cy, vy, ay = cy + a01 * vy + a02 * ay + b0 * uy, vy + a12 * ay + b1 * uy, ay + b2 * uy
+        rows.append((cx, cy, vx, vy, ax, ay))
+    return np.array(rows, dtype=float).reshape(-1, 3, 2)
 
 
 def hand_error_terms(instance: PreviewInstance, hp: HandPreview) -> np.ndarray:
