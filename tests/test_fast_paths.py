@@ -183,3 +183,51 @@ def test_hand_operational_space_single_pass_is_the_previous_result(rng):
         np.testing.assert_array_equal(new.J, J)
         np.testing.assert_array_equal(new.G, Jdot[:, 6:] @ (HinvJt @ me))
         np.testing.assert_array_equal(new.Jdot_v, pin.getFrameClassicalAcceleration(m, d, fid, lwa).linear)
+
+
+def _numpy_hand_recursion(k, c, drive, eref, edref, g, e0, ed0, edd0, dt):
+    """Eqs. 10 and 12 stepped with numpy 3-vectors (preview_hand before the float loop)."""
+    e_prev, ed_prev, edd_prev = e0, ed0, edd0
+    out = np.empty((3, len(k), 3))
+    for i in range(len(k)):
+        e_prev = e_prev + dt * ed_prev + dt**2 / 2.0 * edd_prev
+        ed_prev = ed_prev + dt * edd_prev
+        edd_prev = drive[i] + k[i] * (eref[i] - e_prev) + c[i] * (edref[i] - ed_prev) - g @ ed_prev
+        out[:, i] = e_prev, ed_prev, edd_prev
+    return out
+
+
+def test_hand_recursion_on_floats_is_the_numpy_recursion(rng):
+    from ocp_preview.models.hand import _hand_recursion
+
+    for n in (1, 7, 150):
+        k, c = rng.uniform(10.0, 200.0, n), rng.uniform(1.0, 30.0, n)
+        args = (rng.normal(size=(n, 3)), rng.normal(size=(n, 3)), rng.normal(size=(n, 3)), rng.normal(size=(3, 3)),
+                rng.normal(size=3), rng.normal(size=3), rng.normal(size=3), 0.01)
+        new = _hand_recursion(k, c, *args)
+        ref = _numpy_hand_recursion(k, c, *args)
+        for x, y in zip(new, ref, strict=True):
+            assert x.shape == (n, 3) and x.flags.c_contiguous
+            np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)
+
+
+def test_com_rollout_and_reference_on_floats_are_com_step(rng):
+    from types import SimpleNamespace
+
+    from ocp_preview.models.balance import com_step
+    from ocp_preview.problem.cost import rollout_com
+    from ocp_preview.runs.walking import _com_reference
+
+    chat0, u = rng.normal(size=(3, 2)), 10.0 * rng.normal(size=(60, 2))
+    ref, chat = np.empty((60, 3, 2)), chat0
+    for i in range(60):
+        chat = com_step(chat, u[i], 0.01)
+        ref[i] = chat
+    np.testing.assert_allclose(rollout_com(SimpleNamespace(chat0=chat0, n_steps=60, dt_s=0.01), u), ref,
+                               rtol=1e-13, atol=1e-13)
+    for tau in (0.0, 0.004, 0.01):
+        s = com_step(chat0, u[0], tau)
+        r = _com_reference(chat0, u[0], tau, 0.5)
+        np.testing.assert_allclose(r.position, [*s[0], 0.5], rtol=1e-15, atol=1e-15)
+        np.testing.assert_allclose(r.velocity, [*s[1], 0.0], rtol=1e-15, atol=1e-15)
+        np.testing.assert_allclose(r.acceleration, [*s[2], 0.0], rtol=1e-15, atol=1e-15)

@@ -29,6 +29,7 @@ simulator's contact bodies must carry the sole frames' names (the sole links). T
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Callable
@@ -148,10 +149,14 @@ class WalkLog:
 
 
 def _com_reference(chat: np.ndarray, u: np.ndarray, tau_s: float, z_m: float) -> ComReference:
-    """Eq. 2 integrated from chat (3 x 2) over tau_s under jerk u (2,), constant height z."""
-    s = com_step(chat, u, tau_s)
-    return ComReference(np.array([s[0, 0], s[0, 1], z_m]), np.array([s[1, 0], s[1, 1], 0.0]),
-                        np.array([s[2, 0], s[2, 1], 0.0]))
+    """Eq. 2 integrated from chat (3 x 2) over tau_s under jerk u (2,), constant height z: the
+    terms of ``com_step`` on Python floats (every 1 kHz step; numpy's per-call cost dominated)."""
+    (cx, cy), (vx, vy), (ax, ay) = chat.tolist()
+    ux, uy = u.tolist()
+    h2, h3 = tau_s**2 / 2.0, tau_s**3 / 6.0
+    return ComReference(np.array([cx + tau_s * vx + h2 * ax + h3 * ux, cy + tau_s * vy + h2 * ay + h3 * uy, z_m]),
+                        np.array([vx + tau_s * ax + h2 * ux, vy + tau_s * ay + h2 * uy, 0.0]),
+                        np.array([ax + tau_s * ux, ay + tau_s * uy, 0.0]))
 
 
 class WalkingLoop:
@@ -210,6 +215,7 @@ class WalkingLoop:
             pc = ref.planned_contact
             self.t_land[side] = list(self.t_grid[1:][pc[1:] & ~pc[:-1]])
         self.tau_max = np.asarray(robot.wbc.torque_limits_nm, dtype=float)
+        self.weight_n = np.array([0.0, 0.0, -self.mass * settings.gravity_m_s2])
 
         # per-step records (simulator rate) and the preview-rate log
         self.rec = {name: np.full((n_steps, dim), np.nan) for name, dim in (
@@ -349,8 +355,7 @@ class WalkingLoop:
         model, data, p, meas, after = self.model, self.data, self.params, self.meas, self.after
         f_hand = self.hand_force_grid[step]
         f_contact = meas.total_force()
-        weight = np.array([0.0, 0.0, -self.mass * self.settings.gravity_m_s2])
-        self.f_ext_avg = self.force_avg(f_contact + f_hand + weight)
+        self.f_ext_avg = self.force_avg(f_contact + f_hand + self.weight_n)
         zmp_raw = zmp_from_contacts(meas.points, meas.forces)
         self.zmp_f = self.zmp_avg(zmp_raw)
         com = pin.centerOfMass(model, data, after.q, after.v).copy()  # forward kinematics at (q, v) too
@@ -360,20 +365,24 @@ class WalkingLoop:
         rec = self.rec
         rec["com"][step], rec["zmp_raw"][step], rec["zmp_filtered"][step] = com, zmp_raw, self.zmp_f
         rec["q"][step], rec["hand_force"][step] = after.q, f_hand
-        slip = max((np.linalg.norm(data.oMf[self.sole_ids[s]].translation[:2] - self.stance_anchor[s])
-                    for s in self.feet if self.in_contact[s]), default=0.0)
+        slip = 0.0  # max horizontal drift of the soles in contact (Python floats: 2-vectors)
+        for s in self.feet:
+            if self.in_contact[s]:
+                (x, y), (x0, y0) = data.oMf[self.sole_ids[s]].translation[:2].tolist(), self.stance_anchor[s].tolist()
+                slip = max(slip, math.sqrt((x - x0) ** 2 + (y - y0) ** 2))
         for i in range(len(self.landing_windows)):
             if self.landing_windows[i] > 0:
                 self.landing_windows[i] -= 1
                 self.landing_peaks[i] = max(self.landing_peaks[i], float(f_contact[2]))
-        for name, value in (("normal_force_n", f_contact[2]), ("n_contacts", meas.count), ("stance_slip_m", slip),
-                            ("tau_ratio", np.max(np.abs(res.tau) / self.tau_max)),
-                            ("qp_build_s", res.build_time_s), ("qp_solve_s", res.solve_time_s),
-                            ("sim_step_s", sim_step_s)):
-            self.scal[name][step] = value
+        scal = self.scal
+        scal["normal_force_n"][step], scal["n_contacts"][step], scal["stance_slip_m"][step] = (
+            f_contact[2], meas.count, slip)
+        scal["tau_ratio"][step] = (np.abs(res.tau) / self.tau_max).max()
+        scal["qp_build_s"][step], scal["qp_solve_s"][step], scal["sim_step_s"][step] = (
+            res.build_time_s, res.solve_time_s, sim_step_s)
         self.qp_contacts[step] = self.in_contact["right"], self.in_contact["left"]
         self.n_done = step + 1
-        tilt = np.arccos(np.clip(data.oMf[self.root_id].rotation[2, 2], -1.0, 1.0))
+        tilt = math.acos(min(1.0, max(-1.0, float(data.oMf[self.root_id].rotation[2, 2]))))
         if com[2] < self.com0[2] - p.com_drop_m:
             self.fell, self.reason = True, f"CoM dropped {self.com0[2] - com[2]:.3f} m at t = {after.t_s:.3f} s"
         elif tilt > p.base_tilt_rad:

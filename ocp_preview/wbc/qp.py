@@ -456,13 +456,13 @@ class WholeBodyQP:
         mode.solve()
         t2 = time.perf_counter()
         nv = self.model.nv
-        H, h, Jc = self._H, self._h, mode.Jc
         res = mode.qp.results
         x = np.array(res.x)
         vdot, f = x[:nv], x[nv:]
-        tau = H[6:] @ vdot + h[6:] - mode.Jc_act_t @ f
-        residual = H @ vdot + h - Jc.T @ f
-        residual[6:] -= tau
+        # H vdot + h - J_c^T f: its actuated rows are tau (so S^T tau matches them exactly), its
+        # unactuated rows the residual of the dynamics equality
+        generalised = self._H @ vdot + self._h - mode.Jc.T @ f
+        tau = generalised[6:]
         status = res.info.status
         result = WbcResult(
             tau=tau,
@@ -476,7 +476,7 @@ class WholeBodyQP:
             solve_time_s=t2 - t1,
             proxsuite_time_s=float(res.info.solve_time) * 1e-6,
             build_time_s=t1 - t0,
-            dynamics_residual=float(np.abs(residual).max()),
+            dynamics_residual=float(np.abs(generalised[:6]).max()),
         )
         if not result.solved:
             mode.initialised = False  # next call of this mode starts cold
