@@ -146,8 +146,10 @@ def build_instance(scenario: Scenario, config: ControllerConfig, settings: Previ
     dt = scenario.dt_s if dt_s is None else dt_s
     n = settings.n_steps
     t = state.t_s + dt * np.arange(1, n + 1)
-    eref, edref, eddref = hand_reference(scenario, t)
-    e0ref, ed0ref, edd0ref = (x[0] for x in hand_reference(scenario, np.array([state.t_s])))
+    # one call for t_k and the horizon (elementwise: the values of two separate calls)
+    refs = hand_reference(scenario, np.concatenate(([state.t_s], t)))
+    e0ref, ed0ref, edd0ref = (x[0] for x in refs)
+    eref, edref, eddref = (x[1:] for x in refs)
     a0 = desired_acceleration(state.k_s2, state.c_s1, state.e_m, state.ed_m_s, e0ref, ed0ref, edd0ref)
     f = hand_force(scenario, t, settings.force_scale, settings.force_shift_s)
     bounds, constraints = settings.bounds, None
