@@ -198,9 +198,9 @@ _SKEW_MAP[1, 6], _SKEW_MAP[0, 7] = -1.0, 1.0
 _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
 
 
-def _skew_batch(r: np.ndarray) -> np.ndarray:
-    """(k, 3) -> (k, 3, 3) cross-product matrices."""
-    return (r @ _SKEW_MAP).reshape(-1, 3, 3)
+def _skew_2d(r: np.ndarray) -> np.ndarray:
+    """(k, 3) -> (3 k, 3): the k cross-product matrices stacked."""
+    return (r @ _SKEW_MAP).reshape(-1, 3)
 
 
 @dataclass
@@ -332,7 +332,6 @@ class WholeBodyQP:
                                                      q_post, p.null_space_posture)
                                 if p.null_space_joints else None)
         self._modes: dict[tuple[str, ...], _ModeQP] = {}
-        self._zero_nv = np.zeros(nv)
         self._lower = np.tril(np.ones((nv, nv), dtype=bool), -1)  # strict lower triangle mask
         self._H = np.zeros((nv, nv))
         self._contact_set = frozenset(self.contact_ids)
@@ -382,7 +381,9 @@ class WholeBodyQP:
         mode = self._mode(contacts)
 
         pin.computeAllTerms(model, data, q, v)
-        pin.centerOfMass(model, data, q, v, self._zero_nv)  # data.acom[0] = Jcom_dot v
+        # data.acom[0] = Jcom_dot v from the kinematics computeAllTerms left (its data.a is the
+        # drift of vdot = 0): bitwise the values of centerOfMass(q, v, 0), without its second pass
+        pin.centerOfMass(model, data, pin.KinematicLevel.ACCELERATION, True)
         pin.updateFramePlacements(model, data)
         H = self._H
         np.copyto(H, data.M)  # crba fills the upper triangle only
@@ -399,7 +400,8 @@ class WholeBodyQP:
             drift6 = pin.getFrameClassicalAcceleration(model, data, fid, LWA).vector
             oMf = data.oMf[fid]
             r = self.contact_local[c] @ oMf.rotation.T  # (n_p, 3) lever arms, world
-            np.subtract(J6[None, :3, :], _skew_batch(r) @ J6[3:], out=Jp)  # (n_p, 3, nv)
+            # (n_p, 3, nv); one (3 n_p x 3) @ (3 x nv) product (the batched matmul's values, faster)
+            np.subtract(J6[None, :3, :], (_skew_2d(r) @ J6[3:]).reshape(-1, 3, nv), out=Jp)
             np.add(r, oMf.translation, out=points)
             A[rows, :nv] = J6
             b[rows] = -drift6 - damping * (J6 @ v)
