@@ -231,3 +231,22 @@ def test_com_rollout_and_reference_on_floats_are_com_step(rng):
         np.testing.assert_allclose(r.position, [*s[0], 0.5], rtol=1e-15, atol=1e-15)
         np.testing.assert_allclose(r.velocity, [*s[1], 0.0], rtol=1e-15, atol=1e-15)
         np.testing.assert_allclose(r.acceleration, [*s[2], 0.0], rtol=1e-15, atol=1e-15)
+
+
+def test_first_step_from_the_horizon_evaluation_is_predicted_first_step(rng):
+    """The walking loop takes p_1, e_1 from the plan's horizon evaluation (step i = 1)."""
+    from ocp_preview.control.preview import PreviewDecision
+    from ocp_preview.runs.reduced_loop import PREDICTION_STEPS, predicted_first_step, predicted_horizon
+    from ocp_preview.solvers.closed_form import ClosedFormSolver
+
+    for _ in range(5):
+        inst = random_instance(rng)
+        plan = ClosedFormSolver().solve(inst)
+        d = PreviewDecision(plan.u_m_s3[0].copy(), float(plan.k_s2[0]), float(plan.c_s1[0]), plan, inst, None,
+                            applied=plan)
+        zmp_h, hand_h = predicted_horizon(d, (1, *PREDICTION_STEPS))
+        p1, e1 = predicted_first_step(inst, d.k_s2, d.c_s1, d.u_m_s3)
+        np.testing.assert_allclose(zmp_h[0], p1, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(hand_h[0], e1, rtol=1e-12, atol=1e-12)
+        for x, y in zip((zmp_h[1:], hand_h[1:]), predicted_horizon(d), strict=True):
+            np.testing.assert_array_equal(x, y)

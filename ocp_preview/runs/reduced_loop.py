@@ -177,14 +177,15 @@ class RunLogBuilder:
                             ("fec_n", fec_n)):
             self._states[name].append(np.array(value, dtype=float))
 
-    def add_decision(self, decision: PreviewDecision, predicted_zmp_m: np.ndarray) -> None:
+    def add_decision(self, decision: PreviewDecision, predicted_zmp_m: np.ndarray,
+                     horizon: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """The decision applied over [t_k, t_k+1] and the preview's p_1 for it: applied K_1, C_1, u_1;
         the primary solver's cost, iterations, applicability and status; primary + rescue solve
         time; the fallback; the rescue's status and time; the applied plan's previewed ZMP and
-        hand at i = PREDICTION_STEPS (``predicted_horizon``)."""
+        hand at i = PREDICTION_STEPS (``horizon`` if the caller has them, else ``predicted_horizon``)."""
         d, r = decision, decision.result
         rescue_time = 0.0 if d.rescue_result is None else d.rescue_result.solve_time_s
-        zmp_h, hand_h = predicted_horizon(d)
+        zmp_h, hand_h = predicted_horizon(d) if horizon is None else horizon
         for name, value in (("k_s2", d.k_s2), ("c_s1", d.c_s1), ("u_m_s3", np.array(d.u_m_s3, dtype=float)),
                             ("predicted_zmp_m", predicted_zmp_m), ("cost", r.cost), ("solve_time_s", d.solve_time_s),
                             ("iterations", r.iterations), ("success", r.status.applicable),
