@@ -167,10 +167,11 @@ def _com_reference(chat: np.ndarray, u: np.ndarray, tau_s: float, z_m: float) ->
 
 class WalkingLoop:
     """One walk, stage by stage (module docstring). Each 1 kHz step: :meth:`read_state`; every
-    ``scenario.dt_s`` :meth:`update_preview`; then :meth:`qp_input` (CoM and hand references, feet
-    in contact, landing detection, swing references), the whole-body QP, :meth:`step_simulator`
-    and :meth:`log_step` (measured ZMP, slip, landing peaks, fall criteria). :meth:`run` runs them
-    all and returns the :class:`WalkLog`. Holds the run's state; use once."""
+    ``scenario.dt_s`` :meth:`update_preview` (with :meth:`measured_acceleration`); then
+    :meth:`qp_input` (CoM and hand references, feet in contact, landing detection, swing
+    references), the whole-body QP, :meth:`step_simulator` and :meth:`log_step` (measured ZMP,
+    slip, landing peaks, fall criteria). :meth:`run` runs them all and returns the
+    :class:`WalkLog`. Holds the run's state; use once."""
 
     def __init__(self, robot: Robot, simulator: Simulator, scenario: Scenario, config: ControllerConfig,
                  settings: PreviewSettings, solver: Solver, params: WalkingParams | None = None, *,
@@ -246,9 +247,10 @@ class WalkingLoop:
         self.fell, self.reason = False, ""
         self.meas = None  # contacts of the last simulator step
         self.after = None  # state after the last simulator step
-        self.f_ext_avg = np.zeros(3)  # sum of external forces on the robot averaged over a preview period (N)
+        # sum of external forces on the robot averaged over a preview period (N; com_feedback "measured")
+        self.f_ext_avg = np.zeros(3)
         self.zmp_f = np.full(2, np.nan)
-        self.com_pv_avg = np.full(4, np.nan)
+        self.com_pv_avg = np.full(4, np.nan)  # com_feedback "measured-pv-filtered"
         self.n_done = 0
         self.t_wall0 = time.perf_counter()
 
@@ -262,11 +264,13 @@ class WalkingLoop:
         c_r, cd_r = self.partial_com.position_velocity(self.data)
         return c_r + self.com_offset0, cd_r
 
-    def read_state(self, step: int) -> tuple[SimState, np.ndarray]:
-        """The simulated state at the start of ``step`` and the measured acceleration (finite difference)."""
-        state = self.after if self.after is not None else self.simulator.state()
-        vdot_meas = (state.v - self.v_prev) / self.dt_sim if step else np.zeros(self.model.nv)
-        return state, vdot_meas
+    def read_state(self, step: int) -> SimState:
+        """The simulated state at the start of ``step``."""
+        return self.after if self.after is not None else self.simulator.state()
+
+    def measured_acceleration(self, step: int, state: SimState) -> np.ndarray:
+        """The acceleration over the last simulator step (finite difference; the preview's edd)."""
+        return (state.v - self.v_prev) / self.dt_sim if step else np.zeros(self.model.nv)
 
     def update_preview(self, step: int, state: SimState, vdot_meas: np.ndarray) -> PreviewDecision:
         """Measured CoM and hand state -> the preview's OCP -> u_1, K_1, C_1 (and the preview-rate log)."""
@@ -363,13 +367,15 @@ class WalkingLoop:
         model, data, p, meas, after = self.model, self.data, self.params, self.meas, self.after
         f_hand = self.hand_force_grid[step]
         f_contact = meas.total_force()
-        self.f_ext_avg = self.force_avg(f_contact + f_hand + self.weight_n)
+        if p.com_feedback == "measured":  # the only feedback that reads it
+            self.f_ext_avg = self.force_avg(f_contact + f_hand + self.weight_n)
         zmp_raw = zmp_from_contacts(meas.points, meas.forces)
         self.zmp_f = self.zmp_avg(zmp_raw)
         com = pin.centerOfMass(model, data, after.q, after.v).copy()  # forward kinematics at (q, v) too
         pin.updateFramePlacements(model, data)
-        c_pv, cd_pv = self.preview_com()
-        self.com_pv_avg = self.com_pv_filter(np.concatenate([c_pv[:2], cd_pv[:2]]))
+        if p.com_feedback == "measured-pv-filtered":  # the only feedback that reads it
+            c_pv, cd_pv = self.preview_com()
+            self.com_pv_avg = self.com_pv_filter(np.concatenate([c_pv[:2], cd_pv[:2]]))
         rec = self.rec
         rec["com"][step], rec["zmp_raw"][step], rec["zmp_filtered"][step] = com, zmp_raw, self.zmp_f
         rec["q"][step], rec["hand_force"][step] = after.q, f_hand
@@ -402,10 +408,10 @@ class WalkingLoop:
         self.simulator.reset(self.q0, np.zeros(self.model.nv))
         self.t_wall0 = time.perf_counter()
         for step in range(self.n_steps):
-            state, vdot_meas = self.read_state(step)
+            state = self.read_state(step)
             if step % self.n_sub == 0:
                 try:
-                    d = self.update_preview(step, state, vdot_meas)
+                    d = self.update_preview(step, state, self.measured_acceleration(step, state))
                 except InfeasibleModelError as err:
                     if step == 0:  # the scenario itself: an input error
                         raise
