@@ -18,8 +18,9 @@ QP, the hand operational-space terms, the instance build and the scenario refere
   swing references, ZMP and filters, fall criteria, logging), the step's wall time minus the
   timed stages; ``step_total``: the wall time between two DART steps, preview updates excluded;
 - per preview update (every 10 ms): Me / G (hand operational space), instance build (of which
-  the scenario references and the rest: validation, Eq. 4 now), preview solve, rescue, and
-  ``update_total`` as the loop logs it (``WalkLog.preview_solve_s``).
+  the scenario references and the rest: validation, Eq. 4 now), preview solve, rescue,
+  ``update_total`` as the loop logs it (``WalkLog.preview_solve_s``), and ``after_update``: the
+  update step's ``loop_other`` (the preview-rate logging on top of the ordinary loop work).
 
 The first update (solver build or load) is excluded. Each stage's p50 is also given relative to
 the DART step's p50 (C++ work this code does not change), a figure that survives a loaded
@@ -289,6 +290,9 @@ def _walk_profile(duration_s: float, controller_name: str, solver_name: str, qui
         "preview_solve": _stats(main_solve[up]),
         "rescue_solve": _stats(rescue_solve[up][rescue_solve[up] > 0]),
         "update_other": _stats((update_total - me - build - main_solve - rescue_solve)[up]),
+        # an update step's loop_other: the preview-rate logging (predicted horizon, log rows) on
+        # top of the step's ordinary loop work (compare with the per-step loop_other)
+        "after_update": _stats(other[has_update]),
         "update_total": _stats(update_total[up]),
     }
     # DART's step is C++ work this project does not change: stage p50 / DART p50 is a

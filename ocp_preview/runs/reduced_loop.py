@@ -17,7 +17,7 @@ from ocp_preview.control.controllers import ControllerConfig
 from ocp_preview.control.preview import PreviewController, PreviewDecision, PreviewSettings, PreviewState
 from ocp_preview.io import load_npz, save_npz_atomic
 from ocp_preview.models.balance import com_step
-from ocp_preview.problem.cost import evaluate_cost, preview_hand_for, previewed_zmp
+from ocp_preview.problem.cost import preview_hand_for, previewed_zmp, rollout_com
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.scenario.scenario import Scenario, hand_reference, zmp_reference
 from ocp_preview.sim.reduced_plant import ReducedPlant, ReducedState
@@ -237,16 +237,19 @@ def predicted_horizon(decision: PreviewDecision, steps: Sequence[int] = PREDICTI
                       ) -> tuple[np.ndarray, np.ndarray]:
     """The applied plan's previewed ZMP p_i (Eq. 1, the p of the cost) and hand position e_i
     (Eq. 10) at preview steps i = ``steps``, from the decision's instance and the plan's K, C, u
-    (``evaluate_cost`` on the horizon cut at max(steps)): arrays (len(steps), 2) and
-    (len(steps), 3) in m, NaN for i beyond the horizon or a plan without those steps."""
+    (the trajectories of ``evaluate_cost`` on the horizon cut at max(steps), without its cost
+    terms): arrays (len(steps), 2) and (len(steps), 3) in m, NaN for i beyond the horizon or a
+    plan without those steps."""
     inst, plan = decision.instance, decision.applied
     zmp_i = np.full((len(steps), 2), np.nan)
     hand_i = np.full((len(steps), 3), np.nan)
     if plan is None:
         return zmp_i, hand_i
     n = min(max(steps), inst.n_steps, len(plan.k_s2))
-    ev = evaluate_cost(inst.truncated(n), plan.k_s2[:n], plan.c_s1[:n], plan.u_m_s3[:n])
+    cut = inst.truncated(n)
+    hp = preview_hand_for(cut, np.asarray(plan.k_s2[:n], dtype=float), np.asarray(plan.c_s1[:n], dtype=float))
+    zmp = previewed_zmp(cut, hp, rollout_com(cut, np.asarray(plan.u_m_s3[:n], dtype=float)))
     for row, i in enumerate(steps):
         if i <= n:
-            zmp_i[row], hand_i[row] = ev.zmp_m[i - 1], ev.hand_preview.e_m[i - 1]
+            zmp_i[row], hand_i[row] = zmp[i - 1], hp.e_m[i - 1]
     return zmp_i, hand_i
