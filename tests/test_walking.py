@@ -116,3 +116,26 @@ def test_icub_walk_study_quick(tmp_path, capsys):
         assert (out / f"{fig}.png").is_file()
     assert cli_main(["study", "icub", "--quick", "--out", str(out), "--no-progress", "--resume", *four]) == 0
     assert capsys.readouterr().out.count("resumed from") == 4
+
+
+@pytest.mark.parametrize("feedback", ["measured", "measured-pv-filtered"])
+def test_averaged_feedbacks_read_their_averages(icub, feedback):
+    """The force and CoM averages are computed only for the feedback that reads them: "measured"
+    gets a non-zero cdd from the averaged forces, "measured-pv-filtered" the CoM averaged over the
+    last preview period (the logged whole-body CoM after each step)."""
+    from ocp_preview.runs.walking import WalkingParams
+    from ocp_preview.solvers.closed_form import ClosedFormSolver
+
+    r, robot, z0 = icub
+    sc = Scenario.quick(ICUB)
+    sim = DartSimulator(r.urdf_xml, r.model, r.right_hand_frame)
+    settings = PreviewSettings(n_steps=150, mass_kg=r.mass_kg, com_height_m=z0)
+    log = run_walking(robot, sim, sc, controller("C1"), settings, ClosedFormSolver(),
+                      WalkingParams(com_feedback=feedback), duration_s=0.06)
+    chat = log.control.com  # (K, 3, 2): c, cd, cdd at each update
+    assert chat.shape[0] == 6 and np.isfinite(chat).all()
+    if feedback == "measured":
+        assert np.abs(chat[1:, 2]).max() > 0.0
+    else:
+        for k in range(1, chat.shape[0]):
+            np.testing.assert_allclose(chat[k, 0], log.com[10 * (k - 1): 10 * k, :2].mean(axis=0), rtol=0, atol=1e-12)
