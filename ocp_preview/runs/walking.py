@@ -358,8 +358,11 @@ class WalkingLoop:
         ts1 = time.perf_counter()
         self.v_prev = state.v
         self.after = self.simulator.state()
-        # names only to detect landings
-        self.meas = self.simulator.contacts(with_bodies=not all(self.in_contact.values()))
+        # the body names only when the next step checks a landing (a foot planned in contact that
+        # is not a QP contact yet): qp_input reads them there and nowhere else
+        nxt = min(step + 1, self.n_steps - 1)
+        landing = any(not self.in_contact[s] and ref.planned_contact[nxt] for s, ref in self.feet.items())
+        self.meas = self.simulator.contacts(with_bodies=landing)
         return ts1 - ts0
 
     def log_step(self, step: int, res: WbcResult, sim_step_s: float) -> None:
