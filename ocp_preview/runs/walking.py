@@ -29,6 +29,7 @@ simulator's contact bodies must carry the sole frames' names (the sole links). T
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from collections.abc import Callable
@@ -44,7 +45,13 @@ from ocp_preview.io import load_npz, save_npz_atomic
 from ocp_preview.models.arm_zmp import constrained_hand_mass
 from ocp_preview.models.balance import com_step
 from ocp_preview.robot import Robot
-from ocp_preview.runs.reduced_loop import RunLog, RunLogBuilder, predicted_first_step, required_field
+from ocp_preview.runs.reduced_loop import (
+    PREDICTION_STEPS,
+    RunLog,
+    RunLogBuilder,
+    predicted_horizon,
+    required_field,
+)
 from ocp_preview.scenario.scenario import Scenario, hand_force, hand_reference, zmp_reference
 from ocp_preview.scenario.swing import foot_reference
 from ocp_preview.sim.base import SimState, Simulator
@@ -148,18 +155,23 @@ class WalkLog:
 
 
 def _com_reference(chat: np.ndarray, u: np.ndarray, tau_s: float, z_m: float) -> ComReference:
-    """Eq. 2 integrated from chat (3 x 2) over tau_s under jerk u (2,), constant height z."""
-    s = com_step(chat, u, tau_s)
-    return ComReference(np.array([s[0, 0], s[0, 1], z_m]), np.array([s[1, 0], s[1, 1], 0.0]),
-                        np.array([s[2, 0], s[2, 1], 0.0]))
+    """Eq. 2 integrated from chat (3 x 2) over tau_s under jerk u (2,), constant height z: the
+    terms of ``com_step`` on Python floats (every 1 kHz step; numpy's per-call cost dominated)."""
+    (cx, cy), (vx, vy), (ax, ay) = chat.tolist()
+    ux, uy = u.tolist()
+    h2, h3 = tau_s**2 / 2.0, tau_s**3 / 6.0
+    return ComReference(np.array([cx + tau_s * vx + h2 * ax + h3 * ux, cy + tau_s * vy + h2 * ay + h3 * uy, z_m]),
+                        np.array([vx + tau_s * ax + h2 * ux, vy + tau_s * ay + h2 * uy, 0.0]),
+                        np.array([ax + tau_s * ux, ay + tau_s * uy, 0.0]))
 
 
 class WalkingLoop:
     """One walk, stage by stage (module docstring). Each 1 kHz step: :meth:`read_state`; every
-    ``scenario.dt_s`` :meth:`update_preview`; then :meth:`qp_input` (CoM and hand references, feet
-    in contact, landing detection, swing references), the whole-body QP, :meth:`step_simulator`
-    and :meth:`log_step` (measured ZMP, slip, landing peaks, fall criteria). :meth:`run` runs them
-    all and returns the :class:`WalkLog`. Holds the run's state; use once."""
+    ``scenario.dt_s`` :meth:`update_preview` (with :meth:`measured_acceleration`); then
+    :meth:`qp_input` (CoM and hand references, feet in contact, landing detection, swing
+    references), the whole-body QP, :meth:`step_simulator` and :meth:`log_step` (measured ZMP,
+    slip, landing peaks, fall criteria). :meth:`run` runs them all and returns the
+    :class:`WalkLog`. Holds the run's state; use once."""
 
     def __init__(self, robot: Robot, simulator: Simulator, scenario: Scenario, config: ControllerConfig,
                  settings: PreviewSettings, solver: Solver, params: WalkingParams | None = None, *,
@@ -210,6 +222,7 @@ class WalkingLoop:
             pc = ref.planned_contact
             self.t_land[side] = list(self.t_grid[1:][pc[1:] & ~pc[:-1]])
         self.tau_max = np.asarray(robot.wbc.torque_limits_nm, dtype=float)
+        self.weight_n = np.array([0.0, 0.0, -self.mass * settings.gravity_m_s2])
 
         # per-step records (simulator rate) and the preview-rate log
         self.rec = {name: np.full((n_steps, dim), np.nan) for name, dim in (
@@ -234,9 +247,10 @@ class WalkingLoop:
         self.fell, self.reason = False, ""
         self.meas = None  # contacts of the last simulator step
         self.after = None  # state after the last simulator step
-        self.f_ext_avg = np.zeros(3)  # sum of external forces on the robot averaged over a preview period (N)
+        # sum of external forces on the robot averaged over a preview period (N; com_feedback "measured")
+        self.f_ext_avg = np.zeros(3)
         self.zmp_f = np.full(2, np.nan)
-        self.com_pv_avg = np.full(4, np.nan)
+        self.com_pv_avg = np.full(4, np.nan)  # com_feedback "measured-pv-filtered"
         self.n_done = 0
         self.t_wall0 = time.perf_counter()
 
@@ -250,11 +264,13 @@ class WalkingLoop:
         c_r, cd_r = self.partial_com.position_velocity(self.data)
         return c_r + self.com_offset0, cd_r
 
-    def read_state(self, step: int) -> tuple[SimState, np.ndarray]:
-        """The simulated state at the start of ``step`` and the measured acceleration (finite difference)."""
-        state = self.after if self.after is not None else self.simulator.state()
-        vdot_meas = (state.v - self.v_prev) / self.dt_sim if step else np.zeros(self.model.nv)
-        return state, vdot_meas
+    def read_state(self, step: int) -> SimState:
+        """The simulated state at the start of ``step``."""
+        return self.after if self.after is not None else self.simulator.state()
+
+    def measured_acceleration(self, step: int, state: SimState) -> np.ndarray:
+        """The acceleration over the last simulator step (finite difference; the preview's edd)."""
+        return (state.v - self.v_prev) / self.dt_sim if step else np.zeros(self.model.nv)
 
     def update_preview(self, step: int, state: SimState, vdot_meas: np.ndarray) -> PreviewDecision:
         """Measured CoM and hand state -> the preview's OCP -> u_1, K_1, C_1 (and the preview-rate log)."""
@@ -287,9 +303,11 @@ class WalkingLoop:
         d = self.ctrl.update(pstate)
         self.u1, self.k_now, self.c_now = d.u_m_s3, d.k_s2, d.c_s1
         self.preview_times.append(time.perf_counter() - tp0)
-        pred, pred_e1 = predicted_first_step(d.instance, d.k_s2, d.c_s1, d.u_m_s3)
-        self.pred_hand.append(pred_e1)
-        self.control.add_decision(d, pred)
+        # p_1, e_1 (the applied plan's first step is K_1, C_1, u_1) and the logged horizon points
+        # from one evaluation of the plan
+        zmp_h, hand_h = predicted_horizon(d, (1, *PREDICTION_STEPS))
+        self.pred_hand.append(hand_h[0])
+        self.control.add_decision(d, zmp_h[0], (zmp_h[1:], hand_h[1:]))
         self.control.add_state(t, self.chat, hand.position, self.zmp_f, f_now, f_now - me @ edd)
         self.chat_anchor, self.t_anchor = self.chat.copy(), t
         return d
@@ -340,8 +358,11 @@ class WalkingLoop:
         ts1 = time.perf_counter()
         self.v_prev = state.v
         self.after = self.simulator.state()
-        # names only to detect landings
-        self.meas = self.simulator.contacts(with_bodies=not all(self.in_contact.values()))
+        # the body names only when the next step checks a landing (a foot planned in contact that
+        # is not a QP contact yet): qp_input reads them there and nowhere else
+        nxt = min(step + 1, self.n_steps - 1)
+        landing = any(not self.in_contact[s] and ref.planned_contact[nxt] for s, ref in self.feet.items())
+        self.meas = self.simulator.contacts(with_bodies=landing)
         return ts1 - ts0
 
     def log_step(self, step: int, res: WbcResult, sim_step_s: float) -> None:
@@ -349,31 +370,36 @@ class WalkingLoop:
         model, data, p, meas, after = self.model, self.data, self.params, self.meas, self.after
         f_hand = self.hand_force_grid[step]
         f_contact = meas.total_force()
-        weight = np.array([0.0, 0.0, -self.mass * self.settings.gravity_m_s2])
-        self.f_ext_avg = self.force_avg(f_contact + f_hand + weight)
+        if p.com_feedback == "measured":  # the only feedback that reads it
+            self.f_ext_avg = self.force_avg(f_contact + f_hand + self.weight_n)
         zmp_raw = zmp_from_contacts(meas.points, meas.forces)
         self.zmp_f = self.zmp_avg(zmp_raw)
         com = pin.centerOfMass(model, data, after.q, after.v).copy()  # forward kinematics at (q, v) too
         pin.updateFramePlacements(model, data)
-        c_pv, cd_pv = self.preview_com()
-        self.com_pv_avg = self.com_pv_filter(np.concatenate([c_pv[:2], cd_pv[:2]]))
+        if p.com_feedback == "measured-pv-filtered":  # the only feedback that reads it
+            c_pv, cd_pv = self.preview_com()
+            self.com_pv_avg = self.com_pv_filter(np.concatenate([c_pv[:2], cd_pv[:2]]))
         rec = self.rec
         rec["com"][step], rec["zmp_raw"][step], rec["zmp_filtered"][step] = com, zmp_raw, self.zmp_f
         rec["q"][step], rec["hand_force"][step] = after.q, f_hand
-        slip = max((np.linalg.norm(data.oMf[self.sole_ids[s]].translation[:2] - self.stance_anchor[s])
-                    for s in self.feet if self.in_contact[s]), default=0.0)
+        slip = 0.0  # max horizontal drift of the soles in contact (Python floats: 2-vectors)
+        for s in self.feet:
+            if self.in_contact[s]:
+                (x, y), (x0, y0) = data.oMf[self.sole_ids[s]].translation[:2].tolist(), self.stance_anchor[s].tolist()
+                slip = max(slip, math.sqrt((x - x0) ** 2 + (y - y0) ** 2))
         for i in range(len(self.landing_windows)):
             if self.landing_windows[i] > 0:
                 self.landing_windows[i] -= 1
                 self.landing_peaks[i] = max(self.landing_peaks[i], float(f_contact[2]))
-        for name, value in (("normal_force_n", f_contact[2]), ("n_contacts", meas.count), ("stance_slip_m", slip),
-                            ("tau_ratio", np.max(np.abs(res.tau) / self.tau_max)),
-                            ("qp_build_s", res.build_time_s), ("qp_solve_s", res.solve_time_s),
-                            ("sim_step_s", sim_step_s)):
-            self.scal[name][step] = value
+        scal = self.scal
+        scal["normal_force_n"][step], scal["n_contacts"][step], scal["stance_slip_m"][step] = (
+            f_contact[2], meas.count, slip)
+        scal["tau_ratio"][step] = (np.abs(res.tau) / self.tau_max).max()
+        scal["qp_build_s"][step], scal["qp_solve_s"][step], scal["sim_step_s"][step] = (
+            res.build_time_s, res.solve_time_s, sim_step_s)
         self.qp_contacts[step] = self.in_contact["right"], self.in_contact["left"]
         self.n_done = step + 1
-        tilt = np.arccos(np.clip(data.oMf[self.root_id].rotation[2, 2], -1.0, 1.0))
+        tilt = math.acos(min(1.0, max(-1.0, float(data.oMf[self.root_id].rotation[2, 2]))))
         if com[2] < self.com0[2] - p.com_drop_m:
             self.fell, self.reason = True, f"CoM dropped {self.com0[2] - com[2]:.3f} m at t = {after.t_s:.3f} s"
         elif tilt > p.base_tilt_rad:
@@ -385,10 +411,10 @@ class WalkingLoop:
         self.simulator.reset(self.q0, np.zeros(self.model.nv))
         self.t_wall0 = time.perf_counter()
         for step in range(self.n_steps):
-            state, vdot_meas = self.read_state(step)
+            state = self.read_state(step)
             if step % self.n_sub == 0:
                 try:
-                    d = self.update_preview(step, state, vdot_meas)
+                    d = self.update_preview(step, state, self.measured_acceleration(step, state))
                 except InfeasibleModelError as err:
                     if step == 0:  # the scenario itself: an input error
                         raise

@@ -198,9 +198,9 @@ _SKEW_MAP[1, 6], _SKEW_MAP[0, 7] = -1.0, 1.0
 _SOLVED = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
 
 
-def _skew_batch(r: np.ndarray) -> np.ndarray:
-    """(k, 3) -> (k, 3, 3) cross-product matrices."""
-    return (r @ _SKEW_MAP).reshape(-1, 3, 3)
+def _skew_2d(r: np.ndarray) -> np.ndarray:
+    """(k, 3) -> (3 k, 3): the k cross-product matrices stacked."""
+    return (r @ _SKEW_MAP).reshape(-1, 3)
 
 
 @dataclass
@@ -332,7 +332,6 @@ class WholeBodyQP:
                                                      q_post, p.null_space_posture)
                                 if p.null_space_joints else None)
         self._modes: dict[tuple[str, ...], _ModeQP] = {}
-        self._zero_nv = np.zeros(nv)
         self._lower = np.tril(np.ones((nv, nv), dtype=bool), -1)  # strict lower triangle mask
         self._H = np.zeros((nv, nv))
         self._contact_set = frozenset(self.contact_ids)
@@ -382,7 +381,9 @@ class WholeBodyQP:
         mode = self._mode(contacts)
 
         pin.computeAllTerms(model, data, q, v)
-        pin.centerOfMass(model, data, q, v, self._zero_nv)  # data.acom[0] = Jcom_dot v
+        # data.acom[0] = Jcom_dot v from the kinematics computeAllTerms left (its data.a is the
+        # drift of vdot = 0): bitwise the values of centerOfMass(q, v, 0), without its second pass
+        pin.centerOfMass(model, data, pin.KinematicLevel.ACCELERATION, True)
         pin.updateFramePlacements(model, data)
         H = self._H
         np.copyto(H, data.M)  # crba fills the upper triangle only
@@ -399,7 +400,8 @@ class WholeBodyQP:
             drift6 = pin.getFrameClassicalAcceleration(model, data, fid, LWA).vector
             oMf = data.oMf[fid]
             r = self.contact_local[c] @ oMf.rotation.T  # (n_p, 3) lever arms, world
-            np.subtract(J6[None, :3, :], _skew_batch(r) @ J6[3:], out=Jp)  # (n_p, 3, nv)
+            # (n_p, 3, nv); one (3 n_p x 3) @ (3 x nv) product (the batched matmul's values, faster)
+            np.subtract(J6[None, :3, :], (_skew_2d(r) @ J6[3:]).reshape(-1, 3, nv), out=Jp)
             np.add(r, oMf.translation, out=points)
             A[rows, :nv] = J6
             b[rows] = -drift6 - damping * (J6 @ v)
@@ -456,13 +458,13 @@ class WholeBodyQP:
         mode.solve()
         t2 = time.perf_counter()
         nv = self.model.nv
-        H, h, Jc = self._H, self._h, mode.Jc
         res = mode.qp.results
         x = np.array(res.x)
         vdot, f = x[:nv], x[nv:]
-        tau = H[6:] @ vdot + h[6:] - mode.Jc_act_t @ f
-        residual = H @ vdot + h - Jc.T @ f
-        residual[6:] -= tau
+        # H vdot + h - J_c^T f: its actuated rows are tau (so S^T tau matches them exactly), its
+        # unactuated rows the residual of the dynamics equality
+        generalised = self._H @ vdot + self._h - mode.Jc.T @ f
+        tau = generalised[6:]
         status = res.info.status
         result = WbcResult(
             tau=tau,
@@ -476,7 +478,7 @@ class WholeBodyQP:
             solve_time_s=t2 - t1,
             proxsuite_time_s=float(res.info.solve_time) * 1e-6,
             build_time_s=t1 - t0,
-            dynamics_residual=float(np.abs(residual).max()),
+            dynamics_residual=float(np.abs(generalised[:6]).max()),
         )
         if not result.solved:
             mode.initialised = False  # next call of this mode starts cold
