@@ -167,8 +167,7 @@ def quality(log: WalkLog, scenario: Scenario, mass_kg: float, z0_m: float) -> di
         "preview_rescued": int(np.char.startswith(c.fallback.astype(str), "rescue").sum()),
         "preview_shifted_or_closed_form": int(np.isin(c.fallback, ["shifted", "closed-form"]).sum()),
         "real_time_factor": log.real_time_factor,
-        "preview_update_median_s": float(np.median(log.preview_solve_s)),
-        "preview_update_p95_s": float(np.percentile(log.preview_solve_s, 95)),
+        **timing_stats(log),
         "qp_step_median_s": float(np.nanmedian(log.qp_build_s + log.qp_solve_s)),
         "sim_step_median_s": float(np.nanmedian(log.sim_step_s)),
         "consistency_zmp_first_step_rms_m": float(np.sqrt(np.nanmean(pz**2))),
@@ -176,6 +175,19 @@ def quality(log: WalkLog, scenario: Scenario, mass_kg: float, z0_m: float) -> di
         "consistency_hand_first_step_rms_m": float(np.sqrt(np.nanmean(ph**2))),
         "consistency_hand_first_step_max_m": float(np.nanmax(ph)),
     }
+
+
+def timing_stats(log: WalkLog) -> dict[str, float]:
+    """p50 / p99 / max (s) of the preview update and of the whole 1 kHz step (its update included),
+    the first update excluded (it builds or loads the solvers; reported as ``solver_build_s``)."""
+    upd = np.asarray(log.preview_solve_s, dtype=float)
+    step = np.asarray(log.step_wall_s, dtype=float)[1:]
+    out: dict[str, float] = {"solver_build_s": float(upd[0]) if upd.size else float("nan")}
+    for name, x in (("preview_update", upd[1:]), ("step", step[np.isfinite(step)])):
+        for label, q in (("median", 50.0), ("p99", 99.0)):
+            out[f"{name}_{label}_s"] = float(np.percentile(x, q)) if x.size else float("nan")
+        out[f"{name}_max_s"] = float(np.max(x)) if x.size else float("nan")
+    return out
 
 
 def print_quality(rows: dict[str, dict]) -> None:
@@ -195,6 +207,13 @@ def print_quality(rows: dict[str, dict]) -> None:
             print(f"      fell: {r['fall_reason']}")
     print("acceptance: CoM z within +-10 mm, slip < 1 mm, ZMP rms < 15 mm, landing peaks < 2 mg; "
           "dZMP_1, de_1: rms of (Eq. 1 / Eqs. 10-12 first-step prediction - measured)")
+    print(f"\n{'ctrl':<9} {'RTF':>5} {'update p50':>10} {'p99':>8} {'max':>8} {'step p50':>9} {'p99':>8} {'max':>8} "
+          f"{'build':>7}  (ms; the first update, which builds or loads the solvers, excluded and shown as build)")
+    for k, r in rows.items():
+        print(f"{k:<9} {r['real_time_factor']:5.2f} {r['preview_update_median_s'] * 1e3:10.2f} "
+              f"{r['preview_update_p99_s'] * 1e3:8.2f} {r['preview_update_max_s'] * 1e3:8.2f} "
+              f"{r['step_median_s'] * 1e3:9.3f} {r['step_p99_s'] * 1e3:8.2f} {r['step_max_s'] * 1e3:8.2f} "
+              f"{r['solver_build_s'] * 1e3:7.0f}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -111,6 +111,10 @@ def test_icub_walk_study_quick(tmp_path, capsys):
     assert set(res["quality"]) == {"C1", "C2", "C3", "C4"}
     for name, q in res["quality"].items():
         assert not q["fell"], (name, q["fall_reason"])
+        # timings of the whole 1 kHz step and of the update, the solver build apart
+        assert 0 < q["step_median_s"] <= q["step_p99_s"] <= q["step_max_s"], name
+        assert 0 < q["preview_update_median_s"] <= q["preview_update_p99_s"] <= q["preview_update_max_s"], name
+        assert q["solver_build_s"] > 0 and q["real_time_factor"] > 0, name
         assert q["max_stance_slip_m"] < 1e-3 and abs(q["com_height_min_m"]) < 0.01
     for fig in ("fig2_cumulated_errors", "fig4_gains", "fig5_lateral_zmp"):
         assert (out / f"{fig}.png").is_file()

@@ -125,10 +125,12 @@ class WalkLog:
     qp_build_s: np.ndarray
     qp_solve_s: np.ndarray
     sim_step_s: np.ndarray
-    preview_solve_s: np.ndarray  # (K,) wall time of each preview update (build + solve)
+    preview_solve_s: np.ndarray  # (K,) wall time of each preview update (build + solve); the first builds the solvers
     fell: bool
     fall_reason: str
     wall_time_s: float  # wall time of the loop after the first preview update (solver builds excluded)
+    step_wall_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (n,) wall time of each 1 kHz step,
+    # preview update included (step 0: the solver build); empty in logs written before it was recorded
 
     @property
     def real_time_factor(self) -> float:
@@ -144,10 +146,11 @@ class WalkLog:
     def load(cls, path: str | os.PathLike) -> WalkLog:
         """Read a walk written by ``save``; errors name the file (missing, corrupt, missing key)."""
         keys = [f"control_{f.name}" for f in fields(RunLog) if required_field(f)]
-        d = load_npz(path, "walk log", keys + [f.name for f in fields(cls) if f.name != "control"])
+        own = [f.name for f in fields(cls) if f.name != "control" and required_field(f)]
+        d = load_npz(path, "walk log", keys + own)
         ctrl = {f.name: d[f"control_{f.name}"] for f in fields(RunLog) if f"control_{f.name}" in d}
         ctrl["controller"] = str(ctrl["controller"])
-        rest = {f.name: d[f.name] for f in fields(cls) if f.name != "control"}
+        rest = {f.name: d[f.name] for f in fields(cls) if f.name != "control" and f.name in d}
         rest["fell"] = bool(rest["fell"])
         rest["fall_reason"] = str(rest["fall_reason"])
         rest["wall_time_s"] = float(rest["wall_time_s"])
@@ -228,7 +231,8 @@ class WalkingLoop:
         self.rec = {name: np.full((n_steps, dim), np.nan) for name, dim in (
             ("com", 3), ("zmp_raw", 2), ("zmp_filtered", 2), ("q", model.nq), ("hand_force", 3))}
         self.scal = {name: np.full(n_steps, np.nan) for name in (
-            "normal_force_n", "n_contacts", "stance_slip_m", "tau_ratio", "qp_build_s", "qp_solve_s", "sim_step_s")}
+            "normal_force_n", "n_contacts", "stance_slip_m", "tau_ratio", "qp_build_s", "qp_solve_s", "sim_step_s",
+            "step_wall_s")}
         self.qp_contacts = np.zeros((n_steps, 2), dtype=bool)
         self.control = RunLogBuilder(config.name, scenario)
         self.pred_hand: list[np.ndarray] = []
@@ -411,6 +415,7 @@ class WalkingLoop:
         self.simulator.reset(self.q0, np.zeros(self.model.nv))
         self.t_wall0 = time.perf_counter()
         for step in range(self.n_steps):
+            t_step0 = time.perf_counter()
             state = self.read_state(step)
             if step % self.n_sub == 0:
                 try:
@@ -422,7 +427,9 @@ class WalkingLoop:
                     self.fell, self.reason = True, f"preview failure at t = {state.t_s:.3f} s: {err}"
                     break
                 if on_update is not None:
+                    t_cb = time.perf_counter()
                     on_update(step // self.n_sub, d)
+                    t_step0 += time.perf_counter() - t_cb  # the caller's hook is not the loop's time
                 if step == 0:  # the first update builds or loads the solvers: not part of the loop's timing
                     self.t_wall0 = time.perf_counter()
             inp = self.qp_input(step, state)
@@ -433,6 +440,7 @@ class WalkingLoop:
                 break
             sim_step_s = self.step_simulator(step, state, res.tau)
             self.log_step(step, res, sim_step_s)
+            self.scal["step_wall_s"][step] = time.perf_counter() - t_step0
             if self.fell:
                 break
         return self.walk_log(time.perf_counter() - self.t_wall0)
@@ -450,7 +458,7 @@ class WalkingLoop:
             n_contacts=scal["n_contacts"][:n], qp_contacts=self.qp_contacts[:n],
             stance_slip_m=scal["stance_slip_m"][:n], tau_ratio=scal["tau_ratio"][:n],
             landing_peaks_n=np.array(self.landing_peaks), qp_build_s=scal["qp_build_s"][:n],
-            qp_solve_s=scal["qp_solve_s"][:n], sim_step_s=scal["sim_step_s"][:n],
+            qp_solve_s=scal["qp_solve_s"][:n], sim_step_s=scal["sim_step_s"][:n], step_wall_s=scal["step_wall_s"][:n],
             preview_solve_s=np.array(self.preview_times), fell=self.fell, fall_reason=self.reason,
             wall_time_s=wall_time_s,
         )
