@@ -123,6 +123,22 @@ def test_fast_with_gains_fixed_by_the_bounds(ipopt, fast):
     assert check_constraints(inst, r.k_s2, r.c_s1, r.u_m_s3).worst_m >= -1e-9
 
 
+@pytest.mark.parametrize("mode", [FecMode.NONE, FecMode.DIRECT])
+def test_fast_with_fixed_gains_under_a_large_force(ipopt, fast, mode):
+    """C1, C2 with constraints: a pinned gain must not move in the Newton step. With the pin 1e12
+    the step kept a gain change of |J' lam| / 1e12 in the states and then reset the gain: a
+    dynamics defect of ~1e-9 m every iteration, max_iter (312 of 700 previews of the DART walk)."""
+    inst = with_box_constraints(random_instance(np.random.default_rng(0), 30, mode, force_scale_n=20.0))
+    inst = inst.with_changes(bounds=GainBounds(inst.kbar_s2, inst.kbar_s2, inst.cbar_s1, inst.cbar_s1))
+    ref, r = ipopt.solve(inst), fast.solve(inst)
+    assert ref.success and r.status is SolveStatus.CONVERGED, (ref.status, r.status, r.detail)
+    assert r.iterations <= 20 and r.kkt_residual <= fast.options.tol
+    assert np.all(r.k_s2 == inst.kbar_s2) and np.all(r.c_s1 == inst.cbar_s1)
+    assert r.cost == pytest.approx(ref.cost, rel=1e-8)
+    warm = fast.solve(inst, warm_start=shift_solution(r))
+    assert warm.status is SolveStatus.CONVERGED and warm.cost == pytest.approx(ref.cost, rel=1e-7)
+
+
 def test_fast_hopeless_force_fails_cleanly(fast):
     inst = hopeless()
     r = fast.solve(inst)

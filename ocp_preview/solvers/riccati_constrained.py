@@ -13,7 +13,8 @@ Newton system leaves the same structured quadratic subproblem with, per step,
 which the unchanged Riccati recursion (:func:`ocp_preview.solvers.riccati.riccati_solve`) solves.
 J' Sigma J is formed through the 2-vectors q (the ZMP and the DCM): J_h = -A dq/dx, so
 J' Sigma J = dq/dx' (A' Sigma A) dq/dx, and the curvature term is d2 ((A' y) . q). Gains fixed by
-equal bounds (C1, C2 with constraints) are pinned: a huge diagonal and no gradient in the step,
+equal bounds (C1, C2 with constraints) are pinned: a huge diagonal (1e20, so that the step the
+Riccati recursion gives them, |J' lam| / 1e20, leaves no defect in the states) and no gradient in the step,
 reset to their value after it, their bound multiplier absorbs their gradient.
 
 Residuals of the new iterate (honest, with the new multipliers): primal = max(|g|_inf, |h - s|_inf),
@@ -34,7 +35,7 @@ from ocp_preview.problem.symbolic import NP_GLOBAL, NP_STAGE, NW, NX, _unpack_gl
 from ocp_preview.solvers.riccati import _fraction_to_boundary, riccati_solve, riccati_steps_for
 
 NZ = NW + NX
-PIN_HESSIAN = 1e12  # diagonal of a gain fixed by equal bounds in the Newton step
+PIN_HESSIAN = 1e20  # diagonal of a gain fixed by equal bounds in the Newton step
 
 
 def _constraint_terms(x: ca.SX, ps: ca.SX, pc: ca.SX, pg: ca.SX, fec_mode: FecMode
