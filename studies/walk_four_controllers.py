@@ -191,10 +191,10 @@ def timing_stats(log: WalkLog) -> dict[str, float]:
 
 
 def print_quality(rows: dict[str, dict]) -> None:
-    print(f"\n{'ctrl':<5} {'fell':<5} {'CoM z (mm)':>14} {'slip':>7} {'ZMP rms':>8} {'land/mg':>8} {'RTF':>5} "
+    print(f"\n{'ctrl':<9} {'fell':<5} {'CoM z (mm)':>14} {'slip':>7} {'ZMP rms':>8} {'land/mg':>8} {'RTF':>5} "
           f"{'preview':>9} {'QP':>7} {'DART':>7} {'dZMP_1':>7} {'de_1':>7}")
     for k, r in rows.items():
-        print(f"{k:<5} {str(r['fell']):<5} {r['com_height_min_m'] * 1e3:+6.1f}/{r['com_height_max_m'] * 1e3:+6.1f} "
+        print(f"{k:<9} {str(r['fell']):<5} {r['com_height_min_m'] * 1e3:+6.1f}/{r['com_height_max_m'] * 1e3:+6.1f} "
               f"{r['max_stance_slip_m'] * 1e3:5.2f}mm {r['zmp_rms_walking_m'] * 1e3:6.1f}mm "
               f"{r['landing_peak_max_mg']:8.2f} {r['real_time_factor']:5.2f} "
               f"{r['preview_update_median_s'] * 1e3:7.2f}ms {r['qp_step_median_s'] * 1e3:5.2f}ms "
