@@ -51,8 +51,9 @@ def preview_hand_for(instance: PreviewInstance, k_s2: np.ndarray, c_s1: np.ndarr
 
 def rollout_com(instance: PreviewInstance, u_m_s3: np.ndarray) -> np.ndarray:
     """CoM states after each step by Eq. 2, shape (N, 3, 2)."""
-    (_, a01, a02), (_, _, a12), _ = com_step_matrices(instance.dt_s)[0].tolist()
-    b0, b1, b2 = com_step_matrices(instance.dt_s)[1].tolist()
+    a, b = com_step_matrices(instance.dt_s)
+    (_, a01, a02), (_, _, a12), _ = a.tolist()
+    b0, b1, b2 = b.tolist()
     (cx, cy), (vx, vy), (ax, ay) = np.asarray(instance.chat0, dtype=float).tolist()
     rows = []
     for ux, uy in np.asarray(u_m_s3, dtype=float)[: instance.n_steps].tolist():  # Eq. 2 on Python floats

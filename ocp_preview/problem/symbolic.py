@@ -130,12 +130,13 @@ class LiftedSplit:
     """The lifted variables and parameters of an N-step horizon cut into their parts (MX):
     z (NW + NX, N) all variables, ws (NW, N) decisions w_i, xs (NX, N) states x_i, xp (NX, N)
     the previous states x_{i-1} (x_0 from the parameters), lam (NX, N) equality multipliers, ps
-    (NP_STAGE, N) stage parameters, pg global parameters."""
+    (NP_STAGE, N) stage parameters, pg global parameters, x0 (NX,) the initial state (in pg)."""
 
     z: ca.MX
     ws: ca.MX
     xs: ca.MX
     xp: ca.MX
+    x0: ca.MX
     lam: ca.MX | None
     ps: ca.MX
     pg: ca.MX
@@ -149,7 +150,7 @@ def split_lifted(v: ca.MX, p: ca.MX, n: int, lam_g: ca.MX | None = None) -> Lift
     ps = ca.reshape(p[NP_GLOBAL:], NP_STAGE, n)
     x0 = pg[NP_GLOBAL - NX:]
     xp = ca.horzcat(x0, xs[:, : n - 1]) if n > 1 else x0
-    return LiftedSplit(z, ws, xs, xp, None if lam_g is None else ca.reshape(lam_g, NX, n), ps, pg)
+    return LiftedSplit(z, ws, xs, xp, x0, None if lam_g is None else ca.reshape(lam_g, NX, n), ps, pg)
 
 
 @dataclass(frozen=True)

@@ -143,7 +143,8 @@ def run_reduced(
         d = ctrl.update(preview_state(state, me_kg, g_s1))
         state = plant.step(state, d.u_m_s3, d.k_s2, d.c_s1)
         log.add_state(state.t_s, state.chat, state.e_m, state.zmp_m, state.f_n, state.fec_n)
-        log.add_decision(d, predicted_first_step(d.instance, d.k_s2, d.c_s1, d.u_m_s3)[0])
+        p1, _, horizon = predicted_plan_points(d)
+        log.add_decision(d, p1, horizon)
         if on_step is not None:
             on_step(k)
     return log.build(), captured
@@ -178,14 +179,14 @@ class RunLogBuilder:
             self._states[name].append(np.array(value, dtype=float))
 
     def add_decision(self, decision: PreviewDecision, predicted_zmp_m: np.ndarray,
-                     horizon: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+                     horizon: tuple[np.ndarray, np.ndarray]) -> None:
         """The decision applied over [t_k, t_k+1] and the preview's p_1 for it: applied K_1, C_1, u_1;
         the primary solver's cost, iterations, applicability and status; primary + rescue solve
         time; the fallback; the rescue's status and time; the applied plan's previewed ZMP and
-        hand at i = PREDICTION_STEPS (``horizon`` if the caller has them, else ``predicted_horizon``)."""
+        hand at i = PREDICTION_STEPS (``horizon``; both from :func:`predicted_plan_points`)."""
         d, r = decision, decision.result
         rescue_time = 0.0 if d.rescue_result is None else d.rescue_result.solve_time_s
-        zmp_h, hand_h = predicted_horizon(d) if horizon is None else horizon
+        zmp_h, hand_h = horizon
         for name, value in (("k_s2", d.k_s2), ("c_s1", d.c_s1), ("u_m_s3", np.array(d.u_m_s3, dtype=float)),
                             ("predicted_zmp_m", predicted_zmp_m), ("cost", r.cost), ("solve_time_s", d.solve_time_s),
                             ("iterations", r.iterations), ("success", r.status.applicable),
@@ -253,3 +254,11 @@ def predicted_horizon(decision: PreviewDecision, steps: Sequence[int] = PREDICTI
         if i <= n:
             zmp_i[row], hand_i[row] = zmp[i - 1], hp.e_m[i - 1]
     return zmp_i, hand_i
+
+
+def predicted_plan_points(decision: PreviewDecision) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
+    """From one evaluation of the applied plan: its p_1 (2,) and e_1 (3,) (the first step is the
+    applied K_1, C_1, u_1; equal to :func:`predicted_first_step`) and its previewed ZMP and hand at
+    i = PREDICTION_STEPS (:func:`predicted_horizon`), m."""
+    zmp_h, hand_h = predicted_horizon(decision, (1, *PREDICTION_STEPS))
+    return zmp_h[0], hand_h[0], (zmp_h[1:], hand_h[1:])

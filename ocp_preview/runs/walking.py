@@ -45,13 +45,7 @@ from ocp_preview.io import load_npz, save_npz_atomic
 from ocp_preview.models.arm_zmp import constrained_hand_mass
 from ocp_preview.models.balance import com_step
 from ocp_preview.robot import Robot
-from ocp_preview.runs.reduced_loop import (
-    PREDICTION_STEPS,
-    RunLog,
-    RunLogBuilder,
-    predicted_horizon,
-    required_field,
-)
+from ocp_preview.runs.reduced_loop import RunLog, RunLogBuilder, predicted_plan_points, required_field
 from ocp_preview.scenario.scenario import Scenario, hand_force, hand_reference, zmp_reference
 from ocp_preview.scenario.swing import foot_reference
 from ocp_preview.sim.base import SimState, Simulator
@@ -307,11 +301,9 @@ class WalkingLoop:
         d = self.ctrl.update(pstate)
         self.u1, self.k_now, self.c_now = d.u_m_s3, d.k_s2, d.c_s1
         self.preview_times.append(time.perf_counter() - tp0)
-        # p_1, e_1 (the applied plan's first step is K_1, C_1, u_1) and the logged horizon points
-        # from one evaluation of the plan
-        zmp_h, hand_h = predicted_horizon(d, (1, *PREDICTION_STEPS))
-        self.pred_hand.append(hand_h[0])
-        self.control.add_decision(d, zmp_h[0], (zmp_h[1:], hand_h[1:]))
+        p1, e1, horizon = predicted_plan_points(d)
+        self.pred_hand.append(e1)
+        self.control.add_decision(d, p1, horizon)
         self.control.add_state(t, self.chat, hand.position, self.zmp_f, f_now, f_now - me @ edd)
         self.chat_anchor, self.t_anchor = self.chat.copy(), t
         return d

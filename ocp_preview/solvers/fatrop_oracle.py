@@ -158,8 +158,7 @@ def nlp_functions(n_steps: int, fec_mode: FecMode) -> list[ca.Function]:
     lam_f = ca.MX.sym("lam_f")
     lam_g = ca.MX.sym("lam_g", NX * n)
     sp = split_lifted(v, p, n, lam_g)
-    ws, xs, xp, lam, ps, pg = sp.ws, sp.xs, sp.xp, sp.lam, sp.ps, sp.pg
-    x0 = pg[NP_GLOBAL - NX:]
+    ws, xs, xp, x0, lam, ps, pg = sp.ws, sp.xs, sp.xp, sp.x0, sp.lam, sp.ps, sp.pg
 
     f = ca.sum2(sf["cost"].map(n)(xs, ws, ps, pg))
     g = ca.vec(sf["g"].map(n)(xp, ws, xs, ps, pg))
