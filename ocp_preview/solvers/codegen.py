@@ -16,7 +16,7 @@ import platform
 import shutil
 import subprocess
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -66,7 +66,8 @@ def machine_key() -> str:
     return f"{platform.machine()}|{platform.processor()}|{model}"
 
 
-def cached_library(stem: str, functions: Sequence[ca.Function], cc: str, on_build: object = None) -> CachedBuild:
+def cached_library(stem: str, functions: Sequence[ca.Function], cc: str,
+                   on_build: Callable[[Path], None] | None = None) -> CachedBuild:
     """The shared library of ``functions`` generated into ``stem``.c: from the cache, else compiled
     with ``cc`` (CFLAGS, then CFLAGS_PORTABLE) and cached. ``on_build(path)`` is called before a
     build (announcements). Raises BuildError (compiler errors) or OSError (cache not writable)."""
@@ -81,7 +82,7 @@ def cached_library(stem: str, functions: Sequence[ca.Function], cc: str, on_buil
         target = cache_dir() / f"{stem}_{hashlib.sha256(key).hexdigest()[:16]}.so"
         if target.is_file():
             return CachedBuild(target, False)
-        if callable(on_build):
+        if on_build is not None:
             on_build(target)
         target.parent.mkdir(parents=True, exist_ok=True)
         out = Path(tmp, f"{stem}.so")
