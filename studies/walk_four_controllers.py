@@ -43,6 +43,8 @@ from ocp_preview.runs.modes import MODES, mode_controller, mode_settings, mode_w
 from ocp_preview.runs.reduced_loop import RunLog
 from ocp_preview.runs.walking import COM_FEEDBACK, WalkingParams, WalkLog, run_walking
 from ocp_preview.scenario.scenario import Scenario, check_vertical_force
+from ocp_preview.solvers.base import Solver, SolveStatus
+from ocp_preview.solvers.fast import FastOptions
 from ocp_preview.solvers.registry import SOLVER_NAMES, make_solver
 from ocp_preview.studies.common import (
     PAPER_ROBOT,
@@ -72,6 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rescue", choices=("ipopt", "none"), default="ipopt",
                    help="solver tried on the same instance when the main one fails (before the shifted fallback)")
     p.add_argument("--nm-budget", type=positive_int, default=300, help="Nelder-Mead evaluations per solve")
+    p.add_argument("--newton-budget", type=positive_int, default=None,
+                   help="fast solver: at most this many Newton iterations per warm-started update, then the "
+                   "better of its best iterate and the shifted plan (status budget; default: off)")
     p.add_argument("--controllers", nargs="+", default=list(DEFAULT_CONTROLLERS),
                    help="controllers to run (default: C1-C4 and the w_p = 1e7 baselines C1-wp1e7, C2-wp1e7)")
     p.add_argument("--com-feedback", choices=COM_FEEDBACK, default="measured-pv",
@@ -134,7 +139,7 @@ def run_one(name: str, scenario: Scenario, args: argparse.Namespace, out_npz: Pa
         n = int(round((args.duration or scenario.t_end_s) / scenario.dt_s))
         bar = tqdm(total=n, desc=name, disable=not progress, file=sys.stderr)
         log = run_walking(robot, sim, scenario, mode_controller(name, args.mode), settings,
-                          solver_for(args.solver, args.nm_budget),
+                          walk_solver(args),
                           mode_walking_params(walking_params(robot, args.com_feedback), args.mode, robot),
                           duration_s=args.duration,
                           rescue=None if args.rescue == "none" or args.solver == "ipopt" else make_solver("ipopt"),
@@ -142,6 +147,13 @@ def run_one(name: str, scenario: Scenario, args: argparse.Namespace, out_npz: Pa
         bar.close()
         log.save(out_npz)
     return quality(log, scenario, robot.mass_kg, z0)
+
+
+def walk_solver(args: argparse.Namespace) -> Solver:
+    """The preview solver of C3, C4: ``--solver``, the fast one with ``--newton-budget`` if given."""
+    if args.solver == "fast" and getattr(args, "newton_budget", None):
+        return make_solver("fast", FastOptions(newton_budget=args.newton_budget))
+    return solver_for(args.solver, args.nm_budget)
 
 
 def quality(log: WalkLog, scenario: Scenario, mass_kg: float, z0_m: float) -> dict:
@@ -166,6 +178,7 @@ def quality(log: WalkLog, scenario: Scenario, mass_kg: float, z0_m: float) -> di
         "max_tau_ratio": float(np.nanmax(log.tau_ratio)),
         "preview_rescued": int(np.char.startswith(c.fallback.astype(str), "rescue").sum()),
         "preview_shifted_or_closed_form": int(np.isin(c.fallback, ["shifted", "closed-form"]).sum()),
+        "preview_budget_limited": int((c.status.astype(str) == SolveStatus.BUDGET.value).sum()),
         "real_time_factor": log.real_time_factor,
         **timing_stats(log),
         "qp_step_median_s": float(np.nanmedian(log.qp_build_s + log.qp_solve_s)),
@@ -200,9 +213,10 @@ def print_quality(rows: dict[str, dict]) -> None:
               f"{r['preview_update_median_s'] * 1e3:7.2f}ms {r['qp_step_median_s'] * 1e3:5.2f}ms "
               f"{r['sim_step_median_s'] * 1e3:5.2f}ms {r['consistency_zmp_first_step_rms_m'] * 1e3:5.1f}mm "
               f"{r['consistency_hand_first_step_rms_m'] * 1e3:5.2f}mm")
-        if r["preview_rescued"] or r["preview_shifted_or_closed_form"]:
+        if r["preview_rescued"] or r["preview_shifted_or_closed_form"] or r.get("preview_budget_limited"):
             print(f"      previews rescued by IPOPT: {r['preview_rescued']}, "
-                  f"shifted/closed-form fallbacks: {r['preview_shifted_or_closed_form']}")
+                  f"shifted/closed-form fallbacks: {r['preview_shifted_or_closed_form']}, "
+                  f"stopped by the Newton budget: {r.get('preview_budget_limited', 0)}")
         if r["fell"]:
             print(f"      fell: {r['fall_reason']}")
     print("acceptance: CoM z within +-10 mm, slip < 1 mm, ZMP rms < 15 mm, landing peaks < 2 mg; "
@@ -217,7 +231,11 @@ def print_quality(rows: dict[str, dict]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.newton_budget is not None and (args.solver != "fast" or args.constraints):
+        parser.error("--newton-budget: only with --solver fast and without --constraints (the constrained "
+                     "engine has no admissible early iterate)")
     scenario = load_scenario(args)
     from ocp_preview.robots import load_robot
 
@@ -229,7 +247,8 @@ def main(argv: list[str] | None = None) -> int:
     runs_dir = out / "runs"
     config = {"robot": args.robot, "scenario": scenario.to_dict(),
               "horizon": args.horizon, "solver": args.solver, "rescue": args.rescue,
-              "nm_budget": args.nm_budget, "com_feedback": args.com_feedback, "duration": args.duration,
+              "nm_budget": args.nm_budget, "newton_budget": args.newton_budget,
+              "com_feedback": args.com_feedback, "duration": args.duration,
               "mode": args.mode, "constraints": args.constraints}
     for name in args.controllers:
         controller(name)  # unknown names fail before any run

@@ -303,3 +303,58 @@ def test_a_build_announces_itself(monkeypatch: pytest.MonkeyPatch, tmp_path: Pat
         fatrop_oracle.oracle_library.cache_clear()
     err = capsys.readouterr().err
     assert lib.compiled and "compiling the fast solver for N = 2" in err and "compiled in" in err
+
+
+def _budget_case() -> tuple:
+    """An instance and a warm start from another instance's solution (several Newton iterations away)."""
+    inst = random_instance(np.random.default_rng(6), N)
+    other = random_instance(np.random.default_rng(7), N)
+    return inst, shift_solution(FastSolver().solve(other))
+
+
+def test_newton_budget_returns_the_better_admissible_decision(fast: FastSolver) -> None:
+    inst, warm = _budget_case()
+    free = fast.solve(inst, warm)
+    assert free.success and free.iterations > 2
+    r = FastSolver(FastOptions(newton_budget=2)).solve(inst, warm)
+    assert r.status is SolveStatus.BUDGET and r.status.applicable and not r.success
+    assert r.iterations <= r.extra["newton_step_calls"] == 2
+    assert r.extra["budget_choice"] in ("best iterate", "warm start")
+    assert r.respects_bounds(inst, tol=0.0)
+    # the cost is Eq. 13 of the returned plan on its re-simulated states (numpy twin) ...
+    assert _rel(evaluate_cost(inst, r.k_s2, r.c_s1, r.u_m_s3).total, r.cost) < 1e-10
+    # ... no worse than the warm start's and no better than the optimum
+    warm_cost = evaluate_cost(inst, warm.k_s2, warm.c_s1, warm.u_m_s3).total
+    assert free.cost * (1 - 1e-9) <= r.cost <= warm_cost * (1 + 1e-12)
+    # a budget that is not reached changes nothing; cold starts ignore it
+    big = FastSolver(FastOptions(newton_budget=200)).solve(inst, warm)
+    assert big.status is SolveStatus.CONVERGED and big.cost == free.cost and big.iterations == free.iterations
+    cold = FastSolver(FastOptions(newton_budget=1)).solve(inst)
+    assert cold.status is SolveStatus.CONVERGED and cold.iterations > 1
+    with pytest.raises(InvalidInputError, match="newton_budget"):
+        FastOptions(newton_budget=-1)
+
+
+def test_newton_budget_keeps_the_warm_start_when_every_iterate_is_worse(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Fault injection: every Newton iterate is spoiled (its jerks scaled by 50) on three updates in a
+    row; each returns the warm start re-simulated, applicable, with its own cost."""
+    solver = FastSolver(FastOptions(newton_budget=3))
+    inst, warm = _budget_case()
+    prob = solver.problem(N, inst.fec_mode)
+    ipm = prob.ipm_iteration
+    original = ipm._call
+
+    def spoiled() -> None:
+        original()
+        ipm.res[0].reshape(N, -1)[:, 2:4] *= 50.0
+
+    monkeypatch.setattr(ipm, "_call", spoiled)
+    for seed in (11, 12, 13):
+        inst = random_instance(np.random.default_rng(seed), N)
+        r = solver.solve(inst, warm)
+        assert r.status is SolveStatus.BUDGET and r.extra["budget_choice"] == "warm start", r.detail
+        np.testing.assert_allclose(r.k_s2, warm.k_s2, rtol=1e-8)
+        np.testing.assert_allclose(r.u_m_s3, warm.u_m_s3, rtol=1e-8, atol=1e-12)
+        assert _rel(evaluate_cost(inst, r.k_s2, r.c_s1, r.u_m_s3).total, r.cost) < 1e-10
+        assert _rel(evaluate_cost(inst, warm.k_s2, warm.c_s1, warm.u_m_s3).total, r.cost) < 1e-6
+        warm = shift_solution(r)

@@ -35,6 +35,8 @@ class SolveStatus(StrEnum):
 
     CONVERGED: optimal to the solver's tolerance. REAL_TIME_ITERATION: one deliberate Newton
     iteration from a warm start (fast solver's RTI), not converged by design, applicable.
+    BUDGET: a real-time update's iteration budget used up (fast solver's ``newton_budget``): the
+    better of its best iterate and the warm start, re-simulated; not converged, applicable.
     NOT_OPTIMISED: the closed form: u exact (Eq. 14) for gains held at given values, the gains
     themselves not optimised. MAX_ITERATIONS: iteration or evaluation budget used up.
     TIME_LIMIT: wall-time limit reached. INFEASIBLE: the returned point is not admissible (gains
@@ -47,6 +49,7 @@ class SolveStatus(StrEnum):
     CONVERGED = "converged"
     REAL_TIME_ITERATION = "real_time_iteration"
     NOT_OPTIMISED = "not_optimised"
+    BUDGET = "budget"
     MAX_ITERATIONS = "max_iterations"
     TIME_LIMIT = "time_limit"
     INFEASIBLE = "infeasible"
@@ -56,8 +59,10 @@ class SolveStatus(StrEnum):
 
     @property
     def applicable(self) -> bool:
-        """A solution a controller may apply: converged, a real-time iteration or the closed form."""
-        return self in (SolveStatus.CONVERGED, SolveStatus.REAL_TIME_ITERATION, SolveStatus.NOT_OPTIMISED)
+        """A solution a controller may apply: converged, a real-time iteration, a budgeted update or the
+        closed form."""
+        return self in (SolveStatus.CONVERGED, SolveStatus.REAL_TIME_ITERATION, SolveStatus.BUDGET,
+                        SolveStatus.NOT_OPTIMISED)
 
 
 @dataclass(frozen=True)

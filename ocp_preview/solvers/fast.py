@@ -45,6 +45,14 @@ cost gap to the optimum 5e-7 projected vs 2e-2 interior, whose cut steps stall a
 identical at N >= 100). Without a warm start the solve converges (the first call of a real-time
 loop).
 
+``newton_budget=n`` (n >= 1, with a warm start, not with RTI) bounds the work of a real-time update:
+if the Newton iterations have not converged after n compiled Newton-step calls (accepted
+iterations plus inertia-correction retries, each about the same work), the call returns the better by Eq. 13 of
+two admissible decisions, the iterate of smallest KKT residual so far and the warm start (the
+previous plan shifted), each with its states re-simulated (so both are dynamically consistent
+and inside the gain bounds), with status BUDGET (applicable, not converged, ``success`` False;
+``extra["budget_choice"]`` says which was kept). Cold starts and converging calls are unchanged.
+
 Instances with hard ZMP / terminal DCM constraints are solved by the constrained
 variant of the Newton engine, :mod:`ocp_preview.solvers.fast_constrained` (no fatrop, no RTI).
 
@@ -99,6 +107,10 @@ class FastOptions:
     fatrop_mu_init_cold: fatrop's one; engine: "newton" (fatrop only where Newton cannot run, module
     docstring) or "fatrop"; newton_cold: use Newton for cold starts too (else fatrop);
     real_time_iteration: one Newton iteration per warm-started call (module docstring);
+    newton_budget: 0 (off) or the compiled Newton-step calls (iterations and inertia-correction
+    retries) a warm-started call may make before it returns the better of its best iterate and the
+    warm start, status BUDGET (module docstring; without
+    constraints only: the constrained engine's early iterates need not satisfy them);
     rti_step: "projected" or "interior" RTI step; projected_rescue_below: warm-started Newton steps
     cut below this fraction are replaced by the projected full step (0 disables); bound_push:
     the initial gains are kept this fraction of the bound range inside the bounds;
@@ -122,6 +134,7 @@ class FastOptions:
     engine: str = "newton"
     newton_cold: bool = True
     real_time_iteration: bool = False
+    newton_budget: int = 0
     compile_oracle: bool = True
     max_wall_time_s: float = 300.0
     print_level: int = 0
@@ -136,6 +149,8 @@ class FastOptions:
         for name in ("max_iter", "newton_max_iter", "constrained_max_iter"):
             if getattr(self, name) < 1:
                 raise InvalidInputError(name, f"must be >= 1, got {getattr(self, name)}")
+        if self.newton_budget < 0:
+            raise InvalidInputError("newton_budget", f"must be >= 0 (0: off), got {self.newton_budget}")
         for name in ("mu_init", "mu_min", "mu_init_cold", "fatrop_mu_init_cold", "max_wall_time_s",
                      "constrained_slack_floor_cold_m", "constrained_slack_floor_warm_m"):
             if not getattr(self, name) > 0:
@@ -317,6 +332,9 @@ class FastSolver:
     def _solve(self, instance: PreviewInstance, warm_start: SolveResult | None, timer: Timer) -> SolveResult:
         check_warm_start(instance, warm_start)
         if instance.constraints is not None:  # hard ZMP / DCM constraints: the constrained engine
+            if self.options.newton_budget:
+                raise InvalidInputError("newton_budget", "must be 0 for instances with constraints (the "
+                                        "constrained engine's early iterates need not satisfy them)")
             from ocp_preview.solvers.fast_constrained import solve_constrained
 
             return solve_constrained(self, instance, warm_start, timer)
@@ -403,7 +421,13 @@ class FastSolver:
         warm = warm_start is not None
         iters, kkt, converged = 0, float("inf"), False
         status, detail = SolveStatus.MAX_ITERATIONS, f"newton_max_iter = {o.newton_max_iter} reached"
-        max_iter = 1 if rti else o.newton_max_iter
+        budget = o.newton_budget if warm and not rti else 0
+        calls = 0  # compiled Newton-step calls, inertia-correction retries included
+        max_iter = 1 if rti else (budget or o.newton_max_iter)
+        if budget:
+            status, detail = SolveStatus.MAX_ITERATIONS, f"newton_budget = {budget} Newton-step calls reached"
+            start = (v.copy(), lam.copy(), zl.copy(), zu.copy())
+            best_kkt, best = float("inf"), start
         inertia = InertiaCorrection()
         res = ipm.res
         history: list[tuple[float, float, float, float]] = []  # (kkt, mu, alpha_pr, alpha_du)
@@ -414,8 +438,11 @@ class FastSolver:
             if timer.now_s() > deadline_s:
                 status, detail = SolveStatus.TIME_LIMIT, f"max_wall_time_s = {o.max_wall_time_s} s reached"
                 break
+            if budget and calls >= budget:
+                break
             mu_arg[0], delta_arg[0] = mu, inertia.delta
             ipm()
+            calls += 1
             if not res[4][0] > 0.0:  # wrong inertia (or nan): regularise and retry this step
                 if not inertia.wrong_inertia():
                     status, detail = SolveStatus.NUMERICAL_FAILURE, "wrong inertia after regularisation"
@@ -434,6 +461,8 @@ class FastSolver:
             if not (np.isfinite(kkt) and np.all(np.isfinite(v))):  # CasADi's norm_inf skips nan
                 status, detail = SolveStatus.NUMERICAL_FAILURE, "non-finite iterate"
                 break
+            if budget and kkt < best_kkt:
+                best_kkt, best = kkt, (v.copy(), lam.copy(), zl.copy(), zu.copy())
             # Final barrier: mu_min, lower if the gradient scale is small (its complementarity
             # counts in the KKT residual relative to max(1, |grad f|)).
             mu_target = min(o.mu_min, 0.1 * o.tol * max(1.0, res[9][0]))
@@ -449,6 +478,9 @@ class FastSolver:
             inertia.accepted()
         if rti and iters == 1 and status is SolveStatus.MAX_ITERATIONS:
             status, detail = SolveStatus.REAL_TIME_ITERATION, f"one Newton iteration, kkt {kkt:.2g}"
+        if budget and not converged and status is not SolveStatus.TIME_LIMIT:
+            return self._budget_outcome(prob, p, n, start, best, best_kkt, iters, status, detail, inertia.retries,
+                                        history, calls)
         x = v.reshape(n, NZ).copy()
         lam_x = np.zeros((n, NZ))
         lam_x[:, :2] = (zu - zl).reshape(n, 2)
@@ -466,6 +498,41 @@ class FastSolver:
         return _Outcome("newton", x, lam.reshape(n, NX).copy(), lam_x, float(nf.res[0][0]), converged, iters,
                         kkt, status, detail,
                         {"newton_regularisations": inertia.retries, "mu_final": mu, "newton_history": history}, states)
+
+    def _budget_outcome(self, prob: _Problem, p: np.ndarray, n: int, start: tuple, best: tuple, best_kkt: float,
+                        iters: int, status: SolveStatus, detail: str, retries: int, history: list,
+                        calls: int) -> _Outcome:
+        """The better by Eq. 13 of the warm start and the best iterate, each re-simulated (status BUDGET)."""
+        ws, nf = prob.warm_start_buffered, prob.nlp_f_buffered
+        candidates = {"warm start": start} if best is start else {"best iterate": best, "warm start": start}
+        scored = {}
+        for name, (v, lam, zl, zu) in candidates.items():
+            ws.args[0][:] = v.reshape(n, NZ)[:, :NW].ravel()
+            ws.args[1][:] = p
+            ws()
+            nf.args[0][:] = ws.res[0]
+            nf.args[1][:] = p
+            nf()
+            scored[name] = (float(nf.res[0][0]), ws.res[0].reshape(n, NZ).copy(), lam, zl, zu)
+        finite = {k: sc for k, sc in scored.items() if np.isfinite(sc[0]) and np.all(np.isfinite(sc[1]))}
+        if not finite:
+            return _Outcome("newton", start[0].reshape(n, NZ).copy(), start[1].reshape(n, NX).copy(),
+                            np.zeros((n, NZ)), float("nan"), False, iters, float("inf"),
+                            SolveStatus.NUMERICAL_FAILURE, f"{detail}; no finite candidate",
+                            {"newton_regularisations": retries, "newton_history": history})
+        choice = min(finite, key=lambda k: finite[k][0])
+        cost, lifted, lam, zl, zu = finite[choice]
+        x = lifted.copy()
+        x[:, :NW] = candidates[choice][0].reshape(n, NZ)[:, :NW]
+        lam_x = np.zeros((n, NZ))
+        lam_x[:, :2] = (zu - zl).reshape(n, 2)
+        costs = ", ".join(f"{k} {sc[0]:.6g}" for k, sc in scored.items())
+        why = f"{detail} ({status.value}); kept the {choice} (Eq. 13: {costs}; best kkt {best_kkt:.2g})"
+        return _Outcome("newton", x, lam.reshape(n, NX).copy(), lam_x, cost, False, iters, best_kkt
+                        if choice == "best iterate" else float("inf"), SolveStatus.BUDGET, why,
+                        {"newton_regularisations": retries, "newton_history": history, "budget_choice": choice,
+                         "newton_step_calls": calls},
+                        lifted[:, NW:].copy())
 
     def _projected_step(self, prob: _Problem, v: np.ndarray, lam: np.ndarray, zl: np.ndarray, zu: np.ndarray,
                         lb2: np.ndarray, ub2: np.ndarray, mu: float) -> float:
