@@ -37,6 +37,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 import pinocchio as pin
+from threadpoolctl import threadpool_limits
 
 from ocp_preview.control.controllers import ControllerConfig
 from ocp_preview.control.preview import PreviewController, PreviewDecision, PreviewSettings, PreviewState
@@ -403,7 +404,14 @@ class WalkingLoop:
 
     # ------------------------------------------------------------------ the loop
     def run(self, on_update: Callable[[int, PreviewDecision], None] | None = None) -> WalkLog:
-        """All stages over the run (``on_update(k, decision)`` after the k-th preview update)."""
+        """All stages over the run (``on_update(k, decision)`` after the k-th preview update), with
+        BLAS limited to one thread (threadpoolctl): the loop's matrices are small, and a second
+        BLAS thread waiting for a busy core slowed C1's preview update from 9.8 to 126 ms (p50,
+        2 cores under load, docs/whole_body.md section 9)."""
+        with threadpool_limits(1):
+            return self._run(on_update)
+
+    def _run(self, on_update: Callable[[int, PreviewDecision], None] | None) -> WalkLog:
         self.simulator.reset(self.q0, np.zeros(self.model.nv))
         self.t_wall0 = time.perf_counter()
         for step in range(self.n_steps):
