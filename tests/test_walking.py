@@ -143,3 +143,21 @@ def test_averaged_feedbacks_read_their_averages(icub, feedback):
     else:
         for k in range(1, chat.shape[0]):
             np.testing.assert_allclose(chat[k, 0], log.com[10 * (k - 1): 10 * k, :2].mean(axis=0), rtol=0, atol=1e-12)
+
+
+def test_walk_with_a_newton_budget_counts_the_budgeted_updates(tmp_path):
+    """`study icub --newton-budget 1`: C3's warm-started updates stop after one Newton-step call
+    unless converged; they are applied (no rescue, no fallback) and counted."""
+    import json
+
+    from ocp_preview.cli import main as cli_main
+    from ocp_preview.runs.walking import WalkLog
+
+    out = tmp_path / "walk"
+    assert cli_main(["study", "icub", "--quick", "--duration", "0.4", "--horizon", "50", "--controllers", "C3",
+                     "--newton-budget", "1", "--out", str(out), "--no-progress"]) == 0
+    q = json.loads((out / "results.json").read_text())["quality"]["C3"]
+    status = WalkLog.load(out / "runs" / "C3.npz").control.status.astype(str)
+    assert q["preview_budget_limited"] == int((status == "budget").sum()) > 0
+    assert q["preview_rescued"] == 0 and q["preview_shifted_or_closed_form"] == 0 and not q["fell"]
+    assert set(status) <= {"budget", "converged"}
