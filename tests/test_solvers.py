@@ -214,3 +214,17 @@ def test_failed_result_writes_a_valid_solution_file():
                     SolveStatus.NUMERICAL_FAILURE, False, 4, 0.1, detail="newton: non-finite iterate")
     d = json.loads(json.dumps(r.to_dict(), allow_nan=False))
     assert d["K"] == [1.0, None, 2.0] and d["cost"] is None and d["status"] == "numerical_failure"
+
+
+def test_closed_form_without_the_gain_gradient_is_the_same_plan(small_case):
+    """gain_gradient=False (the preview controller's closed form) skips only the diagnostic."""
+    from ocp_preview.solvers.closed_form import ClosedFormOptions, ClosedFormSolver
+
+    inst, _ = small_case
+    full = ClosedFormSolver().solve(inst)
+    lean = ClosedFormSolver(ClosedFormOptions(gain_gradient=False)).solve(inst)
+    assert np.isfinite(full.kkt_residual) and np.isnan(lean.kkt_residual)
+    assert lean.cost == full.cost and lean.status is full.status and lean.success == full.success
+    for a, b in ((lean.k_s2, full.k_s2), (lean.c_s1, full.c_s1), (lean.u_m_s3, full.u_m_s3)):
+        np.testing.assert_array_equal(a, b)
+    assert "not evaluated" in lean.detail and lean.to_dict()["kkt_residual"] is None

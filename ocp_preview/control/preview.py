@@ -42,7 +42,7 @@ from ocp_preview.robot import RobotGeometry
 from ocp_preview.scenario.scenario import Scenario, hand_force, hand_reference, zmp_reference
 from ocp_preview.scenario.support import preview_constraints
 from ocp_preview.solvers.base import Solver, SolveResult, shift_solution
-from ocp_preview.solvers.closed_form import ClosedFormSolver
+from ocp_preview.solvers.closed_form import ClosedFormOptions, ClosedFormSolver
 
 
 @dataclass(frozen=True)
@@ -168,6 +168,11 @@ def build_instance(scenario: Scenario, config: ControllerConfig, settings: Previ
     )
 
 
+def _closed_form() -> ClosedFormSolver:
+    """Eq. 14 with Kbar, Cbar, without the diagnostic gain gradient (nothing in the loop reads it)."""
+    return ClosedFormSolver(ClosedFormOptions(gain_gradient=False))
+
+
 class PreviewController:
     """One controller (C1-C4) in the receding-horizon loop; holds the last applied plan."""
 
@@ -177,7 +182,7 @@ class PreviewController:
         self.scenario = scenario
         self.settings = settings
         iterative = config.optimise_gains or settings.constraints  # Eq. 14 cannot hold the constraints
-        self.solver: Solver = solver if iterative else ClosedFormSolver()
+        self.solver: Solver = solver if iterative else _closed_form()
         self.rescue = rescue if iterative else None
         self._previous: SolveResult | None = None  # the last applied plan (shifted on every update)
         self._shifts = 0  # failures in a row since the last solved plan
@@ -202,7 +207,7 @@ class PreviewController:
             applied, fallback = warm, "shifted"
             self._previous, self._shifts = warm, self._shifts + 1
         else:
-            applied, fallback = ClosedFormSolver().solve(inst.with_changes(constraints=None)), "closed-form"
+            applied, fallback = _closed_form().solve(inst.with_changes(constraints=None)), "closed-form"
             self._previous, self._shifts = None, 0
         return PreviewDecision(applied.u_m_s3[0].copy(), float(applied.k_s2[0]), float(applied.c_s1[0]),
                                result, inst, fallback, rescued, applied)
