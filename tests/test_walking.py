@@ -161,3 +161,50 @@ def test_walk_with_a_newton_budget_counts_the_budgeted_updates(tmp_path):
     assert q["preview_budget_limited"] == int((status == "budget").sum()) > 0
     assert q["preview_rescued"] == 0 and q["preview_shifted_or_closed_form"] == 0 and not q["fell"]
     assert set(status) <= {"budget", "converged"}
+
+
+def _c3_loop(icub, **params):
+    """A C3 walk of the quick scenario (N = 50) with WalkingParams(**params), not yet run."""
+    from ocp_preview.runs.walking import WalkingLoop, WalkingParams
+    from ocp_preview.solvers.fast import FastSolver
+
+    r, robot, z0 = icub
+    sim = DartSimulator(r.urdf_xml, r.model, r.right_hand_frame)
+    settings = PreviewSettings(n_steps=50, mass_kg=r.mass_kg, com_height_m=z0)
+    return WalkingLoop(robot, sim, Scenario.quick(ICUB), controller("C3"), settings, FastSolver(),
+                       WalkingParams(**params), duration_s=0.1)
+
+
+@pytest.mark.parametrize("timing", ["immediate", "preview-indexed"])
+def test_gain_timing(icub, timing):
+    """"preview-indexed": over each preview period the QP holds the previous plan's K_1, C_1
+    (Eqs. 10-12 let K_1 act from t_k + dt); "immediate": the new plan's."""
+    loop = _c3_loop(icub, gain_timing=timing)
+    seen = []
+    loop.run(on_update=lambda k, d: seen.append((d.k_s2, d.c_s1, loop.k_now, loop.c_now)))
+    assert len(seen) == 10 and len({round(s[0], 9) for s in seen}) > 1  # C3 changes K
+    for k, (k1, c1, k_qp, c_qp) in enumerate(seen):
+        if timing == "immediate":
+            assert (k_qp, c_qp) == (k1, c1)
+        else:
+            prev = seen[k - 1][:2] if k else (loop.settings.kbar_s2, loop.settings.cbar_s1)
+            assert (k_qp, c_qp) == prev
+
+
+@pytest.mark.parametrize("offset", ["measured", "period-average", "none"])
+def test_hand_offset(icub, offset):
+    """The Eq. 12 offset b the preview holds: "none" gives b = 0 (edd0 the model's own);
+    "period-average" reads edd0 over the last preview period, not the last 1 ms."""
+    loop = _c3_loop(icub, hand_offset=offset)
+    b, edd0 = [], []
+    loop.run(on_update=lambda k, d: (b.append(d.instance.hand_offset_m_s2), edd0.append(d.instance.edd0_m_s2)))
+    b, edd0 = np.array(b[1:]), np.array(edd0[1:])
+    if offset == "none":
+        assert np.abs(b).max() < 1e-9
+    else:
+        assert np.abs(b).max() > 1e-3 and np.isfinite(b).all()
+    if offset == "period-average":
+        plain = _c3_loop(icub)
+        ref = []
+        plain.run(on_update=lambda k, d: ref.append(d.instance.edd0_m_s2))
+        assert np.abs(edd0[0] - ref[1]).max() > 1e-6  # same state at the second update, other estimate

@@ -45,6 +45,7 @@ from ocp_preview.errors import InfeasibleModelError, InvalidInputError
 from ocp_preview.io import load_npz, save_npz_atomic
 from ocp_preview.models.arm_zmp import constrained_hand_mass
 from ocp_preview.models.balance import com_step
+from ocp_preview.models.hand import acceleration_offset, desired_acceleration
 from ocp_preview.robot import Robot
 from ocp_preview.runs.reduced_loop import RunLog, RunLogBuilder, predicted_plan_points, required_field
 from ocp_preview.scenario.scenario import Scenario, hand_force, hand_reference, zmp_reference
@@ -66,6 +67,15 @@ COM_FEEDBACK = ("measured", "measured-pv", "measured-pv-filtered", "reference")
 #: section 3) or "constrained" (the floating-base robot with its QP contacts held still,
 #: ``constrained_hand_mass``: what answers the hand force under the consistent QP, section 10).
 HAND_MASSES = ("fixed-base", "constrained")
+#: The hand acceleration edd0 the preview reads, hence the Eq. 12 offset b it holds over the
+#: horizon (docs/formulation.md section 3): "measured" (the last 1 ms finite difference of the
+#: velocities), "period-average" (the finite difference over the last preview period), "none"
+#: (edd0 the model's own, a0 + Me^-1 F0 - G ed0, so b = 0).
+HAND_OFFSETS = ("measured", "period-average", "none")
+#: When the QP applies a plan's K_1, C_1: "immediate" (from the update on, the paper's loop) or
+#: "preview-indexed" (one preview period later, as Eqs. 10-12 index them: edd0 holds over the
+#: first period and K_1 acts from t_k + dt; over [t_k, t_k + dt] the previous plan's K_1).
+GAIN_TIMINGS = ("immediate", "preview-indexed")
 
 
 @dataclass(frozen=True)
@@ -74,7 +84,8 @@ class WalkingParams:
     the nominal touch-down until contact (m/s); landing_min_contacts: simulator contact points on
     a landing foot that switch it to a QP contact; zmp_filter_s: averaging window of the measured
     ZMP (s); com_drop_m, base_tilt_rad: fall criteria (CoM below its initial height by, base
-    tilt above); com_feedback: see COM_FEEDBACK; hand_mass: see HAND_MASSES; wbc: whole-body QP
+    tilt above); com_feedback: see COM_FEEDBACK; hand_mass: see HAND_MASSES; hand_offset: see
+    HAND_OFFSETS; gain_timing: see GAIN_TIMINGS; wbc: whole-body QP
     parameters, here with CoM task weight 100 and hand task weight 10 (10 and 1 in WbcParams'
     defaults) so that the QP realises the commanded CoM motion and Eq. 4 closely (measured:
     docs/whole_body.md section 13, rows 2-3)."""
@@ -87,6 +98,8 @@ class WalkingParams:
     base_tilt_rad: float = 0.3
     com_feedback: str = "measured-pv"
     hand_mass: str = "fixed-base"
+    hand_offset: str = "measured"
+    gain_timing: str = "immediate"
     wbc: WbcParams = field(default_factory=lambda: WbcParams(com=TaskGains(100.0, 20.0, 100.0), hand_weight=10.0))
 
     def __post_init__(self) -> None:
@@ -94,6 +107,10 @@ class WalkingParams:
             raise InvalidInputError("com_feedback", f"expected one of {COM_FEEDBACK}, got {self.com_feedback!r}")
         if self.hand_mass not in HAND_MASSES:
             raise InvalidInputError("hand_mass", f"expected one of {HAND_MASSES}, got {self.hand_mass!r}")
+        if self.hand_offset not in HAND_OFFSETS:
+            raise InvalidInputError("hand_offset", f"expected one of {HAND_OFFSETS}, got {self.hand_offset!r}")
+        if self.gain_timing not in GAIN_TIMINGS:
+            raise InvalidInputError("gain_timing", f"expected one of {GAIN_TIMINGS}, got {self.gain_timing!r}")
 
 
 @dataclass(frozen=True)
@@ -240,6 +257,8 @@ class WalkingLoop:
         self.stance_anchor = {side: sole_xy0[side].copy() for side in self.feet}
         self.v_prev = np.zeros(model.nv)
         self.k_now, self.c_now = settings.kbar_s2, settings.cbar_s1
+        self.k_next, self.c_next = self.k_now, self.c_now  # gain_timing "preview-indexed": the next period's
+        self.v_update = np.zeros(model.nv)  # velocities at the last preview update (hand_offset "period-average")
         self.chat = np.zeros((3, 2))
         self.chat_anchor, self.t_anchor = self.chat, 0.0  # the CoM state the current reference starts from
         self.u1 = np.zeros(2)
@@ -291,16 +310,27 @@ class WalkingLoop:
             else:
                 self.chat = np.vstack([self.com_pv_avg[:2], self.com_pv_avg[2:], chat_ref[2]])
         hand = hand_operational_space(model, data, q, v, self.robot.wbc.hand_frame)
+        if p.hand_offset == "period-average" and step:
+            vdot_meas = (v - self.v_update) / (self.n_sub * self.dt_sim)
+        self.v_update = v.copy()
         edd = hand.J @ vdot_meas + hand.Jdot_v
         f_now = self.hand_force_grid[step]
         me = hand.Me
         if p.hand_mass == "constrained":
             contacts = [self.sole_frames[side] for side, on in self.in_contact.items() if on]
             me = constrained_hand_mass(model, q, self.robot.wbc.hand_frame, contacts)
+        if p.hand_offset == "none":  # the model's own acceleration: b = 0
+            e_ref, ed_ref, edd_ref = (x[0] for x in hand_reference(self.scenario, np.array([t])))  # as the instance
+            a0 = desired_acceleration(self.k_now, self.c_now, hand.position, hand.velocity, e_ref, ed_ref, edd_ref)
+            edd = edd - acceleration_offset(edd, a0, f_now, hand.velocity, me, hand.G)
         pstate = PreviewState(t, self.chat, hand.position, hand.velocity, edd, f_now, self.k_now, self.c_now,
                               me, hand.G)
         d = self.ctrl.update(pstate)
-        self.u1, self.k_now, self.c_now = d.u_m_s3, d.k_s2, d.c_s1
+        self.u1 = d.u_m_s3
+        if p.gain_timing == "immediate":
+            self.k_now, self.c_now = d.k_s2, d.c_s1
+        else:  # the previous plan's K_1, C_1 over this period, this plan's over the next
+            self.k_now, self.c_now, self.k_next, self.c_next = self.k_next, self.c_next, d.k_s2, d.c_s1
         self.preview_times.append(time.perf_counter() - tp0)
         p1, e1, horizon = predicted_plan_points(d)
         self.pred_hand.append(e1)
