@@ -245,6 +245,18 @@ class _Outcome:
     states: np.ndarray | None = None  # (N, NX) states of the returned decision if not x[:, NW:]
 
 
+def _resimulated(prob: _Problem, p: np.ndarray, w: np.ndarray) -> tuple[float, np.ndarray]:
+    """Eq. 13 of the decision ``w`` (N x NW) on its re-simulated states, and the lifted point (N x NZ)."""
+    ws, nf = prob.warm_start_buffered, prob.nlp_f_buffered
+    ws.args[0][:] = w.ravel()
+    ws.args[1][:] = p
+    ws()
+    nf.args[0][:] = ws.res[0]
+    nf.args[1][:] = p
+    nf()
+    return float(nf.res[0][0]), ws.res[0].reshape(w.shape[0], NZ).copy()
+
+
 class FastSolver:
     """Compiled Newton / fatrop on the lifted NLP of Eq. 13; honours the gain bounds.
 
@@ -484,18 +496,17 @@ class FastSolver:
         x = v.reshape(n, NZ).copy()
         lam_x = np.zeros((n, NZ))
         lam_x[:, :2] = (zu - zl).reshape(n, 2)
-        nf = prob.nlp_f_buffered
         states = None
         if rti:  # the cost of the decision itself, on its re-simulated states
-            ws.args[0][:] = x[:, :NW].ravel()
-            ws()
-            nf.args[0][:] = ws.res[0]
-            states = ws.res[0].reshape(n, NZ)[:, NW:].copy()
+            cost, lifted = _resimulated(prob, p, x[:, :NW])
+            states = lifted[:, NW:]
         else:
+            nf = prob.nlp_f_buffered
             nf.args[0][:] = v
-        nf.args[1][:] = p
-        nf()
-        return _Outcome("newton", x, lam.reshape(n, NX).copy(), lam_x, float(nf.res[0][0]), converged, iters,
+            nf.args[1][:] = p
+            nf()
+            cost = float(nf.res[0][0])
+        return _Outcome("newton", x, lam.reshape(n, NX).copy(), lam_x, cost, converged, iters,
                         kkt, status, detail,
                         {"newton_regularisations": inertia.retries, "mu_final": mu, "newton_history": history}, states)
 
@@ -503,17 +514,10 @@ class FastSolver:
                         iters: int, status: SolveStatus, detail: str, retries: int, history: list,
                         calls: int) -> _Outcome:
         """The better by Eq. 13 of the warm start and the best iterate, each re-simulated (status BUDGET)."""
-        ws, nf = prob.warm_start_buffered, prob.nlp_f_buffered
         candidates = {"warm start": start} if best is start else {"best iterate": best, "warm start": start}
         scored = {}
         for name, (v, lam, zl, zu) in candidates.items():
-            ws.args[0][:] = v.reshape(n, NZ)[:, :NW].ravel()
-            ws.args[1][:] = p
-            ws()
-            nf.args[0][:] = ws.res[0]
-            nf.args[1][:] = p
-            nf()
-            scored[name] = (float(nf.res[0][0]), ws.res[0].reshape(n, NZ).copy(), lam, zl, zu)
+            scored[name] = (*_resimulated(prob, p, v.reshape(n, NZ)[:, :NW]), lam, zl, zu)
         finite = {k: sc for k, sc in scored.items() if np.isfinite(sc[0]) and np.all(np.isfinite(sc[1]))}
         if not finite:
             return _Outcome("newton", start[0].reshape(n, NZ).copy(), start[1].reshape(n, NX).copy(),
@@ -521,9 +525,7 @@ class FastSolver:
                             SolveStatus.NUMERICAL_FAILURE, f"{detail}; no finite candidate",
                             {"newton_regularisations": retries, "newton_history": history})
         choice = min(finite, key=lambda k: finite[k][0])
-        cost, lifted, lam, zl, zu = finite[choice]
-        x = lifted.copy()
-        x[:, :NW] = candidates[choice][0].reshape(n, NZ)[:, :NW]
+        cost, x, lam, zl, zu = finite[choice]
         lam_x = np.zeros((n, NZ))
         lam_x[:, :2] = (zu - zl).reshape(n, 2)
         costs = ", ".join(f"{k} {sc[0]:.6g}" for k, sc in scored.items())
@@ -532,7 +534,7 @@ class FastSolver:
                         if choice == "best iterate" else float("inf"), SolveStatus.BUDGET, why,
                         {"newton_regularisations": retries, "newton_history": history, "budget_choice": choice,
                          "newton_step_calls": calls},
-                        lifted[:, NW:].copy())
+                        x[:, NW:].copy())
 
     def _projected_step(self, prob: _Problem, v: np.ndarray, lam: np.ndarray, zl: np.ndarray, zu: np.ndarray,
                         lb2: np.ndarray, ub2: np.ndarray, mu: float) -> float:
