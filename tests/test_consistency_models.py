@@ -156,6 +156,34 @@ def test_partial_com_jacobian_and_drift(robot):
     np.testing.assert_allclose(cd_r, cd_fd, atol=1e-8)
 
 
+def test_subtree_terms_against_the_sum_over_links(robot):
+    """The vectorised subtree CoM, Jacobian and drift against the sum over the arm's links, one
+    3-vector at a time, and the Jacobian against Pinocchio's jacobianSubtreeCenterOfMass."""
+    model = robot.model
+    rng = np.random.default_rng(2)
+    q = pin.integrate(model, robot.q_nominal, 0.1 * rng.standard_normal(model.nv))
+    v = rng.standard_normal(model.nv)
+    data = model.createData()
+    pin.computeAllTerms(model, data, q, v)
+    pin.centerOfMass(model, data, q, v, np.zeros(model.nv))
+    pcm = PartialComModel(model, ARM[0])
+    jac, c, acc = np.zeros((3, model.nv)), np.zeros(3), np.zeros(3)
+    for j, m, p in zip(pcm.joints, pcm.masses, pcm.levers, strict=True):
+        oMi, vj, aj = data.oMi[j], data.v[j], data.a[j]
+        Jj = pin.getJointJacobian(model, data, j, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        jac += m * (Jj[:3] - np.cross(oMi.rotation @ p, Jj[3:], axisa=0, axisb=0, axisc=0))
+        v_p = vj.linear + np.cross(vj.angular, p)
+        acc += m * (oMi.rotation @ (aj.linear + np.cross(aj.angular, p) + np.cross(vj.angular, v_p)))
+        c += m * oMi.act(p)
+    ms = pcm.subtree_mass_kg
+    np.testing.assert_allclose(pcm.subtree_jacobian(data), jac / ms, rtol=0, atol=1e-13)
+    ref = pin.jacobianSubtreeCenterOfMass(model, model.createData(), q, model.getJointId(ARM[0]))
+    np.testing.assert_allclose(pcm.subtree_jacobian(data), ref, rtol=0, atol=1e-13)
+    c_s, drift_s = pcm.subtree_com(data)
+    np.testing.assert_allclose(c_s, c / ms, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(drift_s, acc / ms, rtol=0, atol=1e-12)
+
+
 def test_null_space_posture_leaves_the_hand_free(robot):
     model = robot.model
     data = model.createData()

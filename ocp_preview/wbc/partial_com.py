@@ -67,25 +67,31 @@ class PartialComModel:
             raise InvalidInputError("com_exclude_joint", "the subtree holds the whole mass")
 
     def subtree_jacobian(self, data: pin.Data) -> np.ndarray:
-        """(3, nv) Jacobian of the subtree CoM from ``data`` holding the joint Jacobians."""
-        J = np.zeros((3, self.model.nv))
-        for j, m, p in zip(self.joints, self.masses, self.levers, strict=True):
-            Jj = pin.getJointJacobian(self.model, data, j, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-            r = data.oMi[j].rotation @ p
-            J += m * (Jj[:3] - np.cross(r, Jj[3:], axisa=0, axisb=0, axisc=0))
-        return J / self.subtree_mass_kg
+        """(3, nv) Jacobian of the subtree CoM from ``data`` holding the joint Jacobians:
+        sum_j m_j (J_j,lin - [R_j p_j]x J_j,ang) / m_s over the links at once (Pinocchio's
+        ``jacobianSubtreeCenterOfMass`` writes into data.Jcom, which the QP reads)."""
+        lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        jac = np.array([pin.getJointJacobian(self.model, data, j, lwa) for j in self.joints])  # (n, 6, nv)
+        r = np.einsum("nij,nj->ni", np.array([data.oMi[j].rotation for j in self.joints]), self.levers)
+        ang_x_r = np.cross(jac[:, 3:].transpose(0, 2, 1), r[:, None, :])  # (n, nv, 3): -(r x J_ang)
+        return np.einsum("n,nik->ik", self.masses, jac[:, :3] + ang_x_r.transpose(0, 2, 1)) / self.subtree_mass_kg
 
     def subtree_com(self, data: pin.Data) -> tuple[np.ndarray, np.ndarray]:
-        """(c_s, drift_s) of the subtree from ``data`` holding forwardKinematics(q, v, 0)."""
-        c = np.zeros(3)
-        acc = np.zeros(3)
-        for j, m, p in zip(self.joints, self.masses, self.levers, strict=True):
-            oMi = data.oMi[j]
-            vj, aj = data.v[j], data.a[j]
-            v_p = vj.linear + np.cross(vj.angular, p)
-            a_p = aj.linear + np.cross(aj.angular, p) + np.cross(vj.angular, v_p)
-            c += m * oMi.act(p)
-            acc += m * (oMi.rotation @ a_p)
+        """(c_s, drift_s) of the subtree from ``data`` holding forwardKinematics(q, v, 0): the
+        mass-weighted link CoM positions and classical accelerations (all links at once: numpy's
+        cross on single 3-vectors cost 30 us a call, most of the consistent QP's build)."""
+        rot = np.array([data.oMi[j].rotation for j in self.joints])  # (n, 3, 3)
+        pos = np.array([data.oMi[j].translation for j in self.joints])
+        w = np.array([data.v[j].angular for j in self.joints])
+        lin = np.array([data.v[j].linear for j in self.joints])
+        dw = np.array([data.a[j].angular for j in self.joints])
+        alin = np.array([data.a[j].linear for j in self.joints])
+        p = self.levers
+        v_p = lin + np.cross(w, p)
+        a_p = alin + np.cross(dw, p) + np.cross(w, v_p)
+        m = self.masses[:, None]
+        c = (m * (pos + np.einsum("nij,nj->ni", rot, p))).sum(axis=0)
+        acc = (m * np.einsum("nij,nj->ni", rot, a_p)).sum(axis=0)
         return c / self.subtree_mass_kg, acc / self.subtree_mass_kg
 
     def position_velocity(self, data: pin.Data) -> tuple[np.ndarray, np.ndarray]:
