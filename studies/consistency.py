@@ -51,7 +51,7 @@ from tqdm import tqdm
 
 from ocp_preview.argparsing import OneLineParser, non_negative_float, positive_float
 from ocp_preview.io import json_safe, write_json_atomic
-from ocp_preview.models.arm_zmp import arm_momentum_terms, constrained_hand_mass
+from ocp_preview.models.arm_zmp import arm_momentum_terms, constrained_hand_mass, constrained_inverse_hand_mass
 from ocp_preview.models.standing_response import BALANCE_MODELS, predict_standing
 from ocp_preview.robots import load_robot
 from ocp_preview.runs import modes
@@ -113,7 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
                       "predicted response to the hand gains.")
     p.add_argument("--out", type=Path, default=Path("results/consistency"))
     p.add_argument("--quick", action="store_true",
-                   help="K in {20, 100, 500}, one 0.5 s lateral bump of 5 N (walking: in single support)")
+                   help="K in {20, 100, 500}, one 0.5 s lateral bump of 5 N (walking: in single support); "
+                   "with --rigid-closed-loop")
     p.add_argument("--resume", action="store_true",
                    help="keep finished cases (every mode) of the same sweep configuration")
     p.add_argument("--mode", choices=(*MODES, "both"), default="both")
@@ -134,7 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "still body with a moving arm")
     p.add_argument("--rigid-closed-loop", action="store_true",
                    help="standing: also the variant rigid-closed-loop (the QP on the rigid-body robot, not "
-                   "linearised; about as slow as the simulation)")
+                   "linearised; about as slow as the simulation), and the linearisation errors")
     p.add_argument("--no-progress", action="store_true")
     add_robot_option(p)
     return p
@@ -147,8 +148,8 @@ def _signed_peak(x: np.ndarray) -> float:
 
 def fit_impedance(t_s: np.ndarray, dev_m: np.ndarray, force_n: np.ndarray, dt_s: float, m_model: float,
                   t_min_s: float) -> dict:
-    """Least-squares fit of m edd + k dev + c ded = F along one axis for t > ``t_min_s``: ``dev_m``
-    the hand deviation (m), ``force_n`` the hand force (N); K_r = k / m (m fitted) and
+    """Constant-mass least-squares fit of m edd + k dev + c ded = F along one axis for t > ``t_min_s``:
+    ``dev_m`` the hand deviation (m), ``force_n`` the hand force (N); K_r = k / m (m fitted) and
     K_r_model_mass = k / m_model (the model's hand mass along the axis)."""
     ed = savgol_filter(dev_m, 31, 3, deriv=1, delta=dt_s)
     edd = savgol_filter(dev_m, 31, 3, deriv=2, delta=dt_s)
@@ -159,10 +160,47 @@ def fit_impedance(t_s: np.ndarray, dev_m: np.ndarray, force_n: np.ndarray, dt_s:
             "C_r": float(c / m), "K_r_model_mass": float(k / m_model), "C_r_model_mass": float(c / m_model)}
 
 
-def realised_impedance(log: StandingLog, axis: int, dt_s: float, m_model: float) -> dict:
-    """The impedance the QP realised on a standing run (``fit_impedance`` of e - e0, t > 0.1 s)."""
-    return fit_impedance(log.t_s, log.hand[:, axis] - log.hand_ref[axis], log.hand_force[:, axis], dt_s,
-                         m_model, 0.1)
+def fit_impedance_acceleration(t_s: np.ndarray, dev_m: np.ndarray, accel_force_m_s2: np.ndarray, dt_s: float,
+                               t_min_s: float) -> dict:
+    """Configuration-aware least-squares fit of edd + K_r dev + C_r ded = a_F along one axis for
+    t > ``t_min_s``: ``dev_m`` the hand deviation (m), ``accel_force_m_s2`` a_F = [Me_c(q)^-1 F]
+    along the axis at each sample's configuration (:func:`hand_force_acceleration`). K_r_accel
+    (s^-2), C_r_accel (s^-1) and the rms residual (m/s^2)."""
+    ed = savgol_filter(dev_m, 31, 3, deriv=1, delta=dt_s)
+    edd = savgol_filter(dev_m, 31, 3, deriv=2, delta=dt_s)
+    w = t_s > t_min_s
+    A = np.column_stack([dev_m, ed])[w]
+    rhs = (accel_force_m_s2 - edd)[w]
+    (k, c), *_ = np.linalg.lstsq(A, rhs, rcond=None)
+    rms = float(np.sqrt(np.mean(np.square(A @ np.array([k, c]) - rhs))))
+    return {"K_r_accel": float(k), "C_r_accel": float(c), "accel_fit_rms_m_s2": rms}
+
+
+def hand_force_acceleration(robot, q: np.ndarray, force_n: np.ndarray,
+                            contacts: np.ndarray | None = None) -> np.ndarray:
+    """(n, 3) a_F = Me_c(q_k)^-1 F_k (m/s^2): the hand acceleration the force adds to what the QP
+    commands (the QP does not know F), with the contact-constrained inverse hand mass at each
+    logged configuration ``q`` (n, nq); ``contacts`` (n, 2) bool, the soles in contact
+    (``Robot.sole_frames`` order; default both)."""
+    model = robot.model
+    data = model.createData()
+    hand_id = model.getFrameId(robot.hand_frame)
+    sole_ids = [model.getFrameId(f) for f in robot.sole_frames]
+    f = np.asarray(force_n, dtype=float)
+    out = np.zeros_like(f)
+    for k in np.flatnonzero(np.any(f != 0.0, axis=1)):
+        ids = sole_ids if contacts is None else [i for i, on in zip(sole_ids, contacts[k], strict=True) if on]
+        out[k] = constrained_inverse_hand_mass(model, data, q[k], hand_id, ids) @ f[k]
+    return out
+
+
+def realised_impedance(robot, log: StandingLog, axis: int, dt_s: float, m_model: float) -> dict:
+    """The impedance the QP realised on a standing run (t > 0.1 s, e - e0): the constant-mass fit
+    (``fit_impedance``) and the configuration-aware one (``fit_impedance_acceleration``)."""
+    dev = log.hand[:, axis] - log.hand_ref[axis]
+    a_f = hand_force_acceleration(robot, log.q, log.hand_force)[:, axis]
+    return {**fit_impedance(log.t_s, dev, log.hand_force[:, axis], dt_s, m_model, 0.1),
+            **fit_impedance_acceleration(log.t_s, dev, a_f, dt_s, 0.1)}
 
 
 def measure(log: StandingLog, axis: int) -> dict:
@@ -381,7 +419,7 @@ def standing_case(robot, sim, terms: dict, mode: str, axis: int, bump: float, pe
     return {"fell": log.fell, "fall_reason": log.fall_reason, **measure(log, axis),
             "body_com_dev_measured_m": body_com_shift(robot, log, axis),
             **predict(K, C, force, axis, terms, balance, hand_mass, loop=loop),
-            "realised": realised_impedance(log, axis, sim.dt_s, _me_axis(terms, hand_mass, axis)),
+            "realised": realised_impedance(robot, log, axis, sim.dt_s, _me_axis(terms, hand_mass, axis)),
             "horizon_check": horizon_check(log, axis, K, C, terms, horizon_balance, hand_mass, sim.dt_s),
             "variants": _variants(K, C, force, axis, terms, loop), "real_time_factor": log.real_time_factor}
 
@@ -400,25 +438,78 @@ def walking_case(robot, sim, terms: dict, mode: str, case: cw.WalkingCase, scena
     axis, K, C = case.axis, case.k_s2, case.c_s1
     fit = fit_impedance(diff.t_s, diff.hand_m[:, axis], force[:, axis], sim.dt_s, _me_axis(terms, hand_mass, axis),
                         t0 - 0.1)
+    n = len(diff.t_s)
+    a_f = hand_force_acceleration(robot, log.q[:n], force, log.qp_contacts[:n])[:, axis]
+    fit.update(fit_impedance_acceleration(diff.t_s, diff.hand_m[:, axis], a_f, sim.dt_s, t0 - 0.1))
     return {"fell": bool(log.fell or baseline.fell), "fall_reason": log.fall_reason or baseline.fall_reason,
             **cw.measure_walking(diff, axis), **predict(K, C, force, axis, terms, balance, hand_mass, loop=loop),
             "realised": fit, "variants": _variants(K, C, force, axis, terms, loop),
             "real_time_factor": log.real_time_factor}
 
 
+def _ratio_stats(ratios: list[float]) -> dict | None:
+    """min / max / median of realised K / K and how many lie within 20 % of 1."""
+    if not ratios:
+        return None
+    r = np.asarray(ratios)
+    return {"min": float(r.min()), "max": float(r.max()), "median": float(np.median(r)), "n": int(r.size),
+            "within_20pct": int(np.sum(np.abs(r - 1.0) <= 0.2))}
+
+
+def _realised_ratios(rows: list[dict], key: str) -> dict | None:
+    """``_ratio_stats`` of realised[key] / K for K in [20, 200], over all rows and per bump duration."""
+    mid = [c for c in rows if 20 <= c["K"] <= 200 and key in c["realised"]]
+    out = _ratio_stats([c["realised"][key] / c["K"] for c in mid])
+    if out is not None:
+        out["by_bump_s"] = {f"{b:g}": _ratio_stats([c["realised"][key] / c["K"] for c in mid if c["bump_s"] == b])
+                            for b in sorted({c["bump_s"] for c in mid})}
+    return out
+
+
+def _rel(pred: float, meas: float) -> float:
+    return abs(pred - meas) / abs(meas) if meas else float("nan")
+
+
+def linearisation_errors(case: dict) -> dict | None:
+    """Per case with the rigid variant: relative errors of the peak ZMP shift and hand deviation,
+    linear closed loop vs rigid closed loop, linear vs DART and rigid vs DART (|a - b| / |b|)."""
+    v = case["variants"]
+    if "rigid-closed-loop" not in v or "closed-loop" not in v:
+        return None
+    lin, rig = v["closed-loop"], v["rigid-closed-loop"]
+    out = {}
+    for what in ("zmp_shift", "hand_dev"):
+        p, m = f"{what}_predicted_m", f"{what}_measured_m"
+        out[what] = {"linear_vs_rigid": _rel(lin[p], rig[p]), "linear_vs_dart": _rel(lin[p], case[m]),
+                     "rigid_vs_dart": _rel(rig[p], case[m])}
+    return out
+
+
+def _median_worst(x: list[float]) -> dict:
+    return {"median": float(np.median(x)), "worst": float(np.max(x)), "n": len(x)} if x else None
+
+
 def summarise_mode(cases: list[dict], mode: str) -> dict:
     """Summary of one mode over every plant and per plant: ZMP and hand sign agreement and errors,
-    falls, variants, realised K / K for K in [20, 200] (cases that fell are left out)."""
+    falls, variants (each over the cases that carry it), realised K / K for K in [20, 200]
+    (configuration-aware fit, and ``..._constant_mass``: k over the model's hand mass), the
+    linearisation errors (cases with the rigid variant; cases that fell are left out)."""
     def one(sel: list[dict]) -> dict:
         rows = [c for c in sel if not c["fell"]]
         s = summarise(rows)
         s["hand"] = summarise(rows, "hand_dev_predicted_m", "hand_dev_measured_m")
         s["falls"] = sum(c["fell"] for c in sel)
-        s["variants"] = {name: summarise([{**c, **c["variants"][name]} for c in rows])
-                         for name in (rows[0]["variants"] if rows else ())}
-        mid = [c["realised"]["K_r_model_mass"] / c["K"] for c in rows if 20 <= c["K"] <= 200]
-        s["realised_K_ratio_20_200"] = {"min": float(np.min(mid)), "max": float(np.max(mid)),
-                                        "median": float(np.median(mid))} if mid else None
+        names = dict.fromkeys(name for c in rows for name in c["variants"])
+        s["variants"] = {}
+        for name in names:
+            vrows = [{**c, **c["variants"][name]} for c in rows if name in c["variants"]]
+            s["variants"][name] = summarise(vrows)
+            s["variants"][name]["hand"] = summarise(vrows, "hand_dev_predicted_m", "hand_dev_measured_m")
+        s["realised_K_ratio_20_200"] = _realised_ratios(rows, "K_r_accel")
+        s["realised_K_ratio_20_200_constant_mass"] = _realised_ratios(rows, "K_r_model_mass")
+        lin = [e for e in (linearisation_errors(c) for c in rows) if e is not None]
+        s["linearisation"] = {what: {k: _median_worst([e[what][k] for e in lin]) for k in lin[0][what]}
+                              for what in lin[0]} if lin else None
         return s
 
     sel = [c for c in cases if c["mode"] == mode]
@@ -428,11 +519,28 @@ def summarise_mode(cases: list[dict], mode: str) -> dict:
     return out
 
 
+def _fmt_ratio(r: dict | None) -> str:
+    if r is None:
+        return "-"
+    return f"{r['min']:.2f}-{r['max']:.2f} (median {r['median']:.2f}, {r['within_20pct']} of {r['n']} within 20 %)"
+
+
 def _print_summary(label: str, s: dict) -> None:
     print(f"{label}: dZMP/dK sign agrees {s['sign_agreement']}/{s['sign_pairs']}, ZMP rel. error "
           f"median {s['rel_error_median']:.0%} worst {s['rel_error_worst']:.0%}; hand median "
-          f"{s['hand']['rel_error_median']:.0%} worst {s['hand']['rel_error_worst']:.0%}; "
-          f"falls {s['falls']}; realised K / K (20..200): {s['realised_K_ratio_20_200']}")
+          f"{s['hand']['rel_error_median']:.0%} worst {s['hand']['rel_error_worst']:.0%}; falls {s['falls']}")
+    print(f"  realised K / K (20..200): configuration-aware {_fmt_ratio(s['realised_K_ratio_20_200'])}; "
+          f"constant mass {_fmt_ratio(s['realised_K_ratio_20_200_constant_mass'])}")
+    for name in ("closed-loop", "rigid-closed-loop"):
+        v = s["variants"].get(name)
+        if v is not None:
+            print(f"  variant {name}: sign {v['sign_agreement']}/{v['sign_pairs']}, ZMP median "
+                  f"{v['rel_error_median']:.1%} worst {v['rel_error_worst']:.1%}; hand median "
+                  f"{v['hand']['rel_error_median']:.1%} worst {v['hand']['rel_error_worst']:.1%}")
+    if s["linearisation"]:
+        for what, row in s["linearisation"].items():
+            print(f"  {what}: " + ", ".join(f"{k} median {r['median']:.1%} worst {r['worst']:.1%}"
+                                           for k, r in row.items()))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -446,6 +554,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         k_values, bumps, directions, peaks = args.k_values, args.bumps, args.directions, args.peaks
         phases = args.phases
+    rigid = args.rigid_closed_loop or args.quick
     robot = load_robot(args.robot)
     scale = force_scale(robot.name)
     peaks = [round(pk * scale, 2) for pk in peaks]
@@ -492,7 +601,12 @@ def main(argv: list[str] | None = None) -> int:
     for plant, phase, mode, direction, bump, peak, K in tqdm(todo, desc="cases", disable=args.no_progress):
         key = key_of(plant, phase, mode, direction, bump, peak, K)
         if key in done:
-            cases.append(done[key])
+            case = done[key]
+            if rigid and plant == "standing" and "rigid-closed-loop" not in case["variants"]:
+                case["variants"]["rigid-closed-loop"] = rigid_closed_loop_variant(
+                    robot, mode, case["K"], case["C"], standing_force(case), DIRECTIONS[direction])
+                case["linearisation"] = linearisation_errors(case)
+            cases.append(case)
             continue
         axis = DIRECTIONS[direction]
         C = 2.0 * np.sqrt(K) if args.damping is None else float(args.damping)
@@ -501,9 +615,10 @@ def main(argv: list[str] | None = None) -> int:
         if plant == "standing":
             case.update(standing_case(robot, sim, terms, mode, axis, bump, peak, K, C, models[mode],
                                       loops(mode, K, C)))
-            if args.rigid_closed_loop:
+            if rigid:
                 case["variants"]["rigid-closed-loop"] = rigid_closed_loop_variant(
                     robot, mode, K, C, standing_force(case), axis)
+                case["linearisation"] = linearisation_errors(case)
         else:
             if (mode, K, C) not in baselines:
                 baselines[(mode, K, C)] = cw.run_walk(robot, sim, scenario, K, C, qp_params(mode, robot.arm_joints))

@@ -211,3 +211,27 @@ def constrained_hand_mass(
     Hc_inv = Hinv - HJc @ np.linalg.solve(Jc @ HJc, HJc.T)
     me = np.linalg.inv(J @ Hc_inv @ J.T)
     return 0.5 * (me + me.T)
+
+
+def constrained_inverse_hand_mass(
+    model: pin.Model, data: pin.Data, q: np.ndarray, hand_id: int, contact_ids: Sequence[int],
+) -> np.ndarray:
+    """(3, 3) Me_c^-1 = J H_c^-1 J^T (1/kg) of :func:`constrained_hand_mass` at ``q``, from the
+    contact KKT system [H -Jc^T; Jc 0] [a; lambda] = [J^T; 0] (frame ids, ``data`` reused): the
+    hand acceleration (m/s^2) per unit hand force (N) that the force adds to what the QP commands."""
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    H = pin.crba(model, data, q)
+    H = np.triu(H) + np.triu(H, 1).T
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+    J = pin.getFrameJacobian(model, data, hand_id, lwa)[:3]
+    nv = model.nv
+    if contact_ids:
+        Jc = np.vstack([pin.getFrameJacobian(model, data, i, lwa) for i in contact_ids])
+        nc = Jc.shape[0]
+        kkt = np.block([[H, -Jc.T], [Jc, np.zeros((nc, nc))]])
+        a = np.linalg.solve(kkt, np.vstack([J.T, np.zeros((nc, 3))]))[:nv]
+    else:
+        a = np.linalg.solve(H, J.T)
+    w = J @ a
+    return 0.5 * (w + w.T)
