@@ -55,12 +55,16 @@ def test_consistent_mode_sign_of_dzmp_dk(robot, runs, terms):
     assert np.sign(dm) == np.sign(dp), (measured, predicted)
 
 
-def test_consistent_mode_realises_the_commanded_stiffness(runs, terms):
+def test_consistent_mode_realises_the_commanded_stiffness(robot, runs, terms):
+    """Constant-mass fit within 20 %; the configuration-aware fit (the force adds Me_c(q)^-1 F to
+    the hand acceleration the QP commands) within 5 % (measured 1.01 K, 1.01 C in the sweep)."""
     me = terms["me"][study.MODE_MODEL["consistent"][1]]
     m_axis = 1.0 / np.linalg.inv(me)[AXIS, AXIS]
     for K, log in runs.items():
-        fit = study.realised_impedance(log, AXIS, 1e-3, m_axis)
+        fit = study.realised_impedance(robot, log, AXIS, 1e-3, m_axis)
         assert fit["K_r"] == pytest.approx(K, rel=0.2), fit
+        assert fit["K_r_accel"] == pytest.approx(K, rel=0.05), fit
+        assert fit["C_r_accel"] == pytest.approx(2 * np.sqrt(K), rel=0.05), fit
 
 
 def test_horizon_check_is_finite_and_depends_on_k(runs, terms):
@@ -90,6 +94,9 @@ def test_study_quick_end_to_end(tmp_path, robot_name):
     assert results["robot"] == robot_name
     assert {c["peak_n"] for c in results["cases"]} == {round(5.0 * study.force_scale(robot_name), 2)}
     assert set(results["summary"]) == {"paper", "consistent"}
+    standing = results["summary"]["consistent"]["plants"]["standing"]
+    assert standing["variants"]["rigid-closed-loop"]["n_cases"] == 3  # --quick includes the rigid closed loop
+    assert standing["linearisation"]["zmp_shift"]["rigid_vs_dart"]["n"] == 3
     assert (out / "zmp_vs_K_consistent.png").is_file()
     assert main([*argv, "--resume"]) == 0
 

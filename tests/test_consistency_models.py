@@ -10,6 +10,7 @@ import pytest
 from ocp_preview.models.arm_zmp import (
     arm_momentum_terms,
     constrained_hand_mass,
+    constrained_inverse_hand_mass,
     zmp_force_at_point,
     zmp_rigid_body_arm,
 )
@@ -17,7 +18,13 @@ from ocp_preview.models.balance import zmp
 from ocp_preview.models.standing_response import predict_standing
 from ocp_preview.robots import load_robot
 from ocp_preview.sim.zmp import static_zmp_with_hand_force
-from ocp_preview.studies.consistency import summarise
+from ocp_preview.studies.consistency import (
+    fit_impedance,
+    fit_impedance_acceleration,
+    hand_force_acceleration,
+    summarise,
+    summarise_mode,
+)
 from ocp_preview.wbc.null_space import NullSpacePostureTask
 from ocp_preview.wbc.operational_space import hand_operational_space
 from ocp_preview.wbc.partial_com import PartialComModel, partial_com_position
@@ -174,6 +181,78 @@ def test_constrained_hand_mass_is_symmetric_positive(robot):
     me = constrained_hand_mass(robot.model, robot.q_nominal, robot.right_hand_frame, robot.sole_frames)
     np.testing.assert_allclose(me, me.T, atol=1e-12)
     assert np.all(np.linalg.eigvalsh(me) > 0.2)
+
+
+def test_constrained_inverse_hand_mass_matches_the_mass(robot):
+    """The KKT form is the inverse of constrained_hand_mass, with both soles or one."""
+    model = robot.model
+    data = model.createData()
+    q = robot.q_nominal
+    hand, soles = model.getFrameId(robot.hand_frame), [model.getFrameId(f) for f in robot.sole_frames]
+    for frames, ids in ((robot.sole_frames, soles), (robot.sole_frames[:1], soles[:1])):
+        w = constrained_inverse_hand_mass(model, data, q, hand, ids)
+        np.testing.assert_allclose(w @ constrained_hand_mass(model, q, robot.hand_frame, frames), np.eye(3),
+                                   atol=1e-9)
+
+
+def test_hand_force_acceleration_sign_and_contacts(robot):
+    """a_F = Me_c^-1 F: along the push (positive definite), zero without force; one sole in contact
+    leaves the hand lighter (a larger acceleration) than two."""
+    q = np.tile(robot.q_nominal, (3, 1))
+    f = np.array([[0.0, 5.0, 0.0], [0.0, 0.0, 0.0], [0.0, 5.0, 0.0]])
+    a = hand_force_acceleration(robot, q, f, np.array([[True, True], [True, True], [True, False]]))
+    me = constrained_hand_mass(robot.model, robot.q_nominal, robot.hand_frame, robot.sole_frames)
+    np.testing.assert_allclose(a[0], np.linalg.solve(me, f[0]), rtol=1e-9)
+    assert a[0, 1] > 0 and np.all(a[1] == 0.0)
+    assert a[2, 1] > a[0, 1]
+    np.testing.assert_allclose(hand_force_acceleration(robot, q, f)[2], a[0], rtol=1e-12)  # default: both soles
+
+
+def test_acceleration_fit_recovers_k_when_the_mass_varies():
+    """A 1-D hand whose mass doubles along its excursion, m(x) = m0 + m1 x, realising
+    xdd = -K x - C xd + F / m(x) exactly: the constant-mass fit (k over m0) is biased by the
+    mass change, the acceleration-form fit with a_F = F / m(x(t)) recovers K and C."""
+    dt, K, C, m0, m1 = 1e-3, 50.0, 2 * np.sqrt(50.0), 0.4, 12.0
+    t = np.arange(0.0, 1.5, dt)
+    f = np.where((t > 0.4) & (t < 0.9), 1.0 - np.cos(2 * np.pi * (t - 0.4) / 0.5), 0.0)  # 2 N peak
+    x, v = np.zeros(t.size), 0.0
+    a_f = np.zeros(t.size)
+    xk = 0.0
+    for k in range(t.size):
+        a_f[k] = f[k] / (m0 + m1 * xk)
+        v += dt * (-K * xk - C * v + a_f[k])
+        xk += dt * v
+        x[k] = xk
+    assert m1 * x.max() > 0.75 * m0  # the mass changes by > 75 % along the path
+    new = fit_impedance_acceleration(t, x, a_f, dt, 0.1)
+    old = fit_impedance(t, x, f, dt, m0, 0.1)
+    assert new["K_r_accel"] == pytest.approx(K, rel=0.01) and new["C_r_accel"] == pytest.approx(C, rel=0.03)
+    assert abs(old["K_r_model_mass"] / K - 1.0) > 0.2 and abs(old["K_r"] / K - 1.0) > 0.1
+
+
+def test_summary_of_variants_realised_and_linearisation():
+    """Variants are summarised over the cases that carry them, the realised ratios from the
+    configuration-aware fit (and the constant-mass one), the linearisation errors per case."""
+    def case(K, meas, lin, rig, rigid=True):
+        v = {"closed-loop": {"zmp_shift_predicted_m": lin, "hand_dev_predicted_m": 2 * lin}}
+        if rigid:
+            v["rigid-closed-loop"] = {"zmp_shift_predicted_m": rig, "hand_dev_predicted_m": 2 * rig}
+        return {"plant": "standing", "mode": "consistent", "direction": "lateral", "bump_s": 0.5, "peak_n": 5.0,
+                "K": K, "fell": False, "zmp_shift_measured_m": meas, "zmp_shift_predicted_m": lin,
+                "hand_dev_measured_m": 2 * meas, "hand_dev_predicted_m": 2 * lin, "variants": v,
+                "realised": {"K_r_accel": 1.05 * K, "K_r_model_mass": 1.5 * K}}
+    cases = [case(20.0, 3.0, 2.0, 3.0), case(100.0, 2.0, 1.5, 2.1), case(500.0, 1.0, 1.0, 1.0, rigid=False)]
+    s = summarise_mode(cases, "consistent")
+    rig = s["variants"]["rigid-closed-loop"]
+    assert rig["n_cases"] == 2 and s["variants"]["closed-loop"]["n_cases"] == 3
+    assert rig["rel_error_worst"] == pytest.approx(0.05) and rig["hand"]["rel_error_worst"] == pytest.approx(0.05)
+    assert s["realised_K_ratio_20_200"]["median"] == pytest.approx(1.05)
+    assert s["realised_K_ratio_20_200"]["within_20pct"] == 2
+    assert s["realised_K_ratio_20_200_constant_mass"]["within_20pct"] == 0
+    lin = s["linearisation"]["zmp_shift"]
+    assert lin["linear_vs_rigid"]["worst"] == pytest.approx(1.0 / 3.0)  # |2 - 3| / 3
+    assert lin["linear_vs_dart"]["worst"] == pytest.approx(1.0 / 3.0)
+    assert lin["rigid_vs_dart"]["median"] == pytest.approx(0.025)
 
 
 def test_prediction_rigid_hand_limit_and_summary(terms):
