@@ -15,14 +15,20 @@ all along the push, against what the models predict for the same K, C, F
   stiffer, 400/40),
   realises the hand impedance more closely (hand weight 1000) and holds the arm's redundant
   direction (elbow swivel) in the null space of the hand task (400/40, weight 10), so the hand
-  mass stays what the model assumes; the model is the still body with a moving arm (Eq. A2: full
-  F at the hand, the arm's weight shift and moment of momentum from Pinocchio, the hand motion
-  distributed over the arm by the pseudo-inverse the QP realises), hand mass Me of the
-  contact-constrained robot.
+  mass stays what the model assumes; the model (``--consistent-model``) is the linearised closed
+  loop of that QP (:mod:`ocp_preview.sim.qp_closed_loop`, default) or the still body with a
+  moving arm (Eq. A2: full F at the hand, the arm's weight shift and moment of momentum from
+  Pinocchio, the hand motion distributed over the arm by the pseudo-inverse the QP realises),
+  hand mass Me of the contact-constrained robot.
 
 Per case also the predictions of every balance model and hand mass (``variants``: the
-issue's causes (b) point of application, (c) the joints Me counts), and the impedance the QP
-realised (least-squares fit of m edd + k (e - e0) + c ed = F along the push; K_r = k / m).
+issue's causes (b) point of application, (c) the joints Me counts; with
+``--rigid-closed-loop`` or ``--quick`` the QP's closed loop on the rigid-body robot, not
+linearised, and ``linearisation``: linear vs rigid vs DART), and the impedance the QP realised
+along the push: the constant-mass fit m edd + k (e - e0) + c ed = F (K_r = k / m, or k over the
+model's mass) and the configuration-aware one edd + K_r (e - e0) + C_r ed = [Me_c(q)^-1 F]
+(``K_r_accel``: the force adds Me_c^-1 F, the contact-constrained inverse hand mass at each
+sample's q, to the hand acceleration the QP commands).
 
 The walking plant (``--plants walking``, :mod:`ocp_preview.studies.consistency_walking`): the
 robot walks the paper's short scenario under a C1 preview with Kbar, Cbar = K, C that does not
@@ -33,7 +39,8 @@ and mode, sample by sample; predicted by the same models over the bump.
 ``results.json``: ``robot`` (its name), ``robot_terms`` (its mass, arm terms and hand masses),
 ``cases`` (the keys of docs/whole_body.md, ``plant`` standing or walking, ``phase``), ``summary``
 per mode (and per plant under ``plants``) and variant (sign agreement of dZMP/dK between
-consecutive K, median and worst relative error, falls, realised K / K for K in [20, 200]);
+consecutive K, median and worst relative error, falls, realised K / K for K in [20, 200]:
+``realised_K_ratio_20_200`` of the configuration-aware fit, ``..._constant_mass`` of the other);
 figures ``zmp_vs_K_<mode>.png``, ``hand_vs_K_<mode>.png``. ``--resume`` keeps the cases already
 in results.json when the configuration is the same.
 """
