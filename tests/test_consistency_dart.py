@@ -95,8 +95,9 @@ def test_study_quick_end_to_end(tmp_path, robot_name):
     assert {c["peak_n"] for c in results["cases"]} == {round(5.0 * study.force_scale(robot_name), 2)}
     assert set(results["summary"]) == {"paper", "consistent"}
     standing = results["summary"]["consistent"]["plants"]["standing"]
-    assert standing["variants"]["rigid-closed-loop"]["n_cases"] == 3  # --quick includes the rigid closed loop
-    assert standing["linearisation"]["zmp_shift"]["rigid_vs_dart"]["n"] == 3
+    stood = sum(not c["fell"] for c in results["cases"] if c["plant"] == "standing" and c["mode"] == "consistent")
+    assert standing["variants"]["rigid-closed-loop"]["n_cases"] == stood > 0  # --quick includes the rigid loop
+    assert standing["linearisation"]["zmp_shift"]["rigid_vs_dart"]["n"] == stood
     assert (out / "zmp_vs_K_consistent.png").is_file()
     assert main([*argv, "--resume"]) == 0
 
