@@ -23,6 +23,13 @@ import pinocchio as pin
 from ocp_preview.errors import InvalidInputError
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis (length 3), broadcast; np.cross's axis handling costs ~25 us a call."""
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+
+
 def subtree_joints(model: pin.Model, root_joint: str) -> tuple[int, ...]:
     """Joint ids of the subtree rooted at ``root_joint`` (itself included)."""
     if not model.existJointName(root_joint):
@@ -73,7 +80,7 @@ class PartialComModel:
         lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         jac = np.array([pin.getJointJacobian(self.model, data, j, lwa) for j in self.joints])  # (n, 6, nv)
         r = np.einsum("nij,nj->ni", np.array([data.oMi[j].rotation for j in self.joints]), self.levers)
-        ang_x_r = np.cross(jac[:, 3:].transpose(0, 2, 1), r[:, None, :])  # (n, nv, 3): -(r x J_ang)
+        ang_x_r = _cross(jac[:, 3:].transpose(0, 2, 1), r[:, None, :])  # (n, nv, 3): -(r x J_ang)
         return np.einsum("n,nik->ik", self.masses, jac[:, :3] + ang_x_r.transpose(0, 2, 1)) / self.subtree_mass_kg
 
     def subtree_com(self, data: pin.Data) -> tuple[np.ndarray, np.ndarray]:
@@ -87,8 +94,8 @@ class PartialComModel:
         dw = np.array([data.a[j].angular for j in self.joints])
         alin = np.array([data.a[j].linear for j in self.joints])
         p = self.levers
-        v_p = lin + np.cross(w, p)
-        a_p = alin + np.cross(dw, p) + np.cross(w, v_p)
+        v_p = lin + _cross(w, p)
+        a_p = alin + _cross(dw, p) + _cross(w, v_p)
         m = self.masses[:, None]
         c = (m * (pos + np.einsum("nij,nj->ni", rot, p))).sum(axis=0)
         acc = (m * np.einsum("nij,nj->ni", rot, a_p)).sum(axis=0)
