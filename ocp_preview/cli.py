@@ -39,6 +39,7 @@ STUDIES = {
     "max-force": "ocp_preview.studies.max_force",
     "consistency": "ocp_preview.studies.consistency",
     "c4-counterfactuals": "ocp_preview.studies.c4_counterfactuals",
+    "body-reaction": "ocp_preview.studies.body_reaction",
 }
 #: Aliases kept for the iCub commands of earlier versions: alias -> the study it runs.
 STUDY_ALIASES = {"icub": "walk", "icub-standing": "standing"}

@@ -1,0 +1,87 @@
+"""The body-reaction study: its filter against scipy, the arm-row fit against a known model, end to end."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.signal import lfilter
+
+from ocp_preview.robots import load_robot
+from ocp_preview.studies import body_reaction as br
+from ocp_preview.studies import consistency as cs
+
+
+def test_filter_is_the_arx_difference_equation():
+    """run_filter with one input tap set is lfilter(b, [1, -a1, -a2]); the two inputs add."""
+    rng = np.random.default_rng(0)
+    theta = np.array([1.6, -0.7, 0.3, -0.2, 0.1, 0.05, -0.4, 0.02])
+    f, edd = rng.standard_normal(200), rng.standard_normal(200)
+    a = [1.0, -theta[0], -theta[1]]
+    b = theta[2:].reshape(3, 2)
+    np.testing.assert_allclose(br.run_filter(theta, f, edd, (True, False)), lfilter(b[:, 0], a, f), atol=1e-12)
+    np.testing.assert_allclose(br.run_filter(theta, f, edd, (False, True)), lfilter(b[:, 1], a, edd), atol=1e-12)
+    np.testing.assert_allclose(br.run_filter(theta, f, edd),
+                               lfilter(b[:, 0], a, f) + lfilter(b[:, 1], a, edd), atol=1e-12)
+    # and the regressors of the fit reproduce it: y_k = rows_k . theta exactly
+    y = br.run_filter(theta, f, edd)
+    x, target = br._arx_rows(y, np.column_stack([f, edd]))
+    np.testing.assert_allclose(x @ theta, target, atol=1e-12)
+
+
+def test_arm_row_fit_recovers_a_known_model():
+    """ZMP made by Eq. A2 with other arm rows: the least-squares fit reproduces it exactly (the
+    rows themselves only as far as the bumps excite them: lstsq's minimum-norm answer)."""
+    robot = load_robot("icub")
+    terms = cs.model_terms(robot)
+    arm, me = terms["arm"]["euclidean"], terms["me"]["constrained"]
+    truth = br.arm_rows(arm) * (1.0 + 0.3 * np.random.default_rng(1).standard_normal(12))
+    samples = []
+    for direction, bump in br.IDENT_BUMPS:
+        force = cs.standing_force({"direction": direction, "bump_s": bump, "peak_n": 5.0})
+        hand = br.model_hand(50.0, force, arm, me)
+        zmp = br.zmp_shift_a2(br.with_arm_rows(arm, truth), hand.e_m, hand.edd_m_s2, force)
+        samples.append((force, hand, zmp, None))
+    fitted = br.with_arm_rows(arm, br.fit_arm_rows(arm, samples))
+    for force, hand, zmp, _ in samples:  # exact in the output (the rows the bumps excite)
+        np.testing.assert_allclose(br.zmp_shift_a2(fitted, hand.e_m, hand.edd_m_s2, force), zmp,
+                                   rtol=0, atol=1e-9 * np.abs(zmp).max())
+
+
+def _results_file(tmp_path: Path) -> Path:
+    cases = [{"key": f"standing/consistent/{d}/0.5/5/{K:g}", "plant": "standing", "phase": "standing", "K": K,
+              "C": 2 * np.sqrt(K), "bump_s": 0.5, "direction": d, "peak_n": 5.0, "mode": "consistent",
+              "fell": False, "zmp_shift_measured_m": m}
+             for d, ms in (("lateral", (0.020, 0.015)), ("forward", (0.016, 0.013)))
+             for K, m in zip((50.0, 200.0), ms, strict=True)]
+    path = tmp_path / "consistency.json"
+    path.write_text(json.dumps({"robot": "icub", "cases": cases}))
+    return path
+
+
+def test_study_end_to_end(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert br.main(["--from", str(_results_file(tmp_path)), "--out", str(out)]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert set(res["models"]) == set(br.MODELS) and res["n_cases"] == 4
+    for s in res["models"].values():
+        assert s["sign_pairs"] == 2 and np.isfinite(s["rel_error_median"])
+    # the filter's poles: a stable pair (the body held by the CoM task)
+    for d in res["identified"].values():
+        assert all(re < 0 for re, _ in d["poles_s"])
+    assert "body-reaction filter x" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("content", ["not json", json.dumps({"cases": []}), json.dumps([1, 2])])
+def test_bad_source_is_one_line_naming_from(tmp_path, capsys, content):
+    from ocp_preview.cli import main as cli_main
+
+    src = tmp_path / "bad.json"
+    src.write_text(content)
+    out = tmp_path / "out"
+    assert cli_main(["study", "body-reaction", "--from", str(src), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--from" in err[0], err
+    assert not out.exists()
