@@ -23,6 +23,7 @@ size does not grow with N (only the index tables of the block reversals do).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 
 import casadi as ca
@@ -64,8 +65,9 @@ def newton_stage_function(fec_mode: FecMode) -> ca.Function:
         ["g", "a", "b", "gw", "gx", "h_ww", "h_wxp", "h_xpxp", "h_xx"])
 
 
-def _cholesky_solve(m: ca.SX, rhs: ca.SX) -> tuple[ca.SX, ca.SX]:
-    """m^-1 rhs by an explicit Cholesky of the small SPD matrix m, and m's smallest pivot."""
+def _cholesky_solve(m: ca.SX, rhs: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """m^-1 rhs by an explicit Cholesky of the small SPD matrix m, m's smallest pivot and the
+    lower Cholesky factor."""
     n = m.shape[0]
     lo = [[ca.SX(0) for _ in range(n)] for _ in range(n)]
     pivots = []
@@ -85,7 +87,12 @@ def _cholesky_solve(m: ca.SX, rhs: ca.SX) -> tuple[ca.SX, ca.SX]:
     min_pivot = pivots[0]
     for pv in pivots[1:]:
         min_pivot = ca.fmin(min_pivot, pv)
-    return sol, min_pivot
+    return sol, min_pivot, low
+
+
+def _cholesky_apply(low: ca.SX, rhs: ca.SX) -> ca.SX:
+    """m^-1 rhs from the lower Cholesky factor ``low`` of m."""
+    return ca.solve(low.T, ca.solve(low, rhs))
 
 
 def _symmetric_from_lower(m: ca.SX) -> ca.SX:
@@ -105,9 +112,11 @@ def riccati_steps(fec_mode: FecMode) -> tuple[ca.Function, ca.Function]:
     return riccati_steps_for(newton_stage_function(FecMode(fec_mode)))
 
 
-def riccati_steps_for(stage: ca.Function) -> tuple[ca.Function, ca.Function]:
+def riccati_steps_for(stage: ca.Function, with_factor: bool = False) -> tuple[ca.Function, ca.Function]:
     """(backward, forward) Riccati stage functions for the block sparsity of ``stage`` (outputs as
-    :func:`newton_stage_function`'s; the constrained stage has a denser h_xx)."""
+    :func:`newton_stage_function`'s; the constrained stage has a denser h_xx). ``with_factor``:
+    the backward function also returns the Cholesky factor L of Quu (for
+    :func:`riccati_vector_step`, a re-solve with the same factorisation)."""
     a = ca.SX.sym("a", stage.sparsity_out(1))
     b = ca.SX.sym("b", stage.sparsity_out(2))
     p_mat = ca.SX.sym("P", NX, NX)
@@ -132,17 +141,20 @@ def riccati_steps_for(stage: ca.Function) -> tuple[ca.Function, ca.Function]:
     qxx = q_mat + ca.mtimes(a.T, pa)
     qu = r_vec + ca.mtimes(b.T, pc)
     qx = q_vec + ca.mtimes(a.T, pc)
-    sol, min_pivot = _cholesky_solve(quu, ca.horzcat(qux, qu))
+    sol, min_pivot, low = _cholesky_solve(quu, ca.horzcat(qux, qu))
     k_mat = -sol[:, :NX]
     k_vec = -sol[:, NX]
     # Only the lower triangle is computed (the SX graph drops the unused upper entries), then mirrored.
     p_new = _symmetric_from_lower(qxx + ca.mtimes(qux.T, k_mat))
+    outs = [p_new, qx + ca.mtimes(qux.T, k_vec), k_mat, k_vec, min_pivot]
+    names = ["P_prev", "p_prev", "K", "k", "min_pivot"]
+    if with_factor:
+        outs.append(low)
+        names.append("L")
     backward = ca.Function(
         "riccati_backward",
-        [p_mat, p_vec, a, b, c, h_ww, dhess, delta, s_mat, r_vec, h_xx_prev, h_xpxp, q_vec],
-        [p_new, qx + ca.mtimes(qux.T, k_vec), k_mat, k_vec, min_pivot],
-        ["P", "p", "a", "b", "c", "h_ww", "dhess", "delta", "S", "r", "h_xx_prev", "h_xpxp", "q"],
-        ["P_prev", "p_prev", "K", "k", "min_pivot"])
+        [p_mat, p_vec, a, b, c, h_ww, dhess, delta, s_mat, r_vec, h_xx_prev, h_xpxp, q_vec], outs,
+        ["P", "p", "a", "b", "c", "h_ww", "dhess", "delta", "S", "r", "h_xx_prev", "h_xpxp", "q"], names)
     dx = ca.SX.sym("dx", NX)
     k_in = ca.SX.sym("K", NW, NX)
     kv_in = ca.SX.sym("k", NW)
@@ -153,6 +165,28 @@ def riccati_steps_for(stage: ca.Function) -> tuple[ca.Function, ca.Function]:
         [dx_new, dw, -(ca.mtimes(p_mat, dx_new) + p_vec)],
         ["dx", "K", "k", "a", "b", "c", "P", "p"], ["dx_next", "dw", "lam"])
     return backward, forward
+
+
+def riccati_vector_step(stage: ca.Function) -> ca.Function:
+    """The vector part of one backward stage with the factorisation of :func:`riccati_steps_for`
+    (``with_factor``) given: p_prev = qx + K' qu, k = -Quu^-1 qu with qu = r + B' (P c + p),
+    qx = q + A' (P c + p) (Qux' k = K' qu). A new right-hand side costs matrix-vector products only."""
+    a = ca.SX.sym("a", stage.sparsity_out(1))
+    b = ca.SX.sym("b", stage.sparsity_out(2))
+    p_mat = ca.SX.sym("P", NX, NX)
+    p_vec = ca.SX.sym("p", NX)
+    c = ca.SX.sym("c", NX)
+    k_mat = ca.SX.sym("K", NW, NX)
+    low = ca.SX.sym("L", ca.Sparsity.lower(NW))
+    r_vec = ca.SX.sym("r", NW)
+    q_vec = ca.SX.sym("q", NX)
+    pc = ca.mtimes(_symmetric_from_lower(p_mat), c) + p_vec
+    qu = r_vec + ca.mtimes(b.T, pc)
+    qx = q_vec + ca.mtimes(a.T, pc)
+    k_vec = -_cholesky_apply(low, qu)
+    return ca.Function("riccati_backward_vector", [p_vec, p_mat, a, b, c, k_mat, low, r_vec, q_vec],
+                       [qx + ca.mtimes(k_mat.T, qu), k_vec],
+                       ["p", "P", "a", "b", "c", "K", "L", "r", "q"], ["p_prev", "k"])
 
 
 def _reverse_blocks(m: ca.MX, width: int, n: int) -> ca.MX:
@@ -190,6 +224,28 @@ def riccati_solve(n: int, stage: ca.Function, backward: ca.Function, forward: ca
                   dgrad: ca.MX, dhess: ca.MX, delta: ca.MX) -> tuple[ca.MX, ca.MX, ca.MX]:
     """(dx, lam_g_new, min_pivot) of the quadratic subproblem from the mapped stage blocks
     (g, a, b, gw, gx, h_ww, h_wxp, h_xpxp, h_xx), each N blocks side by side."""
+    dz, lam_new, min_pivot, _ = riccati_solve_factored(n, stage, backward, forward, blocks, dgrad, dhess, delta)
+    return dz, lam_new, min_pivot
+
+
+@dataclass(frozen=True)
+class RiccatiFactor:
+    """What a re-solve with new right-hand sides needs (MX, reversed horizon order where noted):
+    P of each backward stage's successor (reversed), the feedback K and Cholesky factor L of Quu
+    (reversed; L only with a ``with_factor`` backward), P_i in forward order, and A, B (forward)."""
+
+    p_in_rev: ca.MX
+    k_rev: ca.MX
+    l_rev: ca.MX | None
+    p_fw: ca.MX
+    a: ca.MX
+    b: ca.MX
+
+
+def riccati_solve_factored(n: int, stage: ca.Function, backward: ca.Function, forward: ca.Function,
+                           blocks: list[ca.MX], dgrad: ca.MX, dhess: ca.MX, delta: ca.MX
+                           ) -> tuple[ca.MX, ca.MX, ca.MX, RiccatiFactor]:
+    """:func:`riccati_solve` and the factorisation it used (:class:`RiccatiFactor`)."""
     g, a, b, gw, gx, h_ww, h_wxp, h_xpxp, h_xx = blocks
 
     # Step i (1..N) of the backward pass: R_i, S_i, r_i of w_i; Q, q of x_{i-1} (unused for i = 1).
@@ -197,18 +253,40 @@ def riccati_solve(n: int, stage: ca.Function, backward: ca.Function, forward: ca
     q_vecs = ca.horzcat(ca.MX.zeros(NX, 1), gx[:, : n - 1])
     p_n = h_xx[:, NX * (n - 1):] + delta * ca.MX.eye(NX)
     bw = backward.mapaccum("riccati_backward_pass", n, 2)
-    p_all, pv_all, k_all, kv_all, piv = bw(
+    outs = bw(
         p_n, gx[:, n - 1], _reverse_blocks(a, NX, n), _reverse_blocks(b, NW, n), _reverse_blocks(-g, 1, n),
         _reverse_blocks(h_ww, NW, n), _reverse_blocks(dhess, 1, n), delta, _reverse_blocks(h_wxp, NX, n),
         _reverse_blocks(gw + dgrad, 1, n), _reverse_blocks(h_xx_prev, NX, n), _reverse_blocks(h_xpxp, NX, n),
         _reverse_blocks(q_vecs, 1, n))
+    p_all, pv_all, k_all, kv_all, piv = outs[:5]
     # Value function at x_i, i = 1..N: P_N, then the backward outputs P_{N-1} .. P_1 reversed.
     p_fw = ca.horzcat(_reverse_blocks(p_all[:, : NX * (n - 1)], NX, n - 1), p_n)
     pv_fw = ca.horzcat(_reverse_blocks(pv_all[:, : n - 1], 1, n - 1), gx[:, n - 1])
     fw = forward.mapaccum("riccati_forward_pass", n, 1)
     dxs, dws, lam_new = fw(ca.MX.zeros(NX, 1), _reverse_blocks(k_all, NX, n), _reverse_blocks(kv_all, 1, n),
                            a, b, -g, p_fw, pv_fw)
-    return ca.vec(ca.vertcat(dws, dxs)), ca.vec(lam_new), ca.mmin(piv)
+    factor = RiccatiFactor(ca.horzcat(p_n, p_all[:, : NX * (n - 1)]), k_all, outs[5] if len(outs) > 5 else None,
+                           p_fw, a, b)
+    return ca.vec(ca.vertcat(dws, dxs)), ca.vec(lam_new), ca.mmin(piv), factor
+
+
+def riccati_resolve(n: int, factor: RiccatiFactor, vector_step: ca.Function, forward: ca.Function, g: ca.MX,
+                    gw: ca.MX, gx: ca.MX) -> tuple[ca.MX, ca.MX]:
+    """(dz, lam) of the same quadratic subproblem (same matrices, same factorisation) with new
+    defects g (NX x N) and gradients gw (NW x N, barrier shifts included), gx (NX x N): matrix-vector
+    products only (:func:`riccati_vector_step`)."""
+    if factor.l_rev is None:
+        raise ValueError("a re-solve needs the Cholesky factors: build the backward pass with_factor")
+    q_vecs = ca.horzcat(ca.MX.zeros(NX, 1), gx[:, : n - 1])
+    vb = vector_step.mapaccum("riccati_vector_pass", n, 1)
+    pv_all, kv_all = vb(gx[:, n - 1], factor.p_in_rev, _reverse_blocks(factor.a, NX, n),
+                        _reverse_blocks(factor.b, NW, n), _reverse_blocks(-g, 1, n), factor.k_rev, factor.l_rev,
+                        _reverse_blocks(gw, 1, n), _reverse_blocks(q_vecs, 1, n))
+    pv_fw = ca.horzcat(_reverse_blocks(pv_all[:, : n - 1], 1, n - 1), gx[:, n - 1])
+    fw = forward.mapaccum("riccati_forward_pass", n, 1)
+    dxs, dws, lam_new = fw(ca.MX.zeros(NX, 1), _reverse_blocks(factor.k_rev, NX, n), _reverse_blocks(kv_all, 1, n),
+                           factor.a, factor.b, -g, factor.p_fw, pv_fw)
+    return ca.vec(ca.vertcat(dws, dxs)), ca.vec(lam_new)
 
 
 def _fraction_to_boundary(s: ca.MX, ds: ca.MX, tau: float) -> ca.MX:

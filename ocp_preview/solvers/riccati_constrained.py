@@ -32,10 +32,17 @@ import casadi as ca
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.constraints import N_ROWS, N_ZMP_ROWS, NP_CONSTRAINT_STAGE
 from ocp_preview.problem.symbolic import NP_GLOBAL, NP_STAGE, NW, NX, _unpack_global, split_lifted, stage_functions
-from ocp_preview.solvers.riccati import _fraction_to_boundary, riccati_solve, riccati_steps_for
+from ocp_preview.solvers.riccati import (
+    _fraction_to_boundary,
+    riccati_resolve,
+    riccati_solve_factored,
+    riccati_steps_for,
+    riccati_vector_step,
+)
 
 NZ = NW + NX
 PIN_HESSIAN = 1e20  # diagonal of a gain fixed by equal bounds in the Newton step
+REFINEMENT_ROUNDS = 1  # iterative refinement rounds of the Newton step (docs/solvers.md section 4)
 
 
 def _constraint_terms(x: ca.SX, ps: ca.SX, pc: ca.SX, pg: ca.SX, fec_mode: FecMode
@@ -107,12 +114,39 @@ def constrained_stage_functions(fec_mode: FecMode) -> dict[str, ca.Function]:
                            ["h"])
     stationarity = ca.Function("constraint_stationarity", [x, ps, pc, pg, y], [d(stat_x)],
                                ["x", "p_stage", "p_constraint", "p_global", "y"], ["stat_x"])
-    return {"stage": stage, "slack_step": slack_step, "residual": residual, "stationarity": stationarity}
+    # Residual of the uncondensed Newton system of a step (dxp, dw, dx) with new multipliers
+    # (lam_new, y_new): gradient of the stage Lagrangian at the new multipliers plus its Hessian at the
+    # current ones times the step, the linearised defect, and J_h dx (iterative refinement).
+    dxp = ca.SX.sym("dx_prev", NX)
+    dw = ca.SX.sym("dw", NW)
+    lam_new = ca.SX.sym("lam_new", NX)
+    y_new = ca.SX.sym("y_new", N_ROWS)
+    zs, dzs = ca.vertcat(xp, w, x), ca.vertcat(dxp, dw, dx)
+
+    def lagrangian(lam_: ca.SX, y_: ca.SX) -> ca.SX:
+        return l_i + ca.dot(lam_, x - fx) - ca.dot(y_, h)
+
+    r = ca.gradient(lagrangian(lam_new, y_new), zs) + ca.jtimes(ca.gradient(lagrangian(lam, y), zs), zs, dzs)
+    defect = x - fx + ca.jtimes(x - fx, zs, dzs)
+    step_residual = ca.Function(
+        "step_residual", [xp, w, x, dxp, dw, dx, lam, y, lam_new, y_new, ps, pg, pc],
+        [d(r[:NX]), d(r[NX:NX + NW]), d(r[NX + NW:]), d(defect), d(ca.vertcat(dl_dw, dl_dx))],
+        ["x_prev", "w", "x", "dx_prev", "dw", "dx", "lam", "y", "lam_new", "y_new", "p_stage", "p_global",
+         "p_constraint"], ["r_xp", "r_w", "r_x", "defect", "grad_l"])
+    row_step = ca.Function("row_step", [x, dx, ps, pc, pg], [d(ca.jtimes(h, x, dx))],
+                           ["x", "dx", "p_stage", "p_constraint", "p_global"], ["jh_dx"])
+    return {"stage": stage, "slack_step": slack_step, "residual": residual, "stationarity": stationarity,
+            "step_residual": step_residual, "row_step": row_step}
 
 
 @lru_cache(maxsize=4)
-def _riccati(fec_mode: FecMode) -> tuple[ca.Function, ca.Function]:
-    return riccati_steps_for(constrained_stage_functions(FecMode(fec_mode))["stage"])
+def _riccati(fec_mode: FecMode) -> tuple[ca.Function, ca.Function, ca.Function]:
+    stage = constrained_stage_functions(FecMode(fec_mode))["stage"]
+    backward, forward = riccati_steps_for(stage, with_factor=True)
+    vector = riccati_vector_step(stage)
+    if backward.sparsity_out(5) != vector.sparsity_in(6):
+        raise RuntimeError("Cholesky factor sparsity of the backward pass and of the vector pass differ")
+    return backward, forward, vector
 
 
 def constrained_functions(n_steps: int, fec_mode: FecMode, kkt_stationarity: ca.Function,
@@ -134,7 +168,7 @@ def constrained_functions(n_steps: int, fec_mode: FecMode, kkt_stationarity: ca.
     fec_mode = FecMode(fec_mode)
     fns = constrained_stage_functions(fec_mode)
     stage = fns["stage"]
-    backward, forward = _riccati(fec_mode)
+    backward, forward, vector = _riccati(fec_mode)
     v = ca.MX.sym("x", NZ * n)
     lam_g = ca.MX.sym("lam_g", NX * n)
     zl = ca.MX.sym("z_l", 2, n)
@@ -159,11 +193,45 @@ def constrained_functions(n_steps: int, fec_mode: FecMode, kkt_stationarity: ca.
     blocks = list(stage.map(n)(xp, ws, xs, lam, ps, pg, pc, s, y, mu))
     blocks[3] = blocks[3] * ca.vertcat(free, ca.MX.ones(NW - 2, n))  # no gradient on fixed gains
     dgrad = ca.vertcat(free * (-mu / sl + mu / su), ca.MX.zeros(NW - 2, n))
-    dx, lam_qp, min_pivot = riccati_solve(n, stage, backward, forward, blocks, dgrad, dhess, delta)
+    dx, lam_qp, min_pivot, factor = riccati_solve_factored(n, stage, backward, forward, blocks, dgrad, dhess,
+                                                           delta)
     dz = ca.reshape(dx, NZ, n)
-    dv = dz[0:2, :] * free
-    dz = ca.vertcat(dv, dz[2:, :])
+    dz = ca.vertcat(dz[0:2, :] * free, dz[2:, :])
+    lam_qp = ca.reshape(lam_qp, NX, n)
     ds, dy = fns["slack_step"].map(n)(xs, dz[NW:, :], ps, pc, pg, s, y, mu)
+
+    # Iterative refinement (module docstring): residual of the uncondensed system, correction by the
+    # same factorisation, ds += J dx', dy -= Sigma J dx'; a round is kept only if the residual drops.
+    step_residual = fns["step_residual"].map(n)
+    row_step = fns["row_step"].map(n)
+    sig = y / s
+    zeros_x = ca.MX.zeros(NX, 1)
+
+    def residual(dz_: ca.MX, lam_: ca.MX, dy_: ca.MX) -> tuple[ca.MX, ca.MX, ca.MX, ca.MX]:
+        dxs = dz_[NW:, :]
+        r_xp, r_w, r_x, defect, grad_l = step_residual(
+            xp, ws, xs, ca.horzcat(zeros_x, dxs[:, : n - 1]), dz_[:NW, :], dxs, lam, y, lam_, y + dy_, ps, pg, pc)
+        bound = dgrad[0:2, :] + free * dhess[0:2, :] * dz_[0:2, :]  # z_u+ - z_l+ of the free gains
+        r_w = ca.vertcat(free * (r_w[0:2, :] + bound), r_w[2:, :]) + delta * dz_[:NW, :]
+        r_x = r_x + ca.horzcat(r_xp[:, 1:], zeros_x) + delta * dxs
+        scale = ca.fmax(1.0, ca.mmax(ca.fabs(grad_l)))
+        err = ca.fmax(ca.mmax(ca.fabs(defect)), ca.fmax(ca.mmax(ca.fabs(r_w)), ca.mmax(ca.fabs(r_x))) / scale)
+        return r_w, r_x, defect, err
+
+    r_w, r_x, defect, err = residual(dz, lam_qp, dy)
+    err_unrefined = err
+    for _ in range(REFINEMENT_ROUNDS):
+        ddz, ddlam = riccati_resolve(n, factor, vector, forward, defect, r_w, r_x)
+        ddz = ca.reshape(ddz, NZ, n)
+        ddz = ca.vertcat(ddz[0:2, :] * free, ddz[2:, :])
+        jdx = row_step(xs, ddz[NW:, :], ps, pc, pg)
+        dz1, lam1, ds1, dy1 = dz + ddz, lam_qp + ca.reshape(ddlam, NX, n), ds + jdx, dy - sig * jdx
+        r_w1, r_x1, defect1, err1 = residual(dz1, lam1, dy1)
+        better = err1 < err
+        pairs = ((dz1, dz), (lam1, lam_qp), (ds1, ds), (dy1, dy), (r_w1, r_w), (r_x1, r_x), (defect1, defect))
+        dz, lam_qp, ds, dy, r_w, r_x, defect = (ca.if_else(better, a1, a0) for a1, a0 in pairs)
+        err = ca.fmin(err1, err)
+    dv = dz[0:2, :]
     dzl = free * (mu / sl - zl - zl / sl * dv)
     dzu = free * (mu / su - zu + zu / su * dv)
     a_pr = ca.fmin(ca.fmin(_fraction_to_boundary(ca.vec(sl), ca.vec(dv), tau),
@@ -173,7 +241,7 @@ def constrained_functions(n_steps: int, fec_mode: FecMode, kkt_stationarity: ca.
                            _fraction_to_boundary(ca.vec(zu + fixed), ca.vec(dzu), tau)),
                    _fraction_to_boundary(ca.vec(y), ca.vec(dy), tau))
     v_new = v + a_pr * ca.vec(dz)
-    lam_new = lam + a_pr * (ca.reshape(lam_qp, NX, n) - lam)
+    lam_new = lam + a_pr * (lam_qp - lam)
     zl_new = zl + a_du * dzl
     zu_new = zu + a_du * dzu
     s_new = s + a_pr * ds
@@ -197,10 +265,11 @@ def constrained_functions(n_steps: int, fec_mode: FecMode, kkt_stationarity: ca.
     iteration = ca.Function(
         "constrained_ipm_iteration", [v, lam_g, zl, zu, s, y, p, pc, lb, ub, fixed, mu, delta],
         [v_new, ca.vec(lam_new), zl_new, zu_new, s_new, y_new, min_pivot, a_pr, a_du, primal, stat_inf,
-         grad_f_inf, compl, violation],
+         grad_f_inf, compl, violation, err_unrefined, err],
         ["x", "lam_g", "z_l", "z_u", "s", "y", "p", "p_c", "lb", "ub", "fixed", "mu", "delta"],
         ["x_next", "lam_g_next", "z_l_next", "z_u_next", "s_next", "y_next", "min_pivot", "alpha_pr",
-         "alpha_du", "primal_inf", "stationarity_inf", "grad_f_inf", "compl_inf", "violation"])
+         "alpha_du", "primal_inf", "stationarity_inf", "grad_f_inf", "compl_inf", "violation",
+         "step_residual_unrefined", "step_residual"])
     values = ca.Function("constraint_values", [v, p, pc], [fns["residual"].map(n)(xs, ps, pc, pg)],
                          ["x", "p", "p_c"], ["h"])
     return [iteration, values]
