@@ -1,14 +1,21 @@
 """Hard constraints, solvers: the hard constraints of Eqs. C1, C3 in IPOPT (reference) and the fast solver,
 checked at the solutions by an independent numpy computation of Eq. 1 (ocp_preview.problem.cost)."""
 
+from pathlib import Path
+
+import casadi as ca
 import numpy as np
 import pytest
 
 from ocp_preview.models.hand import FecMode
-from ocp_preview.problem.constraints import check_constraints
+from ocp_preview.problem.constraints import N_ROWS, check_constraints, constraint_parameters
 from ocp_preview.problem.examples import random_instance, with_box_constraints
+from ocp_preview.problem.instance import load_instance
+from ocp_preview.problem.symbolic import NW, NX, parameter_vector, split_lifted
 from ocp_preview.solvers.base import SolveStatus
 from ocp_preview.solvers.ipopt import IpoptOptions, IpoptSolver
+from ocp_preview.solvers.riccati import riccati_resolve, riccati_solve_factored, riccati_steps_for, riccati_vector_step
+from ocp_preview.solvers.riccati_constrained import constrained_stage_functions
 
 
 def constrained(seed, n=30, mode=FecMode.COUPLED, **kwargs):
@@ -70,7 +77,7 @@ def test_ipopt_hopeless_force_is_reported_infeasible():
 # ---------------------------------------------------------------------- the fast solver
 from ocp_preview.problem.instance import GainBounds  # noqa: E402
 from ocp_preview.solvers.base import shift_solution  # noqa: E402
-from ocp_preview.solvers.fast import FastSolver  # noqa: E402
+from ocp_preview.solvers.fast import FastOptions, FastSolver  # noqa: E402
 
 ACTIVE = {"half_size_m": (0.03, 0.02), "offset_m": (0.0, 0.02)}  # ~30 active ZMP rows (coupled)
 
@@ -182,3 +189,52 @@ def test_constrained_bench_rows():
         assert r.min_slack_m >= -1e-9 and r.median_time_s > 0
     assert all("call_time_s" in x.extra for x in res["fast warm"])
     assert "active" in format_header() and format_row(rows[0]).startswith("  30 on")
+
+
+# C4's DART quick walk with the constraints at 3 times the force (the walk of docs/solvers.md section
+# 12), preview 110 cut to N = 30 (PreviewInstance.truncated, save_instance): strongly active ZMP rows
+# (Sigma = y / s up to ~1e15). Without the refinement of the Newton step the engine stalled at a KKT
+# residual of 1.5e-8 (stationarity) with full steps at the final barrier: MAX_ITERATIONS.
+HARD_C4 = Path(__file__).parent / "data" / "c4_dart_3x_constrained_k110_n30.json"
+
+
+def test_fast_converges_at_the_precision_floor_of_strongly_active_rows(ipopt, fast):
+    inst = load_instance(HARD_C4)
+    r = fast.solve(inst)
+    assert r.status is SolveStatus.CONVERGED, (r.status, r.detail, r.kkt_residual)
+    assert r.kkt_residual <= fast.options.tol and r.iterations <= 30
+    assert r.extra["refined_steps"] >= 1 and r.extra["refinement_from_iteration"] is not None
+    chk = check_constraints(inst, r.k_s2, r.c_s1, r.u_m_s3)
+    assert chk.worst_m >= -1e-9 and chk.n_active >= 5
+    ref = ipopt.solve(inst)
+    assert ref.success, ref.detail
+    assert r.cost == pytest.approx(ref.cost, rel=1e-7)
+    off = FastSolver(FastOptions(constrained_refinement=False)).solve(inst)
+    assert off.extra["refined_steps"] == 0 and off.extra["refinement_from_iteration"] is None
+
+
+def test_riccati_resolve_with_the_same_factorisation_gives_the_same_step():
+    """The vector-only re-solve (riccati_resolve) with the step's own right-hand side reproduces the
+    factorised solve (riccati_solve_factored), on the constrained stage at a random constrained point."""
+    n = 4
+    inst = constrained(5, n)
+    stage = constrained_stage_functions(inst.fec_mode)["stage"]
+    backward, forward = riccati_steps_for(stage, with_factor=True)
+    vector = riccati_vector_step(stage)
+    rng = np.random.default_rng(0)
+    v = ca.MX.sym("v", (NW + NX) * n)
+    p = ca.MX.sym("p", parameter_vector(inst).size)
+    sp = split_lifted(v, p, n, ca.MX(rng.standard_normal(NX * n)))
+    pc = ca.DM(constraint_parameters(inst.constraints).T)
+    s, y = ca.DM(rng.uniform(0.01, 1, (N_ROWS, n))), ca.DM(rng.uniform(0.01, 1, (N_ROWS, n)))
+    blocks = list(stage.map(n)(sp.xp, sp.ws, sp.xs, sp.lam, sp.ps, sp.pg, pc, s, y, 1e-3))
+    dgrad, dhess = ca.DM(rng.standard_normal((NW, n))), ca.DM(rng.uniform(1, 2, (NW, n)))
+    dz, lam, pivot, factor = riccati_solve_factored(n, stage, backward, forward, blocks, dgrad, dhess, 1.0)
+    dz2, lam2 = riccati_resolve(n, factor, vector, forward, blocks[0], blocks[3] + dgrad, blocks[4])
+    f = ca.Function("f", [v, p], [dz, lam, pivot, dz2, lam2])
+    w0 = np.tile([inst.kbar_s2, inst.cbar_s1, 0.1, -0.1], n)
+    x0 = np.concatenate([np.concatenate([w0[4 * i:4 * i + 4], 0.01 * rng.standard_normal(NX)]) for i in range(n)])
+    out = [np.array(o).ravel() for o in f(x0, parameter_vector(inst))]
+    assert out[2][0] > 0
+    np.testing.assert_allclose(out[3], out[0], rtol=1e-9, atol=1e-12 * np.max(np.abs(out[0])))
+    np.testing.assert_allclose(out[4], out[1], rtol=1e-9, atol=1e-12 * np.max(np.abs(out[1])))

@@ -106,7 +106,9 @@ class FastOptions:
     several times slower); max_wall_time_s: wall-time limit of one solve (a first call's build
     excluded); print_level: fatrop verbosity (0 silent). With constraints (
     :mod:`ocp_preview.solvers.fast_constrained`): constrained_max_iter: Newton iterations;
-    constrained_slack_floor_cold_m / _warm_m: initial slacks are at least this (m).
+    constrained_slack_floor_cold_m / _warm_m: initial slacks are at least this (m);
+    constrained_refinement: iterative refinement of a Newton step whose residual (uncondensed
+    system) exceeds 0.1 tol (False: never; for comparisons).
     """
 
     tol: float = 1e-9
@@ -129,6 +131,7 @@ class FastOptions:
     mu_update: str = "monotone"
     constrained_slack_floor_cold_m: float = 1e-2
     constrained_slack_floor_warm_m: float = 1e-6
+    constrained_refinement: bool = True
 
     def __post_init__(self) -> None:
         if not self.tol > 0:

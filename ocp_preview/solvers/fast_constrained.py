@@ -10,6 +10,12 @@ constrained walks), the same inertia correction and the same convergence test:
 KKT residual <= tol at the final barrier, the residual now including the inequality multipliers
 (stationarity with -J_h' y, |h - s| in the primal part, s y in the complementarity).
 
+Once the iterates stall at the final barrier (a KKT residual not cut tenfold by a step), the Newton
+steps are refined (``riccati_constrained`` docstring; ``FastOptions.constrained_refinement``): the
+precision floor of the condensed step with strongly active rows, docs/solvers.md section 12. Solves
+that do not stall run the unrefined step (one skipped conditional call per iteration; same iterations,
+costs equal to a few ulp, measured).
+
 Differences from the unconstrained path, documented: no fatrop safety net (its oracle has no
 inequalities), no projected rescue step and no real-time iteration (a constrained solve always
 iterates to convergence or ``constrained_max_iter``); gains fixed by equal bounds (C1, C2 with
@@ -51,6 +57,11 @@ if TYPE_CHECKING:
 
 NZ = NW + NX
 _VIOLATION_TOL_M = 1e-6  # a failed solve whose last iterate violates a row by more is reported "infeasible"
+# Iterative refinement of the Newton step (docs/solvers.md section 4): on once an iterate at the final
+# barrier has a KKT residual above STALL_RATIO times the previous one's (also at the final barrier);
+# then a step whose own residual exceeds REFINE_ABOVE_TOL tol is refined.
+STALL_RATIO = 0.1
+REFINE_ABOVE_TOL = 0.1
 
 
 @dataclass(frozen=True)
@@ -138,7 +149,8 @@ def _newton(solver: FastSolver, prob, engine: _Engine, instance: PreviewInstance
     o = solver.options
     n = instance.n_steps
     it = engine.iteration
-    v, lam, zl, zu, s, y, p_arg, pc_arg, lb, ub, fixed, mu_arg, delta_arg = it.args
+    v, lam, zl, zu, s, y, p_arg, pc_arg, lb, ub, fixed, mu_arg, delta_arg, refine_arg = it.args
+    refine_arg[0] = np.inf  # no refinement until the iterates stall at the final barrier
     res = it.res
     p = parameter_vector(instance)
     pc = constraint_parameters(instance.constraints)
@@ -185,6 +197,9 @@ def _newton(solver: FastSolver, prob, engine: _Engine, instance: PreviewInstance
     inertia = InertiaCorrection()
     violation = float(np.max(np.maximum(-h0, 0.0)))  # of the last finite iterate
     history: list[tuple[float, float, float, float]] = []
+    refined = 0  # Newton steps whose residual was reduced by iterative refinement
+    refine_from = None  # first iteration with refinement on
+    kkt_final_prev = float("inf")  # KKT residual of the previous iterate if it was at the final barrier
     while iters < o.constrained_max_iter:
         if timer.now_s() > deadline_s:
             status = "time_limit"
@@ -205,15 +220,22 @@ def _newton(solver: FastSolver, prob, engine: _Engine, instance: PreviewInstance
         v[:], lam[:], zl[:], zu[:], s[:], y[:] = res[0], res[1], res[2], res[3], res[4], res[5]
         kkt, violation = kkt_new, float(res[13][0])
         history.append((kkt, mu, res[7][0], res[8][0]))
+        refined += int(res[15][0] < res[14][0])
         # Final barrier: 0.1 tol max(1, |grad f|), what the complementarity test needs, without the
         # unconstrained engine's mu_min cap: slacks s = mu / y of strongly active rows (y ~ 1e4-1e5)
         # would fall below the resolution of the states (1e-17 m) and the condensed multipliers
         # y+ = mu / s - Sigma ds (Sigma = y / s ~ 1e17) would be rounding noise (measured: stalls at
         # a relative stationarity of 3.6e-7 with mu = 1e-9).
         mu_target = 0.1 * o.tol * max(1.0, res[11][0])
-        if kkt <= o.tol and mu <= mu_target * (1 + 1e-12):
+        at_final = mu <= mu_target * (1 + 1e-12)
+        if kkt <= o.tol and at_final:
             converged, status = True, "converged"
             break
+        # A stall at the final barrier (the residual not cut tenfold by a step) is the precision floor of
+        # the condensed step with strongly active rows: refine the steps from now on (docs/solvers.md s. 4).
+        if o.constrained_refinement and refine_from is None and at_final and kkt > STALL_RATIO * kkt_final_prev:
+            refine_arg[0], refine_from = REFINE_ABOVE_TOL * o.tol, iters + 1
+        kkt_final_prev = kkt if at_final else float("inf")
         mu = step_length_barrier(mu, min(res[7][0], res[8][0]), mu_target, mu_max)
         inertia.accepted()
     typed = {"converged": SolveStatus.CONVERGED, "max_iter": SolveStatus.MAX_ITERATIONS,
@@ -235,6 +257,6 @@ def _newton(solver: FastSolver, prob, engine: _Engine, instance: PreviewInstance
     info = {"newton_regularisations": inertia.retries, "mu_final": mu, "newton_history": history,
             "stagewise_lam_h": -y.reshape(n, N_ROWS).copy(), "constraint_violation_m": violation,
             "active_constraints": int(np.count_nonzero(real & (np.abs(h) <= 1e-6))),
-            "constrained": True}
+            "constrained": True, "refined_steps": refined, "refinement_from_iteration": refine_from}
     return _Outcome("newton", x, lam.reshape(n, NX).copy(), lam_x, float(nf.res[0][0]), converged, iters, kkt,
                     typed, f"{status} (constrained)", info)

@@ -19,6 +19,9 @@ backward stage, measured). One function for any N: the horizon is a map / mapacc
 size does not grow with N (only the index tables of the block reversals do).
 
 ``ipm_iteration_function`` wraps the step into one interior-point iteration on the gain bounds.
+``riccati_solve_factored`` also returns the factorisation (P, K, the Cholesky factors of Quu) and
+``riccati_resolve`` solves the same subproblem for new right-hand sides with it (the constrained
+engine's iterative refinement; the unconstrained engine's generated code does not use them).
 """
 
 from __future__ import annotations
@@ -230,16 +233,20 @@ def riccati_solve(n: int, stage: ca.Function, backward: ca.Function, forward: ca
 
 @dataclass(frozen=True)
 class RiccatiFactor:
-    """What a re-solve with new right-hand sides needs (MX, reversed horizon order where noted):
-    P of each backward stage's successor (reversed), the feedback K and Cholesky factor L of Quu
-    (reversed; L only with a ``with_factor`` backward), P_i in forward order, and A, B (forward)."""
+    """What a re-solve with new right-hand sides needs (MX): P_N, the backward outputs
+    P_{N-1} .. P_1 (reversed order), the Cholesky factors L of Quu and the feedback K (reversed; L
+    only with a ``with_factor`` backward), K, P_i, A and B in forward order, and A, B reversed."""
 
-    p_in_rev: ca.MX
-    k_rev: ca.MX
+    p_n: ca.MX
+    p_rev: ca.MX
     l_rev: ca.MX | None
+    k_rev: ca.MX
+    k_fw: ca.MX
     p_fw: ca.MX
     a: ca.MX
     b: ca.MX
+    a_rev: ca.MX
+    b_rev: ca.MX
 
 
 def riccati_solve_factored(n: int, stage: ca.Function, backward: ca.Function, forward: ca.Function,
@@ -253,8 +260,9 @@ def riccati_solve_factored(n: int, stage: ca.Function, backward: ca.Function, fo
     q_vecs = ca.horzcat(ca.MX.zeros(NX, 1), gx[:, : n - 1])
     p_n = h_xx[:, NX * (n - 1):] + delta * ca.MX.eye(NX)
     bw = backward.mapaccum("riccati_backward_pass", n, 2)
+    a_rev, b_rev = _reverse_blocks(a, NX, n), _reverse_blocks(b, NW, n)
     outs = bw(
-        p_n, gx[:, n - 1], _reverse_blocks(a, NX, n), _reverse_blocks(b, NW, n), _reverse_blocks(-g, 1, n),
+        p_n, gx[:, n - 1], a_rev, b_rev, _reverse_blocks(-g, 1, n),
         _reverse_blocks(h_ww, NW, n), _reverse_blocks(dhess, 1, n), delta, _reverse_blocks(h_wxp, NX, n),
         _reverse_blocks(gw + dgrad, 1, n), _reverse_blocks(h_xx_prev, NX, n), _reverse_blocks(h_xpxp, NX, n),
         _reverse_blocks(q_vecs, 1, n))
@@ -263,10 +271,9 @@ def riccati_solve_factored(n: int, stage: ca.Function, backward: ca.Function, fo
     p_fw = ca.horzcat(_reverse_blocks(p_all[:, : NX * (n - 1)], NX, n - 1), p_n)
     pv_fw = ca.horzcat(_reverse_blocks(pv_all[:, : n - 1], 1, n - 1), gx[:, n - 1])
     fw = forward.mapaccum("riccati_forward_pass", n, 1)
-    dxs, dws, lam_new = fw(ca.MX.zeros(NX, 1), _reverse_blocks(k_all, NX, n), _reverse_blocks(kv_all, 1, n),
-                           a, b, -g, p_fw, pv_fw)
-    factor = RiccatiFactor(ca.horzcat(p_n, p_all[:, : NX * (n - 1)]), k_all, outs[5] if len(outs) > 5 else None,
-                           p_fw, a, b)
+    k_fw = _reverse_blocks(k_all, NX, n)
+    dxs, dws, lam_new = fw(ca.MX.zeros(NX, 1), k_fw, _reverse_blocks(kv_all, 1, n), a, b, -g, p_fw, pv_fw)
+    factor = RiccatiFactor(p_n, p_all, outs[5] if len(outs) > 5 else None, k_all, k_fw, p_fw, a, b, a_rev, b_rev)
     return ca.vec(ca.vertcat(dws, dxs)), ca.vec(lam_new), ca.mmin(piv), factor
 
 
@@ -279,13 +286,13 @@ def riccati_resolve(n: int, factor: RiccatiFactor, vector_step: ca.Function, for
         raise ValueError("a re-solve needs the Cholesky factors: build the backward pass with_factor")
     q_vecs = ca.horzcat(ca.MX.zeros(NX, 1), gx[:, : n - 1])
     vb = vector_step.mapaccum("riccati_vector_pass", n, 1)
-    pv_all, kv_all = vb(gx[:, n - 1], factor.p_in_rev, _reverse_blocks(factor.a, NX, n),
-                        _reverse_blocks(factor.b, NW, n), _reverse_blocks(-g, 1, n), factor.k_rev, factor.l_rev,
-                        _reverse_blocks(gw, 1, n), _reverse_blocks(q_vecs, 1, n))
+    p_in_rev = ca.horzcat(factor.p_n, factor.p_rev[:, : NX * (n - 1)])  # P of each backward stage's successor
+    pv_all, kv_all = vb(gx[:, n - 1], p_in_rev, factor.a_rev, factor.b_rev, _reverse_blocks(-g, 1, n), factor.k_rev,
+                        factor.l_rev, _reverse_blocks(gw, 1, n), _reverse_blocks(q_vecs, 1, n))
     pv_fw = ca.horzcat(_reverse_blocks(pv_all[:, : n - 1], 1, n - 1), gx[:, n - 1])
     fw = forward.mapaccum("riccati_forward_pass", n, 1)
-    dxs, dws, lam_new = fw(ca.MX.zeros(NX, 1), _reverse_blocks(factor.k_rev, NX, n), _reverse_blocks(kv_all, 1, n),
-                           factor.a, factor.b, -g, factor.p_fw, pv_fw)
+    dxs, dws, lam_new = fw(ca.MX.zeros(NX, 1), factor.k_fw, _reverse_blocks(kv_all, 1, n), factor.a, factor.b, -g,
+                           factor.p_fw, pv_fw)
     return ca.vec(ca.vertcat(dws, dxs)), ca.vec(lam_new)
 
 

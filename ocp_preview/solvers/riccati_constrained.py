@@ -17,6 +17,16 @@ equal bounds (C1, C2 with constraints) are pinned: a huge diagonal (1e20, so tha
 Riccati recursion gives them, |J' lam| / 1e20, leaves no defect in the states) and no gradient in the step,
 reset to their value after it, their bound multiplier absorbs their gradient.
 
+Iterative refinement of the step (docs/solvers.md sections 4 and 12): with strongly active rows
+(Sigma ~ 1e15) the condensed multipliers y+ carry the rounding of h - s and J dx times Sigma, a floor
+of the stationarity far above tol. When the caller asks (``refine_above`` finite), the residual of the
+uncondensed system at the step (gradient of the Lagrangian at the new multipliers plus its Hessian
+times the step, and the linearised defects; the slack and complementarity rows hold by construction)
+is solved again with the same factorisation (:func:`ocp_preview.solvers.riccati.riccati_resolve`,
+matrix-vector products only), ds += J dx', y+ -= Sigma J dx' (no h - s term, so no new rounding);
+up to REFINEMENT_ROUNDS rounds while the step's residual exceeds ``refine_above``, each kept only if
+the residual drops.
+
 Residuals of the new iterate (honest, with the new multipliers): primal = max(|g|_inf, |h - s|_inf),
 stationarity = |grad f + J_g' lam_g + lam_x - J_h' y|_inf (fixed gains excluded),
 complementarity = max over the gain bounds and the inequality rows of (distance x multiplier);
@@ -25,6 +35,7 @@ complementarity = max over the gain bounds and the inequality rows of (distance 
 
 from __future__ import annotations
 
+from dataclasses import fields
 from functools import lru_cache
 
 import casadi as ca
@@ -33,6 +44,7 @@ from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.constraints import N_ROWS, N_ZMP_ROWS, NP_CONSTRAINT_STAGE
 from ocp_preview.problem.symbolic import NP_GLOBAL, NP_STAGE, NW, NX, _unpack_global, split_lifted, stage_functions
 from ocp_preview.solvers.riccati import (
+    RiccatiFactor,
     _fraction_to_boundary,
     riccati_resolve,
     riccati_solve_factored,
@@ -42,7 +54,7 @@ from ocp_preview.solvers.riccati import (
 
 NZ = NW + NX
 PIN_HESSIAN = 1e20  # diagonal of a gain fixed by equal bounds in the Newton step
-REFINEMENT_ROUNDS = 1  # iterative refinement rounds of the Newton step (docs/solvers.md section 4)
+REFINEMENT_ROUNDS = 2  # iterative refinement rounds of the Newton step (docs/solvers.md section 4)
 
 
 def _constraint_terms(x: ca.SX, ps: ca.SX, pc: ca.SX, pg: ca.SX, fec_mode: FecMode
@@ -153,10 +165,12 @@ def constrained_functions(n_steps: int, fec_mode: FecMode, kkt_stationarity: ca.
                           tau: float = 0.995) -> list[ca.Function]:
     """``constrained_ipm_iteration`` and ``constraint_values`` for horizon ``n_steps`` (>= 2).
 
-    ``constrained_ipm_iteration``(x, lam_g, z_l, z_u, s, y, p, p_c, lb, ub, fixed, mu, delta) ->
-    (x, lam_g, z_l, z_u, s, y, min_pivot, alpha_pr, alpha_du, primal_inf, stationarity_inf, grad_f_inf,
-    compl_inf, violation): one primal-dual iteration (gain bounds and stage inequalities), the
-    residuals of the new iterate (module docstring). z_l, z_u, lb, ub, fixed (1 where lb = ub): 2 x N
+    ``constrained_ipm_iteration``(x, lam_g, z_l, z_u, s, y, p, p_c, lb, ub, fixed, mu, delta,
+    refine_above) -> (x, lam_g, z_l, z_u, s, y, min_pivot, alpha_pr, alpha_du, primal_inf,
+    stationarity_inf, grad_f_inf, compl_inf, violation, step_residual_unrefined, step_residual): one
+    primal-dual iteration (gain bounds and stage inequalities), the residuals of the new iterate
+    (module docstring); refine_above: refinement threshold on the step's residual (inf: none, and the
+    two step residuals are NaN). z_l, z_u, lb, ub, fixed (1 where lb = ub): 2 x N
     for K_i, C_i; s, y: N_ROWS x N; p_c: NP_CONSTRAINT_STAGE x N. ``kkt_stationarity`` is the
     oracle's (x, p, lam_g, lam_x) -> (grad f + J' lam_g + lam_x, |grad f|_inf).
 
@@ -182,6 +196,7 @@ def constrained_functions(n_steps: int, fec_mode: FecMode, kkt_stationarity: ca.
     fixed = ca.MX.sym("fixed", 2, n)
     mu = ca.MX.sym("mu")
     delta = ca.MX.sym("delta")
+    refine_above = ca.MX.sym("refine_above")
 
     sp = split_lifted(v, p, n, lam_g)
     z, ws, xs, xp, lam, ps, pg = sp.z, sp.ws, sp.xs, sp.xp, sp.lam, sp.ps, sp.pg
@@ -201,36 +216,16 @@ def constrained_functions(n_steps: int, fec_mode: FecMode, kkt_stationarity: ca.
     ds, dy = fns["slack_step"].map(n)(xs, dz[NW:, :], ps, pc, pg, s, y, mu)
 
     # Iterative refinement (module docstring): residual of the uncondensed system, correction by the
-    # same factorisation, ds += J dx', dy -= Sigma J dx'; a round is kept only if the residual drops.
-    step_residual = fns["step_residual"].map(n)
-    row_step = fns["row_step"].map(n)
-    sig = y / s
-    zeros_x = ca.MX.zeros(NX, 1)
-
-    def residual(dz_: ca.MX, lam_: ca.MX, dy_: ca.MX) -> tuple[ca.MX, ca.MX, ca.MX, ca.MX]:
-        dxs = dz_[NW:, :]
-        r_xp, r_w, r_x, defect, grad_l = step_residual(
-            xp, ws, xs, ca.horzcat(zeros_x, dxs[:, : n - 1]), dz_[:NW, :], dxs, lam, y, lam_, y + dy_, ps, pg, pc)
-        bound = dgrad[0:2, :] + free * dhess[0:2, :] * dz_[0:2, :]  # z_u+ - z_l+ of the free gains
-        r_w = ca.vertcat(free * (r_w[0:2, :] + bound), r_w[2:, :]) + delta * dz_[:NW, :]
-        r_x = r_x + ca.horzcat(r_xp[:, 1:], zeros_x) + delta * dxs
-        scale = ca.fmax(1.0, ca.mmax(ca.fabs(grad_l)))
-        err = ca.fmax(ca.mmax(ca.fabs(defect)), ca.fmax(ca.mmax(ca.fabs(r_w)), ca.mmax(ca.fabs(r_x))) / scale)
-        return r_w, r_x, defect, err
-
-    r_w, r_x, defect, err = residual(dz, lam_qp, dy)
-    err_unrefined = err
-    for _ in range(REFINEMENT_ROUNDS):
-        ddz, ddlam = riccati_resolve(n, factor, vector, forward, defect, r_w, r_x)
-        ddz = ca.reshape(ddz, NZ, n)
-        ddz = ca.vertcat(ddz[0:2, :] * free, ddz[2:, :])
-        jdx = row_step(xs, ddz[NW:, :], ps, pc, pg)
-        dz1, lam1, ds1, dy1 = dz + ddz, lam_qp + ca.reshape(ddlam, NX, n), ds + jdx, dy - sig * jdx
-        r_w1, r_x1, defect1, err1 = residual(dz1, lam1, dy1)
-        better = err1 < err
-        pairs = ((dz1, dz), (lam1, lam_qp), (ds1, ds), (dy1, dy), (r_w1, r_w), (r_x1, r_x), (defect1, defect))
-        dz, lam_qp, ds, dy, r_w, r_x, defect = (ca.if_else(better, a1, a0) for a1, a0 in pairs)
-        err = ca.fmin(err1, err)
+    # same factorisation, ds += J dx', dy -= Sigma J dx'; only when refine_above is finite (the caller's
+    # choice), a round only while the step's residual exceeds refine_above, kept only if it drops.
+    ctx = {"xp": xp, "ws": ws, "xs": xs, "lam": lam, "y": y, "sig": y / s, "ps": ps, "pg": pg, "pc": pc,
+           "free": free, "dgrad": dgrad[0:2, :], "dhess": dhess[0:2, :], "delta": delta,
+           "p_n": factor.p_n, "p_rev": factor.p_rev, "l_rev": factor.l_rev, "k_rev": factor.k_rev,
+           "k_fw": factor.k_fw, "p_fw": factor.p_fw,
+           "a": factor.a, "b": factor.b, "a_rev": factor.a_rev, "b_rev": factor.b_rev}
+    refinement = _refinement(n, fns, vector, forward, ctx)
+    dz, lam_qp, ds, dy, err_unrefined, err = refinement(refine_above < ca.inf, *ctx.values(), dz, lam_qp, ds, dy,
+                                                        refine_above)
     dv = dz[0:2, :]
     dzl = free * (mu / sl - zl - zl / sl * dv)
     dzu = free * (mu / su - zu + zu / su * dv)
@@ -263,16 +258,86 @@ def constrained_functions(n_steps: int, fec_mode: FecMode, kkt_stationarity: ca.
                     ca.mmax(s_new * y_new))
     violation = ca.fmax(0.0, ca.mmax(-h_new))
     iteration = ca.Function(
-        "constrained_ipm_iteration", [v, lam_g, zl, zu, s, y, p, pc, lb, ub, fixed, mu, delta],
+        "constrained_ipm_iteration", [v, lam_g, zl, zu, s, y, p, pc, lb, ub, fixed, mu, delta, refine_above],
         [v_new, ca.vec(lam_new), zl_new, zu_new, s_new, y_new, min_pivot, a_pr, a_du, primal, stat_inf,
          grad_f_inf, compl, violation, err_unrefined, err],
-        ["x", "lam_g", "z_l", "z_u", "s", "y", "p", "p_c", "lb", "ub", "fixed", "mu", "delta"],
+        ["x", "lam_g", "z_l", "z_u", "s", "y", "p", "p_c", "lb", "ub", "fixed", "mu", "delta", "refine_above"],
         ["x_next", "lam_g_next", "z_l_next", "z_u_next", "s_next", "y_next", "min_pivot", "alpha_pr",
          "alpha_du", "primal_inf", "stationarity_inf", "grad_f_inf", "compl_inf", "violation",
          "step_residual_unrefined", "step_residual"])
     values = ca.Function("constraint_values", [v, p, pc], [fns["residual"].map(n)(xs, ps, pc, pg)],
                          ["x", "p", "p_c"], ["h"])
     return [iteration, values]
+
+
+def _step_residual(n: int, fns: dict[str, ca.Function], ctx: dict[str, ca.MX], dz: ca.MX, lam_new: ca.MX,
+                   dy: ca.MX) -> list[ca.MX]:
+    """(r_w, r_x, defect, err): residual of the uncondensed Newton system at the step (dz, lam_new,
+    y + dy): the w and x rows of its stationarity (with the gain-bound multipliers of the step and the
+    regularisation delta, fixed gains excluded), the linearised defects, and err = max(|defect|_inf,
+    |r|_inf / max(1, |grad f|_inf)) (the KKT residual's scaling)."""
+    zeros_x = ca.MX.zeros(NX, 1)
+    dxs = dz[NW:, :]
+    free, delta = ctx["free"], ctx["delta"]
+    r_xp, r_w, r_x, defect, grad_l = fns["step_residual"].map(n)(
+        ctx["xp"], ctx["ws"], ctx["xs"], ca.horzcat(zeros_x, dxs[:, : n - 1]), dz[:NW, :], dxs, ctx["lam"],
+        ctx["y"], lam_new, ctx["y"] + dy, ctx["ps"], ctx["pg"], ctx["pc"])
+    bound = ctx["dgrad"] + free * ctx["dhess"] * dz[0:2, :]  # z_u+ - z_l+ of the free gains
+    r_w = ca.vertcat(free * (r_w[0:2, :] + bound), r_w[2:, :]) + delta * dz[:NW, :]
+    r_x = r_x + ca.horzcat(r_xp[:, 1:], zeros_x) + delta * dxs
+    scale = ca.fmax(1.0, ca.mmax(ca.fabs(grad_l)))
+    err = ca.fmax(ca.mmax(ca.fabs(defect)), ca.fmax(ca.mmax(ca.fabs(r_w)), ca.mmax(ca.fabs(r_x))) / scale)
+    return [r_w, r_x, defect, err]
+
+
+def _refinement_round(n: int, fns: dict[str, ca.Function], vector: ca.Function, forward: ca.Function,
+                      ctx: dict[str, ca.MX]) -> ca.Function:
+    """(refine, *ctx, dz, lam, ds, dy, r_w, r_x, defect, err) -> the same state after one refinement
+    round when refine is true (the corrected step if its residual is smaller, else the step given),
+    unchanged otherwise; one conditional call, so a step that needs no refinement costs nothing more."""
+    sym = {k: ca.MX.sym(k, e.sparsity()) for k, e in ctx.items()}
+    names = ["dz", "lam_step", "ds", "dy", "r_w", "r_x", "defect", "err"]
+    shapes = [(NZ, n), (NX, n), (N_ROWS, n), (N_ROWS, n), (NW, n), (NX, n), (NX, n), (1, 1)]
+    st = [ca.MX.sym(k, *sh) for k, sh in zip(names, shapes, strict=True)]
+    dz, lam_qp, ds, dy, r_w, r_x, defect, err = st
+    factor = RiccatiFactor(*(sym[f.name] for f in fields(RiccatiFactor)))
+    ddz, ddlam = riccati_resolve(n, factor, vector, forward, defect, r_w, r_x)
+    ddz = ca.reshape(ddz, NZ, n)
+    ddz = ca.vertcat(ddz[0:2, :] * sym["free"], ddz[2:, :])
+    jdx = fns["row_step"].map(n)(sym["xs"], ddz[NW:, :], sym["ps"], sym["pc"], sym["pg"])
+    new = [dz + ddz, lam_qp + ca.reshape(ddlam, NX, n), ds + jdx, dy - sym["sig"] * jdx]
+    new += _step_residual(n, fns, sym, new[0], new[1], new[3])
+    better = new[-1] < err
+    out = [ca.if_else(better, a1, a0) for a1, a0 in zip(new, st, strict=True)]
+    inputs = [*sym.values(), *st]
+    in_names = [*sym, *names]
+    out_names = [k + "_next" for k in names]
+    f_round = ca.Function("refinement_round", inputs, out, in_names, out_names)
+    f_keep = ca.Function("refinement_skipped", inputs, st, in_names, out_names)
+    return ca.Function.if_else("refinement_round_if", f_round, f_keep)
+
+
+def _refinement(n: int, fns: dict[str, ca.Function], vector: ca.Function, forward: ca.Function,
+                ctx: dict[str, ca.MX]) -> ca.Function:
+    """(on, *ctx, dz, lam, ds, dy, refine_above) -> (dz, lam, ds, dy, err_unrefined, err): when on, the
+    step's residual and up to REFINEMENT_ROUNDS rounds (each only while err > refine_above); when off,
+    the step unchanged and NaN residuals, at no cost (one conditional call)."""
+    sym = {k: ca.MX.sym(k, e.sparsity()) for k, e in ctx.items()}
+    names = ["dz", "lam_step", "ds", "dy"]
+    shapes = [(NZ, n), (NX, n), (N_ROWS, n), (N_ROWS, n)]
+    st = [ca.MX.sym(k, *sh) for k, sh in zip(names, shapes, strict=True)]
+    above = ca.MX.sym("refine_above")
+    state = [*st, *_step_residual(n, fns, sym, st[0], st[1], st[3])]
+    err_unrefined = state[-1]
+    round_ = _refinement_round(n, fns, vector, forward, sym)
+    for _ in range(REFINEMENT_ROUNDS):
+        state = round_(state[-1] > above, *sym.values(), *state)
+    inputs, in_names = [*sym.values(), *st, above], [*sym, *names, "refine_above"]
+    out_names = [k + "_next" for k in names] + ["err_unrefined", "err"]
+    nan = ca.MX(float("nan"))
+    f_on = ca.Function("refinement_on", inputs, [*state[:4], err_unrefined, state[-1]], in_names, out_names)
+    f_off = ca.Function("refinement_off", inputs, [*st, nan, nan], in_names, out_names)
+    return ca.Function.if_else("refinement", f_on, f_off)
 
 
 def kkt_point_defects(v: ca.MX, p: ca.MX, n: int, fec_mode: FecMode) -> ca.MX:
