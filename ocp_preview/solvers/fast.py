@@ -107,8 +107,9 @@ class FastOptions:
     excluded); print_level: fatrop verbosity (0 silent). With constraints (
     :mod:`ocp_preview.solvers.fast_constrained`): constrained_max_iter: Newton iterations;
     constrained_slack_floor_cold_m / _warm_m: initial slacks are at least this (m);
-    constrained_refinement: iterative refinement of a Newton step whose residual (uncondensed
-    system) exceeds 0.1 tol (False: never; for comparisons).
+    constrained_refinement: once the iterates stall at the final barrier, iterative refinement of
+    every Newton step whose residual (uncondensed system) exceeds 0.1 tol (False: never; for
+    comparisons).
     """
 
     tol: float = 1e-9
