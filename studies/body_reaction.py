@@ -64,9 +64,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="ocp-preview study body-reaction",
                       description="Reduced models of the consistent QP's closed loop against the DART "
                       "measurements of a consistency study.")
-    p.add_argument("--from", dest="source", type=Path, required=True,
+    p.add_argument("--from", dest="source", metavar="FILE", type=Path, required=True,
                    help="results.json of `ocp-preview study consistency` with standing consistent cases")
-    p.add_argument("--out", type=Path, default=Path("results/body_reaction"))
+    p.add_argument("--out", type=Path, default=Path("results/body_reaction"),
+                   help="output folder (results.json), default results/body_reaction")
     return p
 
 
