@@ -55,6 +55,7 @@ from ocp_preview.models.arm_zmp import arm_momentum_terms, constrained_hand_mass
 from ocp_preview.models.standing_response import BALANCE_MODELS, predict_standing
 from ocp_preview.robots import load_robot
 from ocp_preview.runs import modes
+from ocp_preview.runs.walking import QpInputRecorder
 from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.qp_closed_loop import StandingClosedLoop, rigid_closed_loop_response
@@ -133,8 +134,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the consistent mode's model: the linearised closed loop of its QP (default) or the "
                    "still body with a moving arm")
     p.add_argument("--rigid-closed-loop", action="store_true",
-                   help="standing: also the variant rigid-closed-loop (the QP on the rigid-body robot, not "
-                   "linearised; about as slow as the simulation)")
+                   help="also the variant rigid-closed-loop: the QP on the rigid-body robot, not linearised "
+                   "(standing: from rest; walking: the no-bump walk's recorded QP inputs replayed from its "
+                   "state before the bump, with and without the bump); about as slow as the simulation")
     p.add_argument("--no-progress", action="store_true")
     add_robot_option(p)
     return p
@@ -387,9 +389,11 @@ def standing_case(robot, sim, terms: dict, mode: str, axis: int, bump: float, pe
 
 
 def walking_case(robot, sim, terms: dict, mode: str, case: cw.WalkingCase, scenario, baseline,
-                 model: tuple[str, str], loop: StandingClosedLoop) -> dict:
+                 model: tuple[str, str], loop: StandingClosedLoop, record=None,
+                 rigid_cache: dict | None = None) -> dict:
     """One walking case (``studies.consistency_walking``) against ``baseline`` (the no-bump walk of
-    the same K, C and mode)."""
+    the same K, C and mode); with ``record`` (the baseline's QP inputs) also the variant
+    rigid-closed-loop (``cw.rigid_walking_variant``, no-bump replays kept in ``rigid_cache``)."""
     event = cw.bump_event(scenario, case)
     log = cw.run_walk(robot, sim, scenario.with_changes(force_events=(event,)), case.k_s2, case.c_s1,
                       qp_params(mode, robot.arm_joints), cw.case_duration_s(scenario, case))
@@ -400,10 +404,13 @@ def walking_case(robot, sim, terms: dict, mode: str, case: cw.WalkingCase, scena
     axis, K, C = case.axis, case.k_s2, case.c_s1
     fit = fit_impedance(diff.t_s, diff.hand_m[:, axis], force[:, axis], sim.dt_s, _me_axis(terms, hand_mass, axis),
                         t0 - 0.1)
+    variants = _variants(K, C, force, axis, terms, loop)
+    if record is not None:
+        variants["rigid-closed-loop"] = cw.rigid_walking_variant(robot, qp_params(mode, robot.arm_joints), record,
+                                                                 diff, t0, axis, sim.dt_s, rigid_cache, baseline)
     return {"fell": bool(log.fell or baseline.fell), "fall_reason": log.fall_reason or baseline.fall_reason,
             **cw.measure_walking(diff, axis), **predict(K, C, force, axis, terms, balance, hand_mass, loop=loop),
-            "realised": fit, "variants": _variants(K, C, force, axis, terms, loop),
-            "real_time_factor": log.real_time_factor}
+            "realised": fit, "variants": variants, "real_time_factor": log.real_time_factor}
 
 
 def summarise_mode(cases: list[dict], mode: str) -> dict:
@@ -414,8 +421,13 @@ def summarise_mode(cases: list[dict], mode: str) -> dict:
         s = summarise(rows)
         s["hand"] = summarise(rows, "hand_dev_predicted_m", "hand_dev_measured_m")
         s["falls"] = sum(c["fell"] for c in sel)
-        s["variants"] = {name: summarise([{**c, **c["variants"][name]} for c in rows])
-                         for name in (rows[0]["variants"] if rows else ())}
+        s["variants"] = {}
+        for name in (rows[0]["variants"] if rows else ()):
+            if not all(name in c["variants"] for c in rows):  # e.g. resumed cases without it
+                continue
+            merged = [{**c, **c["variants"][name]} for c in rows]
+            s["variants"][name] = {**summarise(merged),
+                                   "hand": summarise(merged, "hand_dev_predicted_m", "hand_dev_measured_m")}
         mid = [c["realised"]["K_r_model_mass"] / c["K"] for c in rows if 20 <= c["K"] <= 200]
         s["realised_K_ratio_20_200"] = {"min": float(np.min(mid)), "max": float(np.max(mid)),
                                         "median": float(np.median(mid))} if mid else None
@@ -433,6 +445,11 @@ def _print_summary(label: str, s: dict) -> None:
           f"median {s['rel_error_median']:.0%} worst {s['rel_error_worst']:.0%}; hand median "
           f"{s['hand']['rel_error_median']:.0%} worst {s['hand']['rel_error_worst']:.0%}; "
           f"falls {s['falls']}; realised K / K (20..200): {s['realised_K_ratio_20_200']}")
+    rigid = s["variants"].get("rigid-closed-loop")
+    if rigid is not None:
+        print(f"  rigid-closed-loop: dZMP/dK sign agrees {rigid['sign_agreement']}/{rigid['sign_pairs']}, ZMP "
+              f"rel. error median {rigid['rel_error_median']:.0%} worst {rigid['rel_error_worst']:.0%}; hand "
+              f"median {rigid['hand']['rel_error_median']:.0%} worst {rigid['hand']['rel_error_worst']:.0%}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -506,10 +523,13 @@ def main(argv: list[str] | None = None) -> int:
                     robot, mode, K, C, standing_force(case), axis)
         else:
             if (mode, K, C) not in baselines:
-                baselines[(mode, K, C)] = cw.run_walk(robot, sim, scenario, K, C, qp_params(mode, robot.arm_joints))
+                recorder = QpInputRecorder() if args.rigid_closed_loop else None
+                walk = cw.run_walk(robot, sim, scenario, K, C, qp_params(mode, robot.arm_joints), recorder=recorder)
+                baselines[(mode, K, C)] = (walk, None if recorder is None else recorder.build(), {})
             wcase = cw.WalkingCase(phase, bump, axis, peak, K, C)
-            case.update(walking_case(robot, sim, terms, mode, wcase, scenario, baselines[(mode, K, C)],
-                                     models[mode], loops(mode, K, C)))
+            walk, record, rigid_cache = baselines[(mode, K, C)]
+            case.update(walking_case(robot, sim, terms, mode, wcase, scenario, walk, models[mode], loops(mode, K, C),
+                                     record, rigid_cache))
         cases.append(case)
         results["cases"] = cases
         write_json_atomic(results_path, json_safe(results))

@@ -30,9 +30,10 @@ from scipy.signal import medfilt, savgol_filter
 from ocp_preview.control.controllers import controller
 from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.robot import Robot
-from ocp_preview.runs.walking import WalkLog, run_walking
+from ocp_preview.runs.walking import QpInputRecord, QpInputRecorder, WalkLog, run_walking
 from ocp_preview.scenario.scenario import ForceEvent, Scenario
 from ocp_preview.sim.base import Simulator
+from ocp_preview.sim.qp_closed_loop import RigidWalk, rigid_walking_replay
 from ocp_preview.solvers.registry import make_solver
 from ocp_preview.studies.common import paper_scenario
 from ocp_preview.studies.walk_four_controllers import horizon_for, walking_params
@@ -45,6 +46,8 @@ CONTACT_GUARD_S = 0.02
 SETTLE_S = 0.6
 #: Savitzky-Golay window (samples) of the CoM acceleration.
 SAVGOL_WINDOW = 31
+#: The rigid replay (``rigid_walking_variant``) starts this long (s) before the bump.
+REPLAY_LEAD_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -88,12 +91,13 @@ def case_duration_s(scenario: Scenario, case: WalkingCase) -> float:
 
 
 def run_walk(robot: Robot, sim: Simulator, scenario: Scenario, k_s2: float, c_s1: float, wbc: WbcParams,
-             duration_s: float | None = None) -> WalkLog:
-    """One walk with constant gains (C1 with Kbar = k_s2, Cbar = c_s1), the CoM reference fed back."""
+             duration_s: float | None = None, recorder: QpInputRecorder | None = None) -> WalkLog:
+    """One walk with constant gains (C1 with Kbar = k_s2, Cbar = c_s1), the CoM reference fed back;
+    ``recorder``: keeps what the QP was given at every step."""
     settings = PreviewSettings.for_robot(robot.geometry, n_steps=horizon_for(robot), kbar_s2=k_s2, cbar_s1=c_s1)
     params = replace(walking_params(robot, "reference"), wbc=wbc)
     return run_walking(robot, sim, scenario, controller("C1"), settings, make_solver("fast"), params,
-                       duration_s=duration_s)
+                       duration_s=duration_s, recorder=recorder)
 
 
 def hand_positions(robot: Robot, q: np.ndarray) -> np.ndarray:
@@ -161,3 +165,41 @@ def measure_walking(diff: WalkingDifference, axis: int) -> dict:
         "ground_force_measured_n": _signed_peak(diff.ground_force_n[sel, axis]),
         "contact_mismatch_samples": int(np.sum(diff.window & ~diff.valid)),
     }
+
+
+def rigid_walking_variant(robot: Robot, params: WbcParams, record: QpInputRecord, diff: WalkingDifference,
+                          t_bump_start_s: float, axis: int, dt_s: float,
+                          cache: dict[tuple, RigidWalk] | None = None, baseline: WalkLog | None = None) -> dict:
+    """Peaks along ``axis`` of the rigid walking loop (``sim.qp_closed_loop.rigid_walking_replay``):
+    the baseline's recorded QP inputs (``record``) replayed on the rigid-body robot from the
+    baseline's state REPLAY_LEAD_S before the bump, with the bump (``diff.hand_force_n``) minus
+    without, the ZMP median-filtered as the measured one, over the samples the measurement uses
+    (valid, from the bump start on). ``cache`` keeps the no-bump replays of this ``record``
+    (keyed by start and length). With ``baseline`` (the DART walk ``record`` is from) also the
+    replay's own drift from it over those samples: largest |CoM| and |ZMP| difference (m)."""
+    n = len(diff.t_s)
+    k0 = int(round((t_bump_start_s - REPLAY_LEAD_S) / dt_s))
+    if not (0 <= k0 < n and abs(record.t_s[k0] - k0 * dt_s) < 1e-9 and len(record.inputs) >= n):
+        raise ValueError(f"the record does not cover steps {k0}..{n} of the bump run")
+    q0, v0, inputs = record.q[k0], record.v[k0], record.inputs[k0:n]
+    key = (k0, n)
+    base = None if cache is None else cache.get(key)
+    if base is None:
+        base = rigid_walking_replay(robot, params, q0, v0, inputs, np.zeros((n - k0, 3)), dt_s)
+        if cache is not None:
+            cache[key] = base
+    bump = rigid_walking_replay(robot, params, q0, v0, inputs, diff.hand_force_n[k0:], dt_s)
+    zmp = medfilt(bump.zmp_m[:, axis], 11) - medfilt(base.zmp_m[:, axis], 11)  # as walking_difference
+    sel = (diff.valid & diff.window)[k0:]
+    out = {"zmp_shift_predicted_m": _signed_peak(zmp[sel]),
+           "zmp_shift_unfiltered_predicted_m": _signed_peak((bump.zmp_m - base.zmp_m)[sel, axis]),
+           "com_dev_predicted_m": _signed_peak((bump.com_m - base.com_m)[sel, axis]),
+           "body_com_dev_predicted_m": _signed_peak((bump.body_com_m - base.body_com_m)[sel, axis]),
+           "hand_dev_predicted_m": _signed_peak((bump.hand_m - base.hand_m)[sel, axis]),
+           "ground_force_predicted_n": _signed_peak((bump.ground_force_n - base.ground_force_n)[sel, axis]),
+           "replay_start_s": k0 * dt_s, "impact_steps": [k0 + i for i in base.impacts]}
+    if baseline is not None:
+        dart_zmp = medfilt(np.nan_to_num(baseline.zmp_raw[k0:n, axis]), 11)
+        out["replay_drift_com_m"] = float(np.abs(base.com_m - baseline.com[k0:n])[sel].max())
+        out["replay_drift_zmp_m"] = float(np.abs(medfilt(base.zmp_m[:, axis], 11) - dart_zmp)[sel].max())
+    return out

@@ -152,6 +152,38 @@ class WalkLog:
         return cls(control=RunLog(**ctrl), **rest)
 
 
+@dataclass(frozen=True)
+class QpInputRecord:
+    """What the whole-body QP was given at each 1 kHz step of a walk (n steps): ``t_s`` (n,) the
+    time at the start of the step (s), ``q`` (n, nq), ``v`` (n, nv) the simulated state it read
+    (Pinocchio convention), ``inputs`` its :class:`WbcInput` (references, contact set, swing feet)."""
+
+    t_s: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    inputs: tuple[WbcInput, ...]
+
+
+class QpInputRecorder:
+    """Optional recorder of a :class:`WalkingLoop`: keeps the state and the input of every QP
+    solve (copies; the loop's behaviour and log are unchanged). :meth:`build` gives the record."""
+
+    def __init__(self) -> None:
+        self._t: list[float] = []
+        self._q: list[np.ndarray] = []
+        self._v: list[np.ndarray] = []
+        self._inputs: list[WbcInput] = []
+
+    def record(self, state: SimState, inp: WbcInput) -> None:
+        self._t.append(float(state.t_s))
+        self._q.append(np.array(state.q, dtype=float))
+        self._v.append(np.array(state.v, dtype=float))
+        self._inputs.append(inp)
+
+    def build(self) -> QpInputRecord:
+        return QpInputRecord(np.array(self._t), np.array(self._q), np.array(self._v), tuple(self._inputs))
+
+
 def _com_reference(chat: np.ndarray, u: np.ndarray, tau_s: float, z_m: float) -> ComReference:
     """Eq. 2 integrated from chat (3 x 2) over tau_s under jerk u (2,), constant height z: the
     terms of ``com_step`` on Python floats (every 1 kHz step; numpy's per-call cost dominated)."""
@@ -169,12 +201,15 @@ class WalkingLoop:
     :meth:`qp_input` (CoM and hand references, feet in contact, landing detection, swing
     references), the whole-body QP, :meth:`step_simulator` and :meth:`log_step` (measured ZMP,
     slip, landing peaks, fall criteria). :meth:`run` runs them all and returns the
-    :class:`WalkLog`. Holds the run's state; use once."""
+    :class:`WalkLog`; an optional ``recorder`` (:class:`QpInputRecorder`) keeps each QP's state
+    and input. Holds the run's state; use once."""
 
     def __init__(self, robot: Robot, simulator: Simulator, scenario: Scenario, config: ControllerConfig,
                  settings: PreviewSettings, solver: Solver, params: WalkingParams | None = None, *,
-                 duration_s: float | None = None, rescue: Solver | None = None) -> None:
+                 duration_s: float | None = None, rescue: Solver | None = None,
+                 recorder: QpInputRecorder | None = None) -> None:
         p = WalkingParams() if params is None else params
+        self.recorder = recorder
         self.robot, self.simulator, self.scenario, self.config, self.settings, self.params = (
             robot, simulator, scenario, config, settings, p)
         model = self.model = robot.model
@@ -433,6 +468,8 @@ class WalkingLoop:
                 if step == 0:  # the first update builds or loads the solvers: not part of the loop's timing
                     self.t_wall0 = time.perf_counter()
             inp = self.qp_input(step, state)
+            if self.recorder is not None:
+                self.recorder.record(state, inp)
             try:
                 res = self.wbc.solve(state.q, state.v, inp)
             except WbcSolveError as err:
@@ -476,9 +513,11 @@ def run_walking(
     duration_s: float | None = None,
     rescue: Solver | None = None,
     on_update: Callable[[int, PreviewDecision], None] | None = None,
+    recorder: QpInputRecorder | None = None,
 ) -> WalkLog:
     """Walk the scenario with the preview controller ``config`` in the loop (module docstring):
     ``WalkingLoop(...).run(on_update)``. ``on_update(k, decision)`` is called after the k-th
-    preview update (progress bars, or to keep the instances the controller faced)."""
+    preview update (progress bars, or to keep the instances the controller faced); ``recorder``
+    (optional) keeps what the QP was given at every step."""
     return WalkingLoop(robot, simulator, scenario, config, settings, solver, params, duration_s=duration_s,
-                       rescue=rescue).run(on_update)
+                       rescue=rescue, recorder=recorder).run(on_update)

@@ -23,13 +23,14 @@ what it leaves out.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
 
 from ocp_preview.robot import Robot
-from ocp_preview.wbc.partial_com import partial_com_position
+from ocp_preview.wbc.partial_com import PartialComModel, partial_com_position
 from ocp_preview.wbc.qp import WbcInput, WbcParams, WholeBodyQP
 from ocp_preview.wbc.tasks import ComReference, HandReference
 
@@ -162,6 +163,35 @@ class StandingClosedLoop:
         return self.y_q[0:3] @ dq
 
 
+def rigid_contact_dynamics(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
+                           hand_force_n: np.ndarray, hand_id: int,
+                           sole_ids: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Forward dynamics of the robot at (q, v) under the actuated torques ``tau`` and the world
+    force ``hand_force_n`` (3,) at the origin of frame ``hand_id``, with the soles ``sole_ids`` held
+    rigid (6D, world-aligned: J a + Jdot v = 0): [M  -Jc^T; Jc  0] [a; lambda] = [-h + S^T tau +
+    J_h^T F; -Jdot v]. Returns a (nv,) and the sole wrenches (n_soles, 6: force N, moment N m about
+    the sole frame's origin, world). Leaves ``data`` with the kinematics and frame placements at q."""
+    nv = model.nv
+    pin.computeAllTerms(model, data, q, v)
+    pin.updateFramePlacements(model, data)
+    jc = np.vstack([pin.getFrameJacobian(model, data, i, LWA) for i in sole_ids])
+    drift = np.concatenate([pin.getFrameClassicalAcceleration(model, data, i, LWA).vector for i in sole_ids])
+    jh = pin.getFrameJacobian(model, data, hand_id, LWA)[:3]
+    gen = -data.nle + jh.T @ hand_force_n
+    gen[6:] += tau
+    nc = jc.shape[0]
+    sol = np.linalg.solve(np.block([[data.M, -jc.T], [jc, np.zeros((nc, nc))]]), np.concatenate([gen, -drift]))
+    return sol[:nv], sol[nv:].reshape(-1, 6)
+
+
+def sole_wrench_zmp(data: pin.Data, sole_ids: list[int], wrenches: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(ZMP (2,) on the ground plane z = 0 (m), total contact force (3,) (N)) of the sole wrenches
+    of :func:`rigid_contact_dynamics` (``data``: frame placements of the same state)."""
+    total_f = wrenches[:, :3].sum(axis=0)
+    n_o = sum(np.cross(data.oMf[i].translation, w[:3]) + w[3:] for i, w in zip(sole_ids, wrenches, strict=True))
+    return np.array([-n_o[1] / total_f[2], n_o[0] / total_f[2]]), total_f
+
+
 def rigid_closed_loop_response(robot: Robot, params: WbcParams, k_s2: float, c_s1: float, force_n: np.ndarray,
                                dt_s: float) -> ClosedLoopResponse:
     """The same closed loop without the linearisation: the QP solved at every step from the state,
@@ -193,20 +223,8 @@ def rigid_closed_loop_response(robot: Robot, params: WbcParams, k_s2: float, c_s
     for k in range(n + 1):
         tau = qp.solve(q, v, inp).tau
         fk = f[k - 1] if k else np.zeros(3)
-        pin.computeAllTerms(model, data, q, v)
-        pin.updateFramePlacements(model, data)
-        jc = np.vstack([pin.getFrameJacobian(model, data, i, LWA) for i in sole_ids])
-        drift = np.concatenate([pin.getFrameClassicalAcceleration(model, data, i, LWA).vector for i in sole_ids])
-        jh = pin.getFrameJacobian(model, data, hand_id, LWA)[:3]
-        gen = -data.nle + jh.T @ fk
-        gen[6:] += tau
-        nc = jc.shape[0]
-        sol = np.linalg.solve(np.block([[data.M, -jc.T], [jc, np.zeros((nc, nc))]]),
-                              np.concatenate([gen, -drift]))
-        a, lam = sol[:nv], sol[nv:].reshape(-1, 6)
-        total_f = lam[:, :3].sum(axis=0)
-        n_o = sum(np.cross(data.oMf[i].translation, w[:3]) + w[3:] for i, w in zip(sole_ids, lam, strict=True))
-        zmp = np.array([-n_o[1] / total_f[2], n_o[0] / total_f[2]])
+        a, lam = rigid_contact_dynamics(model, data, q, v, tau, fk, hand_id, sole_ids)
+        zmp, total_f = sole_wrench_zmp(data, sole_ids, lam)
         row = np.concatenate([data.oMf[hand_id].translation, pin.centerOfMass(model, data, q),
                               partial_com_position(model, q, arm_root), total_f, zmp])
         if k == 0:
@@ -216,3 +234,91 @@ def rigid_closed_loop_response(robot: Robot, params: WbcParams, k_s2: float, c_s
         v = v + dt_s * a
         q = pin.integrate(model, q, dt_s * v)
     return ClosedLoopResponse(rows[:, 0:3], rows[:, 3:6], rows[:, 6:9], rows[:, 12:14], rows[:, 9:12])
+
+
+def impact_projection(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray,
+                      sole_ids: list[int]) -> np.ndarray:
+    """The velocity (nv,) just after an inelastic impact at q that stops the soles ``sole_ids``
+    (6D, world-aligned): the kinetic-metric projection of v onto Jc v = 0,
+    [M  -Jc^T; Jc  0] [v+; Lambda] = [M v; 0] (Lambda the contact impulse)."""
+    nv = model.nv
+    pin.computeAllTerms(model, data, q, v)
+    pin.updateFramePlacements(model, data)
+    jc = np.vstack([pin.getFrameJacobian(model, data, i, LWA) for i in sole_ids])
+    nc = jc.shape[0]
+    sol = np.linalg.solve(np.block([[data.M, -jc.T], [jc, np.zeros((nc, nc))]]),
+                          np.concatenate([data.M @ v, np.zeros(nc)]))
+    return sol[:nv]
+
+
+@dataclass(frozen=True)
+class RigidWalk:
+    """A rigid replay of a walk (n steps): ``hand_m``, ``com_m`` (whole body), ``body_com_m``
+    (without the arm) (n, 3) after each step (m); ``zmp_m`` (n, 2) and ``ground_force_n`` (n, 3,
+    total contact force on the robot) during each step; ``impacts`` the steps whose start
+    projected v (a sole joined the contact set)."""
+
+    hand_m: np.ndarray
+    com_m: np.ndarray
+    body_com_m: np.ndarray
+    zmp_m: np.ndarray
+    ground_force_n: np.ndarray
+    impacts: tuple[int, ...]
+
+
+def rigid_walking_replay(robot: Robot, params: WbcParams, q0: np.ndarray, v0: np.ndarray,
+                         inputs: Sequence[WbcInput], force_n: np.ndarray, dt_s: float) -> RigidWalk:
+    """Replay recorded QP inputs on the rigid-body robot: from (q0, v0), step k solves the QP
+    ``params`` on ``inputs[k]`` at the current state and integrates the rigid-contact dynamics
+    (:func:`rigid_contact_dynamics`, the soles of ``inputs[k].contacts`` rigid) under its torques
+    and ``force_n[k]`` (N, at the hand), semi-implicit Euler at ``dt_s``. At the first step and
+    whenever a sole joins the contact set, v is first projected by an inelastic impact
+    (:func:`impact_projection`); a sole that leaves it is released."""
+    model = robot.model
+    data = model.createData()
+    hand_id = model.getFrameId(robot.hand_frame)
+    body = PartialComModel(model, params.com_exclude_joint or robot.arm_joints[0])
+    qp = WholeBodyQP(model, robot.wbc, params)
+    f = np.asarray(force_n, dtype=float)
+    n = len(inputs)
+    if f.shape != (n, 3):
+        raise ValueError(f"force_n must be ({n}, 3), got {f.shape}")
+    q, v = np.array(q0, dtype=float), np.array(v0, dtype=float)
+    pos = np.empty((n + 1, 9))
+
+    def positions() -> np.ndarray:  # hand, CoM, CoM without the arm from data at the current state
+        return np.concatenate([data.oMf[hand_id].translation, data.com[0], body.position_velocity(data)[0]])
+
+    zmp, ground = np.empty((n, 2)), np.empty((n, 3))
+    impacts = []
+    prev: set[str] = set()
+    for k, inp in enumerate(inputs):
+        sole_ids = [model.getFrameId(c) for c in inp.contacts]
+        if k == 0 or set(inp.contacts) - prev:
+            v = impact_projection(model, data, q, v, sole_ids)
+            impacts.append(k)
+        prev = set(inp.contacts)
+        tau = qp.solve(q, v, inp).tau
+        a, lam = rigid_contact_dynamics(model, data, q, v, tau, f[k], hand_id, sole_ids)
+        zmp[k], ground[k] = sole_wrench_zmp(data, sole_ids, lam)
+        pos[k] = positions()
+        v = v + dt_s * a
+        q = pin.integrate(model, q, dt_s * v)
+    pin.centerOfMass(model, data, q, v)  # forward kinematics at (q, v) too
+    pin.updateFramePlacements(model, data)
+    pos[n] = positions()
+    return RigidWalk(pos[1:, 0:3], pos[1:, 3:6], pos[1:, 6:9], zmp, ground, tuple(impacts))
+
+
+def rigid_walking_response(robot: Robot, params: WbcParams, q0: np.ndarray, v0: np.ndarray,
+                           inputs: Sequence[WbcInput], force_n: np.ndarray, dt_s: float,
+                           base: RigidWalk | None = None) -> ClosedLoopResponse:
+    """The response of the rigid walking loop to ``force_n`` (n, 3): :func:`rigid_walking_replay`
+    with the force minus the same replay without it (``base`` if already computed; the replay's
+    own drift from the walk it was recorded on cancels), sample k after (hand, CoMs) and during
+    (ZMP, ground force) step k."""
+    bump = rigid_walking_replay(robot, params, q0, v0, inputs, force_n, dt_s)
+    if base is None:
+        base = rigid_walking_replay(robot, params, q0, v0, inputs, np.zeros((len(inputs), 3)), dt_s)
+    return ClosedLoopResponse(bump.hand_m - base.hand_m, bump.com_m - base.com_m, bump.body_com_m - base.body_com_m,
+                              bump.zmp_m - base.zmp_m, bump.ground_force_n - base.ground_force_n)
