@@ -448,8 +448,8 @@ def _print_summary(label: str, s: dict) -> None:
     rigid = s["variants"].get("rigid-closed-loop")
     if rigid is not None:
         print(f"  rigid-closed-loop: dZMP/dK sign agrees {rigid['sign_agreement']}/{rigid['sign_pairs']}, ZMP "
-              f"rel. error median {rigid['rel_error_median']:.0%} worst {rigid['rel_error_worst']:.0%}; hand "
-              f"median {rigid['hand']['rel_error_median']:.0%} worst {rigid['hand']['rel_error_worst']:.0%}")
+              f"rel. error median {rigid['rel_error_median']:.1%} worst {rigid['rel_error_worst']:.1%}; hand "
+              f"median {rigid['hand']['rel_error_median']:.2%} worst {rigid['hand']['rel_error_worst']:.2%}")
 
 
 def main(argv: list[str] | None = None) -> int:

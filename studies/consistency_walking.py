@@ -14,7 +14,8 @@ of the first single support, ``double`` the middle of the second double support.
 own force events are removed. Walking moves the ZMP, CoM and hand by themselves, so every
 measured shift is the bump run minus the baseline run with the same K, C and QP, sample by
 sample; samples where the two runs do not have the same feet in QP contact (a landing detected a
-step apart), widened by ``CONTACT_GUARD_S``, are left out of the peaks. The ground force is the
+step apart), widened by ``CONTACT_GUARD_S``, and the run's last half window of the ZMP's median
+filter are left out of the peaks. The ground force is the
 momentum rate: the horizontal contact force is M cdd - F (CoM from the model at the simulated
 state, second derivative by a Savitzky-Golay filter).
 """
@@ -46,6 +47,9 @@ CONTACT_GUARD_S = 0.02
 SETTLE_S = 0.6
 #: Savitzky-Golay window (samples) of the CoM acceleration.
 SAVGOL_WINDOW = 31
+#: Median filter (samples, 1 ms each) of the raw ZMP: 1 ms contact spikes. The last half window of a
+#: run is left out of the peaks: the filter pads there, and a spike in it passed as a shift.
+ZMP_MEDIAN = 11
 #: The rigid replay (``rigid_walking_variant``) starts this long (s) before the bump.
 REPLAY_LEAD_S = 0.05
 
@@ -115,10 +119,10 @@ def hand_positions(robot: Robot, q: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class WalkingDifference:
     """Bump run minus baseline over the bump run's samples (n): ``t_s``, ``zmp_m`` (n, 2, the raw
-    ZMP median-filtered over 11 ms), ``com_m``, ``hand_m`` (n, 3), ``ground_force_n`` (n, 3,
+    ZMP median-filtered over ZMP_MEDIAN ms), ``com_m``, ``hand_m`` (n, 3), ``ground_force_n`` (n, 3,
     momentum rate minus the hand force), ``hand_force_n`` (n, 3) the bump, ``valid`` (n,) the
-    samples with the same feet in QP contact in both runs (guarded), ``window`` (n,) from the bump
-    start on."""
+    samples with the same feet in QP contact in both runs (guarded), and not in the filter's
+    padded end, ``window`` (n,) from the bump start on."""
 
     t_s: np.ndarray
     zmp_m: np.ndarray
@@ -136,7 +140,8 @@ def walking_difference(robot: Robot, bump: WalkLog, base: WalkLog, t_bump_start_
     n = min(len(bump.t_s), len(base.t_s))
     if not np.allclose(bump.t_s[:n], base.t_s[:n]):
         raise ValueError("bump run and baseline are not on the same time grid")
-    zmp = np.column_stack([medfilt(np.nan_to_num(x.zmp_raw[:n, j]), 11) for x in (bump, base) for j in (0, 1)])
+    zmp = np.column_stack([medfilt(np.nan_to_num(x.zmp_raw[:n, j]), ZMP_MEDIAN) for x in (bump, base)
+                           for j in (0, 1)])
     d_zmp = zmp[:, :2] - zmp[:, 2:]
     d_com = bump.com[:n] - base.com[:n]
     d_hand = hand_positions(robot, bump.q[:n]) - hand_positions(robot, base.q[:n])
@@ -146,6 +151,7 @@ def walking_difference(robot: Robot, bump: WalkLog, base: WalkLog, t_bump_start_
     mismatch = np.any(bump.qp_contacts[:n] != base.qp_contacts[:n], axis=1)
     guard = int(round(CONTACT_GUARD_S / dt_s))
     bad = np.convolve(mismatch.astype(float), np.ones(2 * guard + 1), mode="same") > 0
+    bad[n - ZMP_MEDIAN // 2:] = True  # the median filter's padded end
     return WalkingDifference(bump.t_s[:n], d_zmp, d_com, d_hand, ground, d_force, ~bad,
                              bump.t_s[:n] >= t_bump_start_s)
 
@@ -189,7 +195,7 @@ def rigid_walking_variant(robot: Robot, params: WbcParams, record: QpInputRecord
         if cache is not None:
             cache[key] = base
     bump = rigid_walking_replay(robot, params, q0, v0, inputs, diff.hand_force_n[k0:], dt_s)
-    zmp = medfilt(bump.zmp_m[:, axis], 11) - medfilt(base.zmp_m[:, axis], 11)  # as walking_difference
+    zmp = medfilt(bump.zmp_m[:, axis], ZMP_MEDIAN) - medfilt(base.zmp_m[:, axis], ZMP_MEDIAN)  # as measured
     sel = (diff.valid & diff.window)[k0:]
     out = {"zmp_shift_predicted_m": _signed_peak(zmp[sel]),
            "zmp_shift_unfiltered_predicted_m": _signed_peak((bump.zmp_m - base.zmp_m)[sel, axis]),
@@ -199,7 +205,7 @@ def rigid_walking_variant(robot: Robot, params: WbcParams, record: QpInputRecord
            "ground_force_predicted_n": _signed_peak((bump.ground_force_n - base.ground_force_n)[sel, axis]),
            "replay_start_s": k0 * dt_s, "impact_steps": [k0 + i for i in base.impacts]}
     if baseline is not None:
-        dart_zmp = medfilt(np.nan_to_num(baseline.zmp_raw[k0:n, axis]), 11)
+        dart_zmp = medfilt(np.nan_to_num(baseline.zmp_raw[k0:n, axis]), ZMP_MEDIAN)
         out["replay_drift_com_m"] = float(np.abs(base.com_m - baseline.com[k0:n])[sel].max())
-        out["replay_drift_zmp_m"] = float(np.abs(medfilt(base.zmp_m[:, axis], 11) - dart_zmp)[sel].max())
+        out["replay_drift_zmp_m"] = float(np.abs(medfilt(base.zmp_m[:, axis], ZMP_MEDIAN) - dart_zmp)[sel].max())
     return out

@@ -36,6 +36,7 @@ def test_baseline_subtraction(diffs):
         assert np.abs(d.zmp_m[before]).max() < 1e-9 and np.abs(d.hand_m[before]).max() < 1e-9
         assert np.all(np.isfinite(d.zmp_m)) and np.all(np.isfinite(d.hand_m)) and np.all(np.isfinite(d.com_m))
         np.testing.assert_allclose(d.hand_force_n, np.array([BUMP.value(t - 1e-3) for t in d.t_s]), atol=1e-9)
+        assert not d.valid[-(cw.ZMP_MEDIAN // 2):].any()  # the ZMP filter's padded end is left out
 
 
 def test_measured_peaks_follow_the_push(diffs):
