@@ -136,7 +136,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rigid-closed-loop", action="store_true",
                    help="also the variant rigid-closed-loop: the QP on the rigid-body robot, not linearised "
                    "(standing: from rest; walking: the no-bump walk's recorded QP inputs replayed from its "
-                   "state before the bump, with and without the bump); about as slow as the simulation")
+                   "state before the bump, with and without the bump, contact-triggered landings); about as "
+                   "slow as the simulation")
     p.add_argument("--no-progress", action="store_true")
     add_robot_option(p)
     return p
@@ -407,7 +408,8 @@ def walking_case(robot, sim, terms: dict, mode: str, case: cw.WalkingCase, scena
     variants = _variants(K, C, force, axis, terms, loop)
     if record is not None:
         variants["rigid-closed-loop"] = cw.rigid_walking_variant(robot, qp_params(mode, robot.arm_joints), record,
-                                                                 diff, t0, axis, sim.dt_s, rigid_cache, baseline)
+                                                                 diff, t0, axis, sim.dt_s, rigid_cache, baseline,
+                                                                 scenario)
     return {"fell": bool(log.fell or baseline.fell), "fall_reason": log.fall_reason or baseline.fall_reason,
             **cw.measure_walking(diff, axis), **predict(K, C, force, axis, terms, balance, hand_mass, loop=loop),
             "realised": fit, "variants": variants, "real_time_factor": log.real_time_factor}

@@ -33,8 +33,9 @@ from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.robot import Robot
 from ocp_preview.runs.walking import QpInputRecord, QpInputRecorder, WalkLog, run_walking
 from ocp_preview.scenario.scenario import ForceEvent, Scenario
+from ocp_preview.scenario.swing import foot_reference
 from ocp_preview.sim.base import Simulator
-from ocp_preview.sim.qp_closed_loop import RigidWalk, rigid_walking_replay
+from ocp_preview.sim.qp_closed_loop import LandingDetection, RigidWalk, rigid_walking_replay
 from ocp_preview.solvers.registry import make_solver
 from ocp_preview.studies.common import paper_scenario
 from ocp_preview.studies.walk_four_controllers import horizon_for, walking_params
@@ -173,28 +174,42 @@ def measure_walking(diff: WalkingDifference, axis: int) -> dict:
     }
 
 
+def landing_detection(robot: Robot, scenario: Scenario, k0: int, n: int, dt_s: float) -> LandingDetection:
+    """Contact-triggered landings for a rigid replay of steps k0..n-1 of a walk of ``run_walk``: the
+    plan's contact phases on the walking loop's grid, its landing threshold and descent."""
+    p = walking_params(robot, "reference")
+    t = dt_s * np.arange(1, n + 1)
+    planned = {robot.right_sole_frame: foot_reference(scenario, "right", t, p.swing_clearance_m).planned_contact[k0:],
+               robot.left_sole_frame: foot_reference(scenario, "left", t, p.swing_clearance_m).planned_contact[k0:]}
+    return LandingDetection(planned, p.landing_min_contacts, p.landing_descent_m_s)
+
+
 def rigid_walking_variant(robot: Robot, params: WbcParams, record: QpInputRecord, diff: WalkingDifference,
                           t_bump_start_s: float, axis: int, dt_s: float,
-                          cache: dict[tuple, RigidWalk] | None = None, baseline: WalkLog | None = None) -> dict:
+                          cache: dict[tuple, RigidWalk] | None = None, baseline: WalkLog | None = None,
+                          scenario: Scenario | None = None) -> dict:
     """Peaks along ``axis`` of the rigid walking loop (``sim.qp_closed_loop.rigid_walking_replay``):
     the baseline's recorded QP inputs (``record``) replayed on the rigid-body robot from the
     baseline's state REPLAY_LEAD_S before the bump, with the bump (``diff.hand_force_n``) minus
     without, the ZMP median-filtered as the measured one, over the samples the measurement uses
     (valid, from the bump start on). ``cache`` keeps the no-bump replays of this ``record``
     (keyed by start and length). With ``baseline`` (the DART walk ``record`` is from) also the
-    replay's own drift from it over those samples: largest |CoM| and |ZMP| difference (m)."""
+    replay's own drift from it over those samples: largest |CoM| and |ZMP| difference (m). With
+    ``scenario`` (the walk's) the replays land by themselves (``landing_detection``), else on the
+    record's landings."""
     n = len(diff.t_s)
     k0 = int(round((t_bump_start_s - REPLAY_LEAD_S) / dt_s))
     if not (0 <= k0 < n and abs(record.t_s[k0] - k0 * dt_s) < 1e-9 and len(record.inputs) >= n):
         raise ValueError(f"the record does not cover steps {k0}..{n} of the bump run")
     q0, v0, inputs = record.q[k0], record.v[k0], record.inputs[k0:n]
-    key = (k0, n)
+    landing = None if scenario is None else landing_detection(robot, scenario, k0, n, dt_s)
+    key = (k0, n, landing is not None)
     base = None if cache is None else cache.get(key)
     if base is None:
-        base = rigid_walking_replay(robot, params, q0, v0, inputs, np.zeros((n - k0, 3)), dt_s)
+        base = rigid_walking_replay(robot, params, q0, v0, inputs, np.zeros((n - k0, 3)), dt_s, landing)
         if cache is not None:
             cache[key] = base
-    bump = rigid_walking_replay(robot, params, q0, v0, inputs, diff.hand_force_n[k0:], dt_s)
+    bump = rigid_walking_replay(robot, params, q0, v0, inputs, diff.hand_force_n[k0:], dt_s, landing)
     zmp = medfilt(bump.zmp_m[:, axis], ZMP_MEDIAN) - medfilt(base.zmp_m[:, axis], ZMP_MEDIAN)  # as measured
     sel = (diff.valid & diff.window)[k0:]
     out = {"zmp_shift_predicted_m": _signed_peak(zmp[sel]),
@@ -203,8 +218,11 @@ def rigid_walking_variant(robot: Robot, params: WbcParams, record: QpInputRecord
            "body_com_dev_predicted_m": _signed_peak((bump.body_com_m - base.body_com_m)[sel, axis]),
            "hand_dev_predicted_m": _signed_peak((bump.hand_m - base.hand_m)[sel, axis]),
            "ground_force_predicted_n": _signed_peak((bump.ground_force_n - base.ground_force_n)[sel, axis]),
-           "replay_start_s": k0 * dt_s, "impact_steps": [k0 + i for i in base.impacts]}
+           "replay_start_s": k0 * dt_s, "impact_steps": [k0 + i for i in base.impacts],
+           "bump_impact_steps": [k0 + i for i in bump.impacts], "landing": "detected" if landing else "recorded"}
     if baseline is not None:
+        switch = np.flatnonzero(np.any(baseline.qp_contacts[1:n] & ~baseline.qp_contacts[:n - 1], axis=1)) + 1
+        out["dart_landing_steps"] = [int(i) for i in switch if i >= k0]  # the walking loop's QP landings
         dart_zmp = medfilt(np.nan_to_num(baseline.zmp_raw[k0:n, axis]), ZMP_MEDIAN)
         out["replay_drift_com_m"] = float(np.abs(base.com_m - baseline.com[k0:n])[sel].max())
         out["replay_drift_zmp_m"] = float(np.abs(medfilt(base.zmp_m[:, axis], ZMP_MEDIAN) - dart_zmp)[sel].max())

@@ -14,6 +14,7 @@ from ocp_preview.runs.walking import QpInputRecorder, WalkLog
 from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.qp_closed_loop import (
+    LandingDetection,
     impact_projection,
     rigid_contact_dynamics,
     rigid_walking_replay,
@@ -108,6 +109,45 @@ def test_contact_switch_projects_v(robot):
     assert walk.impacts == (0, 30)
     assert np.all(np.isfinite(walk.zmp_m))
     np.testing.assert_allclose(walk.ground_force_n[:, 2], robot.mass_kg * 9.81, rtol=0.1)
+
+
+def test_contact_triggered_landing(robot):
+    """With ``LandingDetection`` the replay lands a planned sole when it reaches the ground, not
+    when the record does: never without the plan, later than a record that lands it in the air,
+    and a record that never lands it is overridden."""
+    model, params = robot.model, qp_params("consistent", robot.arm_joints)
+    data = model.createData()
+    q0 = np.array(robot.q_nominal)
+    pin.framesForwardKinematics(model, data, q0)
+    hand = data.oMf[model.getFrameId(robot.hand_frame)].translation.copy()
+    com = partial_com_position(model, q0, params.com_exclude_joint)
+    left = data.oMf[model.getFrameId(robot.left_sole_frame)]
+    zero3 = np.zeros(3)
+
+    def swing(dz):
+        return {robot.left_sole_frame: FrameReference(pin.SE3(left.rotation, left.translation + [0.0, 0.0, dz]),
+                                                      np.zeros(6), np.zeros(6))}
+
+    single = WbcInput(ComReference(com, zero3, zero3), HandReference(hand, zero3, zero3, K, 2 * np.sqrt(K)),
+                      (robot.right_sole_frame,), swing(0.002))
+    down = replace(single, swing=swing(-0.003))
+    both = replace(single, contacts=tuple(robot.sole_frames), swing={})
+    n = 80
+    never = [single] * 25 + [down] * (n - 25)  # the record never lands the left sole
+    early = [single] * 25 + [both] * (n - 25)  # the record lands it while it is still up
+    plan = {robot.right_sole_frame: np.ones(n, bool), robot.left_sole_frame: np.arange(n) >= 25}
+    landing = LandingDetection(plan, 2, 0.05)
+    zero = np.zeros((n, 3))
+    run = lambda inputs, detect: rigid_walking_replay(robot, params, q0, np.zeros(model.nv), inputs, zero,  # noqa: E731
+                                                      1e-3, detect)
+    assert run(never, None).impacts == (0,)
+    j = run(never, landing).impacts
+    assert len(j) == 2 and 25 < j[1] < n
+    assert run(early, None).impacts == (0, 25)
+    late = run(early, landing).impacts
+    assert len(late) == 2 and late[1] > 25
+    unplanned = LandingDetection({**plan, robot.left_sole_frame: np.zeros(n, bool)}, 2, 0.05)
+    assert run(never, unplanned).impacts == (0,)
 
 
 def test_recorder_changes_nothing(walks):

@@ -19,11 +19,16 @@ This is the model of everything the QP realises: the hand mass it leaves to the 
 motion its other tasks allow (the still-body model's assumption), their couplings through the
 weights. Nonlinear effects (large hand excursions) and the simulator's compliant contacts are
 what it leaves out.
+
+Without the linearisation (the rigid closed loop): ``rigid_closed_loop_response`` solves the QP
+every step on the standing rigid-body robot; ``rigid_walking_replay`` does it on a walk, replaying
+the QP inputs recorded on it (``runs.walking.QpInputRecorder``) with the recorded contact set's
+soles rigid and an inelastic impact when a sole lands; both step ``rigid_contact_dynamics``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -32,7 +37,7 @@ import pinocchio as pin
 from ocp_preview.robot import Robot
 from ocp_preview.wbc.partial_com import PartialComModel, partial_com_position
 from ocp_preview.wbc.qp import WbcInput, WbcParams, WholeBodyQP
-from ocp_preview.wbc.tasks import ComReference, HandReference
+from ocp_preview.wbc.tasks import ComReference, FrameReference, HandReference
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 #: Tangent-space step of the finite differences (rad, m, and per second).
@@ -266,14 +271,33 @@ class RigidWalk:
     impacts: tuple[int, ...]
 
 
+@dataclass(frozen=True)
+class LandingDetection:
+    """Contact-triggered landings in a rigid replay, as the walking loop lands in the simulator:
+    ``planned`` sole frame -> (n,) bool, the plan has the sole on the ground at each replay step;
+    ``min_points``: sole contact points (``WbcRobotConfig.contact_points``) at or below the
+    ground z = 0 that make a planned sole land; ``descent_m_s``: descent speed (m/s) of the swing
+    reference of a sole the record has landed and the replay not yet."""
+
+    planned: Mapping[str, np.ndarray]
+    min_points: int
+    descent_m_s: float
+
+
 def rigid_walking_replay(robot: Robot, params: WbcParams, q0: np.ndarray, v0: np.ndarray,
-                         inputs: Sequence[WbcInput], force_n: np.ndarray, dt_s: float) -> RigidWalk:
+                         inputs: Sequence[WbcInput], force_n: np.ndarray, dt_s: float,
+                         landing: LandingDetection | None = None) -> RigidWalk:
     """Replay recorded QP inputs on the rigid-body robot: from (q0, v0), step k solves the QP
     ``params`` on ``inputs[k]`` at the current state and integrates the rigid-contact dynamics
-    (:func:`rigid_contact_dynamics`, the soles of ``inputs[k].contacts`` rigid) under its torques
-    and ``force_n[k]`` (N, at the hand), semi-implicit Euler at ``dt_s``. At the first step and
+    (:func:`rigid_contact_dynamics`, the soles in contact rigid) under its torques and
+    ``force_n[k]`` (N, at the hand), semi-implicit Euler at ``dt_s``. At the first step and
     whenever a sole joins the contact set, v is first projected by an inelastic impact
-    (:func:`impact_projection`); a sole that leaves it is released."""
+    (:func:`impact_projection`); a sole that leaves it is released. The soles in contact are
+    those of ``inputs[k].contacts``, or with ``landing`` the replay's own: lift-off as recorded,
+    and a planned sole lands when ``landing.min_points`` of its points reach the ground (held from
+    that step, a QP contact from the next, as the simulator's contacts reach the walking loop one
+    step late); the QP input then gets the replay's contact set, and the swing reference of a sole
+    the record landed earlier keeps descending at ``landing.descent_m_s``."""
     model = robot.model
     data = model.createData()
     hand_id = model.getFrameId(robot.hand_frame)
@@ -292,12 +316,14 @@ def rigid_walking_replay(robot: Robot, params: WbcParams, q0: np.ndarray, v0: np
     zmp, ground = np.empty((n, 2)), np.empty((n, 3))
     impacts = []
     prev: set[str] = set()
-    for k, inp in enumerate(inputs):
-        sole_ids = [model.getFrameId(c) for c in inp.contacts]
-        if k == 0 or set(inp.contacts) - prev:
+    own = _OwnLandings(robot, landing, inputs[0], dt_s) if landing is not None and n else None
+    for k, rec in enumerate(inputs):
+        inp, held = (rec, rec.contacts) if own is None else own.step(k, rec, model, data, q)
+        sole_ids = [model.getFrameId(c) for c in held]
+        if k == 0 or set(held) - prev:
             v = impact_projection(model, data, q, v, sole_ids)
             impacts.append(k)
-        prev = set(inp.contacts)
+        prev = set(held)
         tau = qp.solve(q, v, inp).tau
         a, lam = rigid_contact_dynamics(model, data, q, v, tau, f[k], hand_id, sole_ids)
         zmp[k], ground[k] = sole_wrench_zmp(data, sole_ids, lam)
@@ -310,15 +336,67 @@ def rigid_walking_replay(robot: Robot, params: WbcParams, q0: np.ndarray, v0: np
     return RigidWalk(pos[1:, 0:3], pos[1:, 3:6], pos[1:, 6:9], zmp, ground, tuple(impacts))
 
 
+class _OwnLandings:
+    """The contact sets of a replay with contact-triggered landings (``rigid_walking_replay``)."""
+
+    def __init__(self, robot: Robot, landing: LandingDetection, first: WbcInput, dt_s: float) -> None:
+        self.frames = tuple(robot.wbc.contact_points)
+        self.points = {f: np.asarray(robot.wbc.contact_points[f], dtype=float).reshape(-1, 3) for f in self.frames}
+        self.landing, self.dt_s = landing, dt_s
+        self.qp = set(first.contacts)  # the QP's contacts
+        self.held = set(first.contacts)  # the soles held rigid
+        self.joins: dict[str, int] = {}  # sole -> step it becomes a QP contact
+        self.last_swing: dict[str, tuple[FrameReference, int]] = {}
+        self.prev_rec: tuple[str, ...] = first.contacts
+
+    def step(self, k: int, rec: WbcInput, model: pin.Model, data: pin.Data,
+             q: np.ndarray) -> tuple[WbcInput, tuple[str, ...]]:
+        """(QP input, soles held) of step k from the recorded input ``rec`` at the state q."""
+        for f in self.frames:
+            if f in self.qp and f not in rec.contacts and f in self.prev_rec:  # lift-off as recorded
+                self.qp.discard(f)
+                self.held.discard(f)
+            if self.joins.get(f) == k:
+                self.qp.add(f)
+                del self.joins[f]
+        self.prev_rec = rec.contacts
+        armed = [f for f in self.frames if f not in self.held and self.landing.planned[f][k]]
+        if armed:
+            pin.framesForwardKinematics(model, data, q)
+            for f in armed:
+                oMf = data.oMf[model.getFrameId(f)]
+                z = self.points[f] @ oMf.rotation[2] + oMf.translation[2]
+                if int(np.sum(z <= 0.0)) >= self.landing.min_points:
+                    self.held.add(f)
+                    self.joins[f] = k + 1
+        swing = {}
+        for f in self.frames:
+            if f in self.qp:
+                continue
+            if f in rec.swing:
+                swing[f] = rec.swing[f]
+                self.last_swing[f] = (rec.swing[f], k)
+            else:  # the record landed it, the replay not yet: keep descending
+                ref, k_ref = self.last_swing[f]
+                pos = ref.placement.translation.copy()
+                pos[2] -= self.landing.descent_m_s * self.dt_s * (k - k_ref)
+                vel = ref.velocity.copy()
+                vel[2] = -self.landing.descent_m_s
+                swing[f] = FrameReference(pin.SE3(ref.placement.rotation, pos), vel, ref.acceleration)
+        contacts = tuple(f for f in self.frames if f in self.qp)
+        return replace(rec, contacts=contacts, swing=swing), tuple(f for f in self.frames if f in self.held)
+
+
 def rigid_walking_response(robot: Robot, params: WbcParams, q0: np.ndarray, v0: np.ndarray,
                            inputs: Sequence[WbcInput], force_n: np.ndarray, dt_s: float,
-                           base: RigidWalk | None = None) -> ClosedLoopResponse:
+                           base: RigidWalk | None = None,
+                           landing: LandingDetection | None = None) -> ClosedLoopResponse:
     """The response of the rigid walking loop to ``force_n`` (n, 3): :func:`rigid_walking_replay`
     with the force minus the same replay without it (``base`` if already computed; the replay's
     own drift from the walk it was recorded on cancels), sample k after (hand, CoMs) and during
-    (ZMP, ground force) step k."""
-    bump = rigid_walking_replay(robot, params, q0, v0, inputs, force_n, dt_s)
+    (ZMP, ground force) step k; ``landing``: see :func:`rigid_walking_replay`."""
+    bump = rigid_walking_replay(robot, params, q0, v0, inputs, force_n, dt_s, landing)
     if base is None:
-        base = rigid_walking_replay(robot, params, q0, v0, inputs, np.zeros((len(inputs), 3)), dt_s)
+        base = rigid_walking_replay(robot, params, q0, v0, inputs, np.zeros((len(inputs), 3)), dt_s, landing)
     return ClosedLoopResponse(bump.hand_m - base.hand_m, bump.com_m - base.com_m, bump.body_com_m - base.body_com_m,
                               bump.zmp_m - base.zmp_m, bump.ground_force_n - base.ground_force_n)
