@@ -62,6 +62,7 @@ from ocp_preview.models.arm_zmp import arm_momentum_terms, constrained_hand_mass
 from ocp_preview.models.standing_response import BALANCE_MODELS, predict_standing
 from ocp_preview.robots import load_robot
 from ocp_preview.runs import modes
+from ocp_preview.runs.walking import QpInputRecorder
 from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.qp_closed_loop import StandingClosedLoop, rigid_closed_loop_response
@@ -141,8 +142,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the consistent mode's model: the linearised closed loop of its QP (default) or the "
                    "still body with a moving arm")
     p.add_argument("--rigid-closed-loop", action="store_true",
-                   help="standing: also the variant rigid-closed-loop (the QP on the rigid-body robot, not "
-                   "linearised; about as slow as the simulation), and the linearisation errors")
+                   help="also the variant rigid-closed-loop: the QP on the rigid-body robot, not linearised "
+                   "(standing: from rest, with the linearisation errors; walking: the no-bump walk's recorded QP "
+                   "inputs replayed from its state before the bump, with and without the bump, contact-triggered "
+                   "landings); about as slow as the simulation")
     p.add_argument("--no-progress", action="store_true")
     add_robot_option(p)
     return p
@@ -432,9 +435,11 @@ def standing_case(robot, sim, terms: dict, mode: str, axis: int, bump: float, pe
 
 
 def walking_case(robot, sim, terms: dict, mode: str, case: cw.WalkingCase, scenario, baseline,
-                 model: tuple[str, str], loop: StandingClosedLoop) -> dict:
+                 model: tuple[str, str], loop: StandingClosedLoop, record=None,
+                 rigid_cache: dict | None = None) -> dict:
     """One walking case (``studies.consistency_walking``) against ``baseline`` (the no-bump walk of
-    the same K, C and mode)."""
+    the same K, C and mode); with ``record`` (the baseline's QP inputs) also the variant
+    rigid-closed-loop (``cw.rigid_walking_variant``, no-bump replays kept in ``rigid_cache``)."""
     event = cw.bump_event(scenario, case)
     log = cw.run_walk(robot, sim, scenario.with_changes(force_events=(event,)), case.k_s2, case.c_s1,
                       qp_params(mode, robot.arm_joints), cw.case_duration_s(scenario, case))
@@ -448,10 +453,14 @@ def walking_case(robot, sim, terms: dict, mode: str, case: cw.WalkingCase, scena
     n = len(diff.t_s)
     a_f = hand_force_acceleration(robot, log.q[:n], force, log.qp_contacts[:n])[:, axis]
     fit.update(fit_impedance_acceleration(diff.t_s, diff.hand_m[:, axis], a_f, sim.dt_s, t0 - 0.1))
+    variants = _variants(K, C, force, axis, terms, loop)
+    if record is not None:
+        variants["rigid-closed-loop"] = cw.rigid_walking_variant(robot, qp_params(mode, robot.arm_joints), record,
+                                                                 diff, t0, axis, sim.dt_s, rigid_cache, baseline,
+                                                                 scenario)
     return {"fell": bool(log.fell or baseline.fell), "fall_reason": log.fall_reason or baseline.fall_reason,
             **cw.measure_walking(diff, axis), **predict(K, C, force, axis, terms, balance, hand_mass, loop=loop),
-            "realised": fit, "variants": _variants(K, C, force, axis, terms, loop),
-            "real_time_factor": log.real_time_factor}
+            "realised": fit, "variants": variants, "real_time_factor": log.real_time_factor}
 
 
 def _ratio_stats(ratios: list[float]) -> dict | None:
@@ -628,10 +637,13 @@ def main(argv: list[str] | None = None) -> int:
                 case["linearisation"] = linearisation_errors(case)
         else:
             if (mode, K, C) not in baselines:
-                baselines[(mode, K, C)] = cw.run_walk(robot, sim, scenario, K, C, qp_params(mode, robot.arm_joints))
+                recorder = QpInputRecorder() if args.rigid_closed_loop else None
+                walk = cw.run_walk(robot, sim, scenario, K, C, qp_params(mode, robot.arm_joints), recorder=recorder)
+                baselines[(mode, K, C)] = (walk, None if recorder is None else recorder.build(), {})
             wcase = cw.WalkingCase(phase, bump, axis, peak, K, C)
-            case.update(walking_case(robot, sim, terms, mode, wcase, scenario, baselines[(mode, K, C)],
-                                     models[mode], loops(mode, K, C)))
+            walk, record, rigid_cache = baselines[(mode, K, C)]
+            case.update(walking_case(robot, sim, terms, mode, wcase, scenario, walk, models[mode], loops(mode, K, C),
+                                     record, rigid_cache))
         cases.append(case)
         results["cases"] = cases
         write_json_atomic(results_path, json_safe(results))
