@@ -37,7 +37,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy.signal import savgol_filter
+from scipy.signal import lfilter, savgol_filter
 
 from ocp_preview.argparsing import OneLineParser
 from ocp_preview.errors import InvalidInputError
@@ -47,6 +47,7 @@ from ocp_preview.models.hand import HandPreview, preview_hand
 from ocp_preview.robots import load_robot
 from ocp_preview.sim.qp_closed_loop import StandingClosedLoop
 from ocp_preview.studies import consistency as cs
+from ocp_preview.studies import consistency_walking as cw
 
 #: ARX orders of the body-reaction filter: poles, input taps (each input).
 ARX_POLES, ARX_TAPS = 2, 3
@@ -161,14 +162,8 @@ def run_filter(theta: np.ndarray, force: np.ndarray, edd: np.ndarray, keep: tupl
     """The filter's output (n,) for inputs along one axis; ``keep`` masks the force or the
     hand-acceleration taps."""
     b = theta[ARX_POLES:].reshape(ARX_TAPS, 2) * np.array(keep, dtype=float)
-    a = theta[:ARX_POLES]
-    u = np.column_stack([force, edd])
-    y = np.zeros(len(force))
-    for k in range(len(force)):
-        acc = sum(a[j] * y[k - 1 - j] for j in range(ARX_POLES) if k - 1 - j >= 0)
-        acc += sum(b[j] @ u[k - j] for j in range(ARX_TAPS) if k - j >= 0)
-        y[k] = acc
-    return y
+    a = np.concatenate([[1.0], -theta[:ARX_POLES]])
+    return lfilter(b[:, 0], a, np.asarray(force, dtype=float)) + lfilter(b[:, 1], a, np.asarray(edd, dtype=float))
 
 
 def closed_loop_hand(loop: StandingClosedLoop, arm: ArmMomentumTerms, force: np.ndarray
@@ -191,10 +186,6 @@ def identification_samples(loops: dict[float, StandingClosedLoop], terms: dict) 
             residual = zmp_cl - zmp_shift_a2(arm, hand_cl, edd_cl, force)
             out.append((force, model_hand(K, force, arm, me), zmp_cl, (hand_cl, residual)))
     return out
-
-
-def _peak(x: np.ndarray) -> float:
-    return float(x[int(np.argmax(np.abs(x)))])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -230,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
         for name, zmp in series.items():
             rows[name].append({**{k: c[k] for k in ("key", "plant", "phase", "K", "C", "bump_s", "direction",
                                                    "peak_n", "zmp_shift_measured_m") if k in c},
-                               "zmp_shift_predicted_m": _peak(zmp)})
+                               "zmp_shift_predicted_m": cw.signed_peak(zmp)})
     summary = {name: cs.summarise(r) for name, r in rows.items()}
     if "closed-loop" in (cases[0].get("variants") or {}):
         summary["closed-loop (linear, full)"] = cs.summarise(

@@ -151,11 +151,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _signed_peak(x: np.ndarray) -> float:
-    i = int(np.nanargmax(np.abs(x)))
-    return float(x[i])
-
-
 def fit_impedance(t_s: np.ndarray, dev_m: np.ndarray, force_n: np.ndarray, dt_s: float, m_model: float,
                   t_min_s: float) -> dict:
     """Constant-mass least-squares fit of m edd + k dev + c ded = F along one axis for t > ``t_min_s``:
@@ -221,10 +216,10 @@ def measure(log: StandingLog, axis: int) -> dict:
     ground = medfilt(log.ground_force[:, axis], 11)
     after = t >= BASELINE_S[1]
     return {
-        "zmp_shift_measured_m": _signed_peak((zmp - zmp[base].mean())[after]),
-        "com_dev_measured_m": _signed_peak((log.com[:, axis] - log.com[base, axis].mean())[after]),
-        "hand_dev_measured_m": _signed_peak((log.hand[:, axis] - log.hand_ref[axis])[after]),
-        "ground_force_measured_n": _signed_peak((ground - ground[base].mean())[after]),
+        "zmp_shift_measured_m": cw.signed_peak((zmp - zmp[base].mean())[after]),
+        "com_dev_measured_m": cw.signed_peak((log.com[:, axis] - log.com[base, axis].mean())[after]),
+        "hand_dev_measured_m": cw.signed_peak((log.hand[:, axis] - log.hand_ref[axis])[after]),
+        "ground_force_measured_n": cw.signed_peak((ground - ground[base].mean())[after]),
     }
 
 
@@ -234,7 +229,7 @@ def body_com_shift(robot, log: StandingLog, axis: int) -> float:
     t = log.t_s[::5]
     c = np.array([partial_com_position(robot.model, q, robot.arm_joints[0])[axis] for q in log.q[::5]])
     base = (t >= BASELINE_S[0]) & (t < BASELINE_S[1])
-    return _signed_peak((c - c[base].mean())[t >= BASELINE_S[1]])
+    return cw.signed_peak((c - c[base].mean())[t >= BASELINE_S[1]])
 
 
 def predict(K: float, C: float, force: np.ndarray, axis: int, terms: dict, balance: str,
@@ -243,18 +238,18 @@ def predict(K: float, C: float, force: np.ndarray, axis: int, terms: dict, balan
     ``closed-loop``: the response of ``loop``, which models the hand too) under ``force`` (n, 3)."""
     if balance == "closed-loop":
         r = loop.response(force, 1e-3)
-        return {"zmp_shift_predicted_m": _signed_peak(r.zmp_shift_m[:, axis]),
-                "com_dev_predicted_m": _signed_peak(r.com_shift_m[:, axis]),
-                "body_com_dev_predicted_m": _signed_peak(r.body_com_shift_m[:, axis]),
-                "hand_dev_predicted_m": _signed_peak(r.hand_dev_m[:, axis]),
-                "ground_force_predicted_n": _signed_peak(r.ground_force_n[:, axis])}
+        return {"zmp_shift_predicted_m": cw.signed_peak(r.zmp_shift_m[:, axis]),
+                "com_dev_predicted_m": cw.signed_peak(r.com_shift_m[:, axis]),
+                "body_com_dev_predicted_m": cw.signed_peak(r.body_com_shift_m[:, axis]),
+                "hand_dev_predicted_m": cw.signed_peak(r.hand_dev_m[:, axis]),
+                "ground_force_predicted_n": cw.signed_peak(r.ground_force_n[:, axis])}
     pred = predict_standing(K, C, force, 1e-3, terms["me"][hand_mass], terms["arm"][inverse],
                             terms["z"], balance)
     return {
-        "zmp_shift_predicted_m": _signed_peak(pred.zmp_shift_m[:, axis]),
-        "com_dev_predicted_m": _signed_peak(pred.com_shift_m[:, axis]) if np.any(pred.com_shift_m) else 0.0,
-        "hand_dev_predicted_m": _signed_peak(pred.hand_dev_m[:, axis]),
-        "ground_force_predicted_n": _signed_peak(-pred.ground_force_n[:, axis]),
+        "zmp_shift_predicted_m": cw.signed_peak(pred.zmp_shift_m[:, axis]),
+        "com_dev_predicted_m": cw.signed_peak(pred.com_shift_m[:, axis]) if np.any(pred.com_shift_m) else 0.0,
+        "hand_dev_predicted_m": cw.signed_peak(pred.hand_dev_m[:, axis]),
+        "ground_force_predicted_n": cw.signed_peak(-pred.ground_force_n[:, axis]),
     }
 
 
@@ -394,11 +389,11 @@ def _variants(K: float, C: float, force: np.ndarray, axis: int, terms: dict, loo
 def rigid_closed_loop_variant(robot, mode: str, K: float, C: float, force: np.ndarray, axis: int) -> dict:
     """Peaks of the rigid (not linearised) closed loop (``sim.qp_closed_loop.rigid_closed_loop_response``)."""
     r = rigid_closed_loop_response(robot, qp_params(mode, robot.arm_joints), K, C, force, 1e-3)
-    return {"zmp_shift_predicted_m": _signed_peak(r.zmp_shift_m[:, axis]),
-            "com_dev_predicted_m": _signed_peak(r.com_shift_m[:, axis]),
-            "body_com_dev_predicted_m": _signed_peak(r.body_com_shift_m[:, axis]),
-            "hand_dev_predicted_m": _signed_peak(r.hand_dev_m[:, axis]),
-            "ground_force_predicted_n": _signed_peak(r.ground_force_n[:, axis])}
+    return {"zmp_shift_predicted_m": cw.signed_peak(r.zmp_shift_m[:, axis]),
+            "com_dev_predicted_m": cw.signed_peak(r.com_shift_m[:, axis]),
+            "body_com_dev_predicted_m": cw.signed_peak(r.body_com_shift_m[:, axis]),
+            "hand_dev_predicted_m": cw.signed_peak(r.hand_dev_m[:, axis]),
+            "ground_force_predicted_n": cw.signed_peak(r.ground_force_n[:, axis])}
 
 
 def _me_axis(terms: dict, hand_mass: str, axis: int) -> float:

@@ -157,7 +157,8 @@ def walking_difference(robot: Robot, bump: WalkLog, base: WalkLog, t_bump_start_
                              bump.t_s[:n] >= t_bump_start_s)
 
 
-def _signed_peak(x: np.ndarray) -> float:
+def signed_peak(x: np.ndarray) -> float:
+    """The value of largest magnitude (its sign kept), NaN samples skipped."""
     i = int(np.nanargmax(np.abs(x)))
     return float(x[i])
 
@@ -166,10 +167,10 @@ def measure_walking(diff: WalkingDifference, axis: int) -> dict:
     """Peak shifts along ``axis`` (signed), over the valid samples from the bump start on."""
     sel = diff.valid & diff.window
     return {
-        "zmp_shift_measured_m": _signed_peak(diff.zmp_m[sel, axis]),
-        "com_dev_measured_m": _signed_peak(diff.com_m[sel, axis]),
-        "hand_dev_measured_m": _signed_peak(diff.hand_m[sel, axis]),
-        "ground_force_measured_n": _signed_peak(diff.ground_force_n[sel, axis]),
+        "zmp_shift_measured_m": signed_peak(diff.zmp_m[sel, axis]),
+        "com_dev_measured_m": signed_peak(diff.com_m[sel, axis]),
+        "hand_dev_measured_m": signed_peak(diff.hand_m[sel, axis]),
+        "ground_force_measured_n": signed_peak(diff.ground_force_n[sel, axis]),
         "contact_mismatch_samples": int(np.sum(diff.window & ~diff.valid)),
     }
 
@@ -212,12 +213,12 @@ def rigid_walking_variant(robot: Robot, params: WbcParams, record: QpInputRecord
     bump = rigid_walking_replay(robot, params, q0, v0, inputs, diff.hand_force_n[k0:], dt_s, landing)
     zmp = medfilt(bump.zmp_m[:, axis], ZMP_MEDIAN) - medfilt(base.zmp_m[:, axis], ZMP_MEDIAN)  # as measured
     sel = (diff.valid & diff.window)[k0:]
-    out = {"zmp_shift_predicted_m": _signed_peak(zmp[sel]),
-           "zmp_shift_unfiltered_predicted_m": _signed_peak((bump.zmp_m - base.zmp_m)[sel, axis]),
-           "com_dev_predicted_m": _signed_peak((bump.com_m - base.com_m)[sel, axis]),
-           "body_com_dev_predicted_m": _signed_peak((bump.body_com_m - base.body_com_m)[sel, axis]),
-           "hand_dev_predicted_m": _signed_peak((bump.hand_m - base.hand_m)[sel, axis]),
-           "ground_force_predicted_n": _signed_peak((bump.ground_force_n - base.ground_force_n)[sel, axis]),
+    out = {"zmp_shift_predicted_m": signed_peak(zmp[sel]),
+           "zmp_shift_unfiltered_predicted_m": signed_peak((bump.zmp_m - base.zmp_m)[sel, axis]),
+           "com_dev_predicted_m": signed_peak((bump.com_m - base.com_m)[sel, axis]),
+           "body_com_dev_predicted_m": signed_peak((bump.body_com_m - base.body_com_m)[sel, axis]),
+           "hand_dev_predicted_m": signed_peak((bump.hand_m - base.hand_m)[sel, axis]),
+           "ground_force_predicted_n": signed_peak((bump.ground_force_n - base.ground_force_n)[sel, axis]),
            "replay_start_s": k0 * dt_s, "impact_steps": [k0 + i for i in base.impacts],
            "bump_impact_steps": [k0 + i for i in bump.impacts], "landing": "detected" if landing else "recorded"}
     if baseline is not None:

@@ -7,24 +7,33 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.signal import lfilter
 
 from ocp_preview.robots import load_robot
 from ocp_preview.studies import body_reaction as br
 from ocp_preview.studies import consistency as cs
 
 
+def _difference_equation(theta: np.ndarray, f: np.ndarray, edd: np.ndarray) -> np.ndarray:
+    """y_k = a1 y_{k-1} + a2 y_{k-2} + sum_j (bF_j f_{k-j} + be_j edd_{k-j}), zero before k = 0."""
+    b = theta[2:].reshape(3, 2)
+    y = np.zeros(len(f))
+    for k in range(len(f)):
+        y[k] = sum(theta[j] * y[k - 1 - j] for j in range(2) if k - 1 - j >= 0)
+        y[k] += sum(b[j, 0] * f[k - j] + b[j, 1] * edd[k - j] for j in range(3) if k - j >= 0)
+    return y
+
+
 def test_filter_is_the_arx_difference_equation():
-    """run_filter with one input tap set is lfilter(b, [1, -a1, -a2]); the two inputs add."""
+    """run_filter is the ARX difference equation, one step at a time; the masks keep one input."""
     rng = np.random.default_rng(0)
     theta = np.array([1.6, -0.7, 0.3, -0.2, 0.1, 0.05, -0.4, 0.02])
     f, edd = rng.standard_normal(200), rng.standard_normal(200)
-    a = [1.0, -theta[0], -theta[1]]
-    b = theta[2:].reshape(3, 2)
-    np.testing.assert_allclose(br.run_filter(theta, f, edd, (True, False)), lfilter(b[:, 0], a, f), atol=1e-12)
-    np.testing.assert_allclose(br.run_filter(theta, f, edd, (False, True)), lfilter(b[:, 1], a, edd), atol=1e-12)
-    np.testing.assert_allclose(br.run_filter(theta, f, edd),
-                               lfilter(b[:, 0], a, f) + lfilter(b[:, 1], a, edd), atol=1e-12)
+    zero = np.zeros_like(f)
+    np.testing.assert_allclose(br.run_filter(theta, f, edd), _difference_equation(theta, f, edd), atol=1e-12)
+    np.testing.assert_allclose(br.run_filter(theta, f, edd, (True, False)), _difference_equation(theta, f, zero),
+                               atol=1e-12)
+    np.testing.assert_allclose(br.run_filter(theta, f, edd, (False, True)), _difference_equation(theta, zero, edd),
+                               atol=1e-12)
     # and the regressors of the fit reproduce it: y_k = rows_k . theta exactly
     y = br.run_filter(theta, f, edd)
     x, target = br._arx_rows(y, np.column_stack([f, edd]))
