@@ -105,13 +105,10 @@ class StandingClosedLoop:
         model, q0 = self.model, self.q0
         pin.computeAllTerms(model, data, q0, np.zeros(model.nv))
         pin.updateFramePlacements(model, data)
-        M = data.M
-        jc = np.vstack([pin.getFrameJacobian(model, data, model.getFrameId(f), LWA) for f in self.robot.sole_frames])
+        kkt, nc = _contact_kkt(model, data, [model.getFrameId(f) for f in self.robot.sole_frames])
         jh = pin.getFrameJacobian(model, data, self.hand_id, LWA)[:3]
-        nv, nc = model.nv, jc.shape[0]
-        kkt = np.block([[M, -jc.T], [jc, np.zeros((nc, nc))]])
         rhs = np.vstack([jh.T, np.zeros((nc, 3))])
-        return np.linalg.solve(kkt, rhs)[:nv]
+        return np.linalg.solve(kkt, rhs)[:model.nv]
 
     def _outputs(self, dq: np.ndarray, a: np.ndarray, f: np.ndarray) -> np.ndarray:
         """(14,) hand (3), CoM (3), CoM without the arm (3), contact force (3), ZMP (2) at
@@ -168,6 +165,14 @@ class StandingClosedLoop:
         return self.y_q[0:3] @ dq
 
 
+def _contact_kkt(model: pin.Model, data: pin.Data, sole_ids: list[int]) -> tuple[np.ndarray, int]:
+    """([M  -Jc^T; Jc  0], the rows of Jc) of the soles ``sole_ids`` held rigid (6D, world-aligned),
+    from ``data`` holding computeAllTerms and the frame placements."""
+    jc = np.vstack([pin.getFrameJacobian(model, data, i, LWA) for i in sole_ids])
+    nc = jc.shape[0]
+    return np.block([[data.M, -jc.T], [jc, np.zeros((nc, nc))]]), nc
+
+
 def rigid_contact_dynamics(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
                            hand_force_n: np.ndarray, hand_id: int,
                            sole_ids: list[int]) -> tuple[np.ndarray, np.ndarray]:
@@ -179,13 +184,12 @@ def rigid_contact_dynamics(model: pin.Model, data: pin.Data, q: np.ndarray, v: n
     nv = model.nv
     pin.computeAllTerms(model, data, q, v)
     pin.updateFramePlacements(model, data)
-    jc = np.vstack([pin.getFrameJacobian(model, data, i, LWA) for i in sole_ids])
+    kkt, _ = _contact_kkt(model, data, sole_ids)
     drift = np.concatenate([pin.getFrameClassicalAcceleration(model, data, i, LWA).vector for i in sole_ids])
     jh = pin.getFrameJacobian(model, data, hand_id, LWA)[:3]
     gen = -data.nle + jh.T @ hand_force_n
     gen[6:] += tau
-    nc = jc.shape[0]
-    sol = np.linalg.solve(np.block([[data.M, -jc.T], [jc, np.zeros((nc, nc))]]), np.concatenate([gen, -drift]))
+    sol = np.linalg.solve(kkt, np.concatenate([gen, -drift]))
     return sol[:nv], sol[nv:].reshape(-1, 6)
 
 
@@ -249,10 +253,8 @@ def impact_projection(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.nda
     nv = model.nv
     pin.computeAllTerms(model, data, q, v)
     pin.updateFramePlacements(model, data)
-    jc = np.vstack([pin.getFrameJacobian(model, data, i, LWA) for i in sole_ids])
-    nc = jc.shape[0]
-    sol = np.linalg.solve(np.block([[data.M, -jc.T], [jc, np.zeros((nc, nc))]]),
-                          np.concatenate([data.M @ v, np.zeros(nc)]))
+    kkt, nc = _contact_kkt(model, data, sole_ids)
+    sol = np.linalg.solve(kkt, np.concatenate([data.M @ v, np.zeros(nc)]))
     return sol[:nv]
 
 
