@@ -65,7 +65,7 @@ from ocp_preview.runs import modes
 from ocp_preview.runs.walking import QpInputRecorder
 from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.dart import DartSimulator
-from ocp_preview.sim.qp_closed_loop import StandingClosedLoop, rigid_closed_loop_response
+from ocp_preview.sim.qp_closed_loop import ClosedLoopResponse, StandingClosedLoop, rigid_closed_loop_response
 from ocp_preview.sim.standing import StandingLog, StandingRunConfig, run_standing
 from ocp_preview.studies import consistency_walking as cw
 from ocp_preview.studies.common import PAPER_ROBOT, add_robot_option, same_config
@@ -232,17 +232,21 @@ def body_com_shift(robot, log: StandingLog, axis: int) -> float:
     return cw.signed_peak((c - c[base].mean())[t >= BASELINE_S[1]])
 
 
+def response_peaks(r: ClosedLoopResponse, axis: int) -> dict:
+    """Signed peaks along ``axis`` of a closed-loop response (linear or rigid), the predicted keys."""
+    return {"zmp_shift_predicted_m": cw.signed_peak(r.zmp_shift_m[:, axis]),
+            "com_dev_predicted_m": cw.signed_peak(r.com_shift_m[:, axis]),
+            "body_com_dev_predicted_m": cw.signed_peak(r.body_com_shift_m[:, axis]),
+            "hand_dev_predicted_m": cw.signed_peak(r.hand_dev_m[:, axis]),
+            "ground_force_predicted_n": cw.signed_peak(r.ground_force_n[:, axis])}
+
+
 def predict(K: float, C: float, force: np.ndarray, axis: int, terms: dict, balance: str,
             hand_mass: str, inverse: str = "euclidean", loop: StandingClosedLoop | None = None) -> dict:
     """Predicted peaks along ``axis`` of a balance model (``BALANCE_MODELS`` with a hand mass, or
     ``closed-loop``: the response of ``loop``, which models the hand too) under ``force`` (n, 3)."""
     if balance == "closed-loop":
-        r = loop.response(force, 1e-3)
-        return {"zmp_shift_predicted_m": cw.signed_peak(r.zmp_shift_m[:, axis]),
-                "com_dev_predicted_m": cw.signed_peak(r.com_shift_m[:, axis]),
-                "body_com_dev_predicted_m": cw.signed_peak(r.body_com_shift_m[:, axis]),
-                "hand_dev_predicted_m": cw.signed_peak(r.hand_dev_m[:, axis]),
-                "ground_force_predicted_n": cw.signed_peak(r.ground_force_n[:, axis])}
+        return response_peaks(loop.response(force, 1e-3), axis)
     pred = predict_standing(K, C, force, 1e-3, terms["me"][hand_mass], terms["arm"][inverse],
                             terms["z"], balance)
     return {
@@ -389,11 +393,7 @@ def _variants(K: float, C: float, force: np.ndarray, axis: int, terms: dict, loo
 def rigid_closed_loop_variant(robot, mode: str, K: float, C: float, force: np.ndarray, axis: int) -> dict:
     """Peaks of the rigid (not linearised) closed loop (``sim.qp_closed_loop.rigid_closed_loop_response``)."""
     r = rigid_closed_loop_response(robot, qp_params(mode, robot.arm_joints), K, C, force, 1e-3)
-    return {"zmp_shift_predicted_m": cw.signed_peak(r.zmp_shift_m[:, axis]),
-            "com_dev_predicted_m": cw.signed_peak(r.com_shift_m[:, axis]),
-            "body_com_dev_predicted_m": cw.signed_peak(r.body_com_shift_m[:, axis]),
-            "hand_dev_predicted_m": cw.signed_peak(r.hand_dev_m[:, axis]),
-            "ground_force_predicted_n": cw.signed_peak(r.ground_force_n[:, axis])}
+    return response_peaks(r, axis)
 
 
 def _me_axis(terms: dict, hand_mass: str, axis: int) -> float:
