@@ -75,8 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="solver tried on the same instance when the main one fails (before the shifted fallback)")
     p.add_argument("--nm-budget", type=positive_int, default=300, help="Nelder-Mead evaluations per solve")
     p.add_argument("--newton-budget", type=positive_int, default=None,
-                   help="fast solver: at most this many Newton iterations per warm-started update, then the "
-                   "better of its best iterate and the shifted plan (status budget; default: off)")
+                   help="fast solver: at most this many compiled Newton-step calls (iterations and "
+                   "inertia-correction retries) per warm-started update, then the better of its best iterate "
+                   "and the shifted plan (status budget; default: off)")
     p.add_argument("--controllers", nargs="+", default=list(DEFAULT_CONTROLLERS),
                    help="controllers to run (default: C1-C4 and the w_p = 1e7 baselines C1-wp1e7, C2-wp1e7)")
     p.add_argument("--com-feedback", choices=COM_FEEDBACK, default="measured-pv",
