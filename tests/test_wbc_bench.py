@@ -22,3 +22,11 @@ def test_bench_quick(tmp_path):
         assert results[loop]["steps"] == 500
         assert results[loop]["real_time_factor"] > 0
         assert results[loop]["qp_build"]["median_ms"] > 0
+    # the walk's compiled work is part of its wall time: the real-time factor with all Python
+    # free is above the measured one, and every compiled stage took time (C3 calls the fast solver)
+    walk = results["walk"]
+    compiled = walk["compiled_ms_per_simulated_ms"]
+    for key in ("dart_step", "qp_solve", "pinocchio", "preview_compiled"):
+        assert compiled[key] > 0, key
+    assert compiled["total"] == sum(v for k, v in compiled.items() if k != "total")
+    assert walk["real_time_factor_bound_compiled_only"] > walk["real_time_factor"]

@@ -22,6 +22,10 @@ QP, the hand operational-space terms, the instance build and the scenario refere
   ``update_total`` as the loop logs it (``WalkLog.preview_solve_s``), and ``after_update``: the
   update step's ``loop_other`` (the preview-rate logging on top of the ordinary loop work).
 
+And the walk's compiled work per simulated ms (the DART step, the QP solve call, every Pinocchio
+call of the loop, the fast solver's generated C functions): ``real_time_factor_bound_compiled_only``
+is the real-time factor the loop would reach if all of its Python cost nothing.
+
 The first update (solver build or load) is excluded. Each stage's p50 is also given relative to
 the DART step's p50 (C++ work this code does not change), a figure that survives a loaded
 machine better than milliseconds. ``--cprofile FILE`` also writes a cProfile
@@ -155,6 +159,35 @@ def _patched(targets: dict[tuple[Any, str], Callable[..., Any]]) -> Iterator[Non
             setattr(module, name, value)
 
 
+#: The Pinocchio algorithms the walking loop calls (QP build, hand operational space, partial CoM,
+#: state conversion): their time is compiled work this code does not write.
+PINOCCHIO_CALLS = ("computeAllTerms", "centerOfMass", "updateFramePlacements", "framesForwardKinematics",
+                   "forwardKinematics", "crba", "computeJointJacobians", "getFrameJacobian", "getJointJacobian",
+                   "getFrameClassicalAcceleration", "getFrameJacobianTimeVariation",
+                   "computeJointJacobiansTimeVariation", "computeCentroidalMap")
+
+
+class _Tally:
+    """Total time (s) and count of the calls of several wrapped callables, tagged with the preview
+    update in progress (``clock``), so the first update (solver build) can be left out."""
+
+    def __init__(self, clock: Callable[[], int]) -> None:
+        self._clock = clock
+        self.calls: list[tuple[int, float]] = []
+
+    def wrap(self, fn: Callable[..., Any]) -> Callable[..., Any]:
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.calls.append((self._clock(), time.perf_counter() - t0))
+        return timed
+
+    def total_s(self, first_update: int = 1) -> float:
+        return float(sum(d for k, d in self.calls if k >= first_update))
+
+
 def _per_update(calls: list[tuple[int, float]], n_updates: int) -> np.ndarray:
     """Sum the durations of calls made during each preview update (index: step // n_sub)."""
     out = np.zeros(n_updates)
@@ -230,6 +263,13 @@ def _walk_profile(duration_s: float, controller_name: str, solver_name: str, qui
         (preview_module, "build_instance"): build_hook,
     }
     targets.update({(preview_module, name): ref_hook(name) for name in refs})
+    # compiled work: every Pinocchio call of the loop, and the fast solver's compiled calls
+    # (``_Buffered`` wraps each generated C function it calls on preallocated buffers)
+    from ocp_preview.solvers import fast as fast_module
+    pinocchio_tally, compiled_tally = _Tally(clock), _Tally(clock)
+    targets.update({(pin, name): pinocchio_tally.wrap(getattr(pin, name)) for name in PINOCCHIO_CALLS})
+    buffered_call = fast_module._Buffered.__call__
+    targets[(fast_module._Buffered, "__call__")] = compiled_tally.wrap(buffered_call)
     profiler = cProfile.Profile() if cprofile_path is not None else None
     t0 = time.perf_counter()
     with _patched(targets):
@@ -301,11 +341,21 @@ def _walk_profile(duration_s: float, controller_name: str, solver_name: str, qui
     relative = {f"{group}.{key}": value["p50_ms"] / dart_p50
                 for group, stages in (("step", per_step), ("update", per_update)) for key, value in stages.items()}
     simulated = float(log.t_s[-1]) if len(log.t_s) else 0.0
+    # the loop's compiled work per simulated ms, first update (and its steps) left out: the
+    # real-time factor the loop would reach if all its Python cost nothing
+    n_after = max(n - n_sub, 1)
+    compiled = {
+        "dart_step": float(np.sum(dart[n_sub:]) / n_after * 1e3),
+        "qp_solve": float(np.sum(qp_s[n_sub:]) / n_after * 1e3),
+        "pinocchio": pinocchio_tally.total_s() / n_after * 1e3,
+        "preview_compiled": compiled_tally.total_s() / n_after * 1e3,
+    }
+    compiled["total"] = float(sum(compiled.values()))
     return {
         "controller": controller_name, "solver": solver_name,
         "scenario": "quick" if quick_scenario else "paper", "steps": n, "updates": n_up,
         "simulated_s": simulated, "fell": bool(log.fell), "fall_reason": log.fall_reason,
-        "rescues": int(sum(1 for f in log.control.fallback if str(f).startswith("rescue"))),
+        "rescues": int(sum(1 for f in log.control.fallback if f == "rescue")),
         "shifted": int(sum(1 for f in log.control.fallback if f == "shifted")),
         "real_time_factor": log.real_time_factor, "wall_s": wall,
         "per_step": per_step, "per_update": per_update, "p50_relative_to_dart_step": relative,
@@ -315,6 +365,8 @@ def _walk_profile(duration_s: float, controller_name: str, solver_name: str, qui
             "loop_other": float(np.mean(other) * 1e3),
             "preview": float(np.sum(update_total[up]) / max(n - n_sub, 1) * 1e3),
         },
+        "compiled_ms_per_simulated_ms": compiled,
+        "real_time_factor_bound_compiled_only": 1.0 / compiled["total"] if compiled["total"] > 0 else float("nan"),
     }
 
 
@@ -391,6 +443,9 @@ def format_walk_table(walk: dict) -> str:
     share = walk["mean_ms_per_simulated_ms"]
     lines.append("mean wall ms per simulated ms: " + ", ".join(f"{k} {v:.3f}" for k, v in share.items()))
     lines.append(f"walk real-time factor {walk['real_time_factor']:.2f}")
+    floor = walk["compiled_ms_per_simulated_ms"]
+    lines.append("compiled work per simulated ms (ms): " + ", ".join(f"{k} {v:.3f}" for k, v in floor.items())
+                 + f"; real-time factor if all Python cost nothing: {walk['real_time_factor_bound_compiled_only']:.2f}")
     return "\n".join(lines)
 
 
