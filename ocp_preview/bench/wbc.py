@@ -48,12 +48,14 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ocp_preview.argparsing import OneLineParser, non_negative_float, positive_float
+from ocp_preview.argparsing import OneLineParser, non_negative_float, positive_float, positive_int
+from ocp_preview.control.controllers import CONTROLLERS
 from ocp_preview.io import checked_output, json_safe, write_json_atomic
 from ocp_preview.robots import DEFAULT_ROBOT, ROBOT_NAMES, load_robot
 from ocp_preview.scenario.scenario import ForceEvent
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.standing import StandingRunConfig, run_standing
+from ocp_preview.solvers.registry import SOLVER_NAMES
 from ocp_preview.wbc.qp import WbcInput, WholeBodyQP
 from ocp_preview.wbc.tasks import ComReference, HandReference
 
@@ -70,8 +72,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--walk-duration", type=non_negative_float, default=2.0,
                         help="simulated seconds of the walking profile (default: %(default)s; "
                              "--quick: 0.3; 0 skips it)")
-    parser.add_argument("--walk-controller", default="C3", help="controller of the walking profile")
-    parser.add_argument("--walk-solver", default="fast", help="preview solver of the walking profile")
+    parser.add_argument("--walk-controller", default="C3", choices=[c.name for c in CONTROLLERS],
+                        help="controller of the walking profile (default: %(default)s)")
+    parser.add_argument("--walk-solver", default="fast", choices=SOLVER_NAMES,
+                        help="preview solver of the walking profile (default: %(default)s)")
+    parser.add_argument("--walk-newton-budget", type=positive_int, default=None, metavar="N",
+                        help="fast solver of the walking profile with at most N compiled Newton-step calls "
+                             "per update (`study walk --newton-budget`)")
     parser.add_argument("--walk-quick-scenario", action="store_true",
                         help="walk Scenario.quick() (first lift-off at 0.4 s) instead of the paper's")
     parser.add_argument("--cprofile", type=Path, help="also write a cProfile (pstats) of the walk here")
@@ -198,7 +205,8 @@ def _per_update(calls: list[tuple[int, float]], n_updates: int) -> np.ndarray:
 
 
 def _walk_profile(duration_s: float, controller_name: str, solver_name: str, quick_scenario: bool,
-                  cprofile_path: Path | None, robot_name: str = DEFAULT_ROBOT) -> dict:
+                  cprofile_path: Path | None, robot_name: str = DEFAULT_ROBOT,
+                  newton_budget: int | None = None) -> dict:
     from ocp_preview.control import preview as preview_module
     from ocp_preview.control.controllers import controller
     from ocp_preview.control.preview import PreviewSettings
@@ -217,7 +225,11 @@ def _walk_profile(duration_s: float, controller_name: str, solver_name: str, qui
     def clock() -> int:
         return update["k"]
 
-    solver = _TimedSolver(make_solver(solver_name), clock)
+    from ocp_preview.solvers.fast import FastOptions
+
+    primary = (make_solver(solver_name, FastOptions(newton_budget=newton_budget)) if newton_budget
+               else make_solver(solver_name))
+    solver = _TimedSolver(primary, clock)
     rescue = _TimedSolver(make_solver("ipopt"), clock) if solver_name != "ipopt" else None
     qp_total: list[float] = []
     qp_build: list[float] = []
@@ -352,7 +364,7 @@ def _walk_profile(duration_s: float, controller_name: str, solver_name: str, qui
     }
     compiled["total"] = float(sum(compiled.values()))
     return {
-        "controller": controller_name, "solver": solver_name,
+        "controller": controller_name, "solver": solver_name, "newton_budget": newton_budget,
         "scenario": "quick" if quick_scenario else "paper", "steps": n, "updates": n_up,
         "simulated_s": simulated, "fell": bool(log.fell), "fall_reason": log.fall_reason,
         "rescues": int(sum(1 for f in log.control.fallback if f == "rescue")),
@@ -470,7 +482,10 @@ def format_table(results: dict) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark, print the table, write JSON; returns 0."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.walk_newton_budget is not None and args.walk_solver != "fast":
+        parser.error("--walk-newton-budget: only with --walk-solver fast (the budget is the fast solver's)")
     checked_output(args.out)
     duration = 0.5 if args.quick else args.duration
     results = {
@@ -484,7 +499,8 @@ def main(argv: list[str] | None = None) -> int:
     walk_s = 0.3 if args.quick else args.walk_duration
     if walk_s > 0:
         results["walk"] = _walk_profile(walk_s, args.walk_controller, args.walk_solver,
-                                        args.walk_quick_scenario, args.cprofile, args.robot)
+                                        args.walk_quick_scenario, args.cprofile, args.robot,
+                                        args.walk_newton_budget)
     print(format_table(results))
     write_json_atomic(args.out, json_safe(results))
     print(f"wrote {args.out}")
