@@ -35,7 +35,7 @@ from tqdm import tqdm
 from ocp_preview import plots
 from ocp_preview.argparsing import OneLineParser, positive_float, positive_int
 from ocp_preview.control.controllers import DEFAULT_CONTROLLERS, controller
-from ocp_preview.control.preview import PreviewSettings
+from ocp_preview.control.preview import Fallback, PreviewSettings
 from ocp_preview.io import json_safe, write_json_atomic
 from ocp_preview.metrics import horizon_prediction, summarise
 from ocp_preview.robot import Robot
@@ -177,8 +177,8 @@ def quality(log: WalkLog, scenario: Scenario, mass_kg: float, z0_m: float) -> di
         "landing_peak_max_mg": float(log.landing_peaks_n.max() / mg) if log.landing_peaks_n.size else float("nan"),
         "landings": int(log.landing_peaks_n.size),
         "max_tau_ratio": float(np.nanmax(log.tau_ratio)),
-        "preview_rescued": int(np.char.startswith(c.fallback.astype(str), "rescue").sum()),
-        "preview_shifted_or_closed_form": int(np.isin(c.fallback, ["shifted", "closed-form"]).sum()),
+        "preview_rescued": int((c.fallback == Fallback.RESCUE).sum()),
+        "preview_shifted_or_closed_form": int(np.isin(c.fallback, [Fallback.SHIFTED, Fallback.CLOSED_FORM]).sum()),
         "preview_budget_limited": int((c.status.astype(str) == SolveStatus.BUDGET.value).sum()),
         "real_time_factor": log.real_time_factor,
         **timing_stats(log),

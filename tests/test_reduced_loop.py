@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from ocp_preview.control.controllers import CONTROLLERS, controller
-from ocp_preview.control.preview import PreviewController, PreviewSettings
+from ocp_preview.control.preview import Fallback, PreviewController, PreviewSettings
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.problem.examples import random_spd
 from ocp_preview.problem.instance import PreviewInstance, load_instance, save_instance
@@ -88,13 +88,13 @@ def test_fallback_policy_is_reported():
     plant = ReducedPlant(sc, MASS, sc.com_height_m, ME, G0)
     s = plant.reset()
     d = ctrl.update(preview_state(s, ME, G0))
-    assert d.fallback == "closed-form" and d.k_s2 == pytest.approx(settings.kbar_s2)
+    assert d.fallback is Fallback.CLOSED_FORM and d.k_s2 == pytest.approx(settings.kbar_s2)
     assert d.result.status is SolveStatus.MAX_ITERATIONS and d.applied.status is SolveStatus.NOT_OPTIMISED
     # with a previous success, the fallback is that solution shifted
     ok = IpoptSolver().solve(d.instance)
     ctrl._previous = ok
     d2 = ctrl.update(preview_state(plant.step(s, d.u_m_s3, d.k_s2, d.c_s1), ME, G0))
-    assert d2.fallback == "shifted" and d2.k_s2 == pytest.approx(ok.k_s2[1])
+    assert d2.fallback is Fallback.SHIFTED and d2.k_s2 == pytest.approx(ok.k_s2[1])
 
 
 def test_export_instance_round_trip(tmp_path):
@@ -130,7 +130,7 @@ def test_rescue_solver_is_tried_before_the_shifted_fallback():
     ctrl = PreviewController(controller("C3"), sc, settings, _FailingSolver(), rescue=IpoptSolver())
     s = ReducedPlant(sc, MASS, sc.com_height_m, ME, G0).reset()
     d = ctrl.update(preview_state(s, ME, G0))
-    assert d.fallback == "rescue" and d.rescue_result.success and d.applied is d.rescue_result
+    assert d.fallback is Fallback.RESCUE and d.rescue_result.success and d.applied is d.rescue_result
     # the primary's failure and time stay in the decision
     assert d.result.status is SolveStatus.MAX_ITERATIONS and d.rescue_status == "converged"
     assert d.solve_time_s == pytest.approx(0.25 + d.rescue_result.solve_time_s)
@@ -196,11 +196,11 @@ def test_failures_in_a_row_apply_successive_steps_of_the_last_plan(failures):
             assert d.fallback is None and d.result.success
             assert d.result.extra.get("stagewise_lam_x") is not None
         elif k < n:
-            assert d.fallback == "shifted" and not d.result.success
+            assert d.fallback is Fallback.SHIFTED and not d.result.success
             assert d.k_s2 == plan.k_s2[k] and d.c_s1 == plan.c_s1[k]
             np.testing.assert_array_equal(d.u_m_s3, plan.u_m_s3[k])
         else:
-            assert d.fallback == "closed-form" and d.k_s2 == pytest.approx(settings.kbar_s2)
+            assert d.fallback is Fallback.CLOSED_FORM and d.k_s2 == pytest.approx(settings.kbar_s2)
 
 
 def test_rescue_failing_too_falls_back_to_the_shifted_plan_and_records_both():
@@ -215,7 +215,7 @@ def test_rescue_failing_too_falls_back_to_the_shifted_plan_and_records_both():
     for k in (1, 2):
         s = plant.step(s, d.u_m_s3, d.k_s2, d.c_s1)
         d = ctrl.update(preview_state(s, ME, G0))
-        assert d.fallback == "shifted" and d.k_s2 == d0.applied.k_s2[k]
+        assert d.fallback is Fallback.SHIFTED and d.k_s2 == d0.applied.k_s2[k]
         assert d.result.status is SolveStatus.MAX_ITERATIONS and d.rescue_status == "max_iterations"
         assert d.solve_time_s == pytest.approx(0.5)
 

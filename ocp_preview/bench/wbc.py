@@ -50,6 +50,7 @@ import pinocchio as pin
 
 from ocp_preview.argparsing import OneLineParser, non_negative_float, positive_float, positive_int
 from ocp_preview.control.controllers import CONTROLLERS
+from ocp_preview.control.preview import Fallback
 from ocp_preview.io import checked_output, json_safe, write_json_atomic
 from ocp_preview.robots import DEFAULT_ROBOT, ROBOT_NAMES, load_robot
 from ocp_preview.scenario.scenario import ForceEvent
@@ -367,8 +368,8 @@ def _walk_profile(duration_s: float, controller_name: str, solver_name: str, qui
         "controller": controller_name, "solver": solver_name, "newton_budget": newton_budget,
         "scenario": "quick" if quick_scenario else "paper", "steps": n, "updates": n_up,
         "simulated_s": simulated, "fell": bool(log.fell), "fall_reason": log.fall_reason,
-        "rescues": int(sum(1 for f in log.control.fallback if f == "rescue")),
-        "shifted": int(sum(1 for f in log.control.fallback if f == "shifted")),
+        "rescues": int(sum(1 for f in log.control.fallback if f == Fallback.RESCUE)),
+        "shifted": int(sum(1 for f in log.control.fallback if f == Fallback.SHIFTED)),
         "real_time_factor": log.real_time_factor, "wall_s": wall,
         "per_step": per_step, "per_update": per_update, "p50_relative_to_dart_step": relative,
         "mean_ms_per_simulated_ms": {

@@ -10,11 +10,11 @@ decision records what happened):
 1. the primary solver; its result is applied if its status is applicable (converged, a
    real-time iteration, or the closed form of C1/C2);
 2. otherwise the ``rescue`` solver if given (e.g. IPOPT behind the fast solver), on the same
-   instance and warm start; applied if applicable (``fallback="rescue"``);
-3. otherwise the last applied plan advanced by one more step (``fallback="shifted"``): k failures
+   instance and warm start; applied if applicable (``Fallback.RESCUE``, "rescue" in logs);
+3. otherwise the last applied plan advanced by one more step (``Fallback.SHIFTED``): k failures
    in a row apply steps 2, ..., k+1 of that plan, which becomes the next warm start;
 4. without a plan, or once its N steps are used up (N failures in a row), Eq. 14 with
-   K = Kbar, C = Cbar on the current instance (``fallback="closed-form"``); the next solve then
+   K = Kbar, C = Cbar on the current instance (``Fallback.CLOSED_FORM``); the next solve then
    starts cold.
 
 The decision keeps the primary result and the rescue result (both statuses and times):
@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
@@ -106,13 +107,21 @@ class PreviewSettings:
         return cls(**{"mass_kg": geometry.mass_kg, "com_height_m": geometry.com_height_m, **changes})
 
 
+class Fallback(StrEnum):
+    """What the controller applied instead of its solver's plan (module docstring, steps 2-4)."""
+
+    RESCUE = "rescue"  # the rescue solver's plan
+    SHIFTED = "shifted"  # the last solved plan advanced by one more step
+    CLOSED_FORM = "closed-form"  # Eq. 14 with Kbar, Cbar
+
+
 @dataclass(frozen=True)
 class PreviewDecision:
     """First step of the applied plan: CoM jerk u_1 (2,), gains K_1, C_1.
 
     result: the primary solver's result (also when it failed); rescue_result: the rescue
     solver's result when it was tried; applied: the plan applied (one of them, the shifted plan
-    or the closed form); fallback: None, "rescue", "shifted" or "closed-form".
+    or the closed form); fallback: None or the :class:`Fallback` applied.
     """
 
     u_m_s3: np.ndarray
@@ -120,7 +129,7 @@ class PreviewDecision:
     c_s1: float
     result: SolveResult
     instance: PreviewInstance
-    fallback: str | None
+    fallback: Fallback | None
     rescue_result: SolveResult | None = None
     applied: SolveResult | None = None
 
@@ -199,15 +208,15 @@ class PreviewController:
         applied = result
         if not result.status.applicable and self.rescue is not None:
             rescued = self.rescue.solve(inst, warm_start=warm)
-            applied, fallback = rescued, "rescue"
+            applied, fallback = rescued, Fallback.RESCUE
         if applied.status.applicable:
             self._previous, self._shifts = applied, 0
         elif warm is not None and self._shifts + 1 < inst.n_steps:
             # step k+1 of the last solved plan after k failures in a row
-            applied, fallback = warm, "shifted"
+            applied, fallback = warm, Fallback.SHIFTED
             self._previous, self._shifts = warm, self._shifts + 1
         else:
-            applied, fallback = _closed_form().solve(inst.with_changes(constraints=None)), "closed-form"
+            applied, fallback = _closed_form().solve(inst.with_changes(constraints=None)), Fallback.CLOSED_FORM
             self._previous, self._shifts = None, 0
         return PreviewDecision(applied.u_m_s3[0].copy(), float(applied.k_s2[0]), float(applied.c_s1[0]),
                                result, inst, fallback, rescued, applied)
