@@ -329,6 +329,67 @@ def summarise(cases: list[dict], key_pred: str = "zmp_shift_predicted_m",
             "rel_error_worst": float(np.max(rel)) if rel else float("nan"), "n_cases": len(cases)}
 
 
+def _minimax_scale(peaks_n: np.ndarray, measured_m: np.ndarray) -> tuple[float, float]:
+    """(a, e): the response per newton a of a force-linear model (prediction a * peak) that
+    minimises the worst relative error e = max_j |a p_j - m_j| / |m_j| (exact: the optimum of this
+    maximum of V-shaped functions of a is a vertex or the crossing of two of them)."""
+    r, s = peaks_n / np.abs(measured_m), np.sign(measured_m)
+    candidates = list(s / r) + [(s[i] + s[j]) / (r[i] + r[j]) for i in range(len(r)) for j in range(len(r)) if i != j]
+    errors = [float(np.max(np.abs(a * r - s))) for a in candidates]
+    k = int(np.argmin(errors))
+    return float(candidates[k]), errors[k]
+
+
+def force_linear_limits(cases: list[dict], key_meas: str = "zmp_shift_measured_m") -> dict:
+    """What no model whose ZMP shift is linear in the force can beat on these measurements.
+
+    Such a model scales its prediction with the bump's peak, so for one plant, phase, direction,
+    bump duration and pair of consecutive K its sign of d|ZMP|/dK is the same at every peak: where
+    the measured signs differ between peaks, it agrees with at most the larger count.
+    ``sign_agreement_max`` of ``sign_pairs`` (as :func:`summarise` counts them) is that bound;
+    ``sign_flips`` lists the pairs whose measured sign changes with the peak. Per (plant, phase,
+    direction, bump, K) the best force-linear prediction has worst relative error
+    ``rel_error_worst_min`` over its peaks (:func:`_minimax_scale`); the sweep's bound is the
+    largest of these (``rel_error_worst_case``)."""
+    groups: dict[tuple, dict[float, list[dict]]] = {}
+    for c in cases:
+        key = (c["plant"], c.get("phase"), c["direction"], c["bump_s"])
+        groups.setdefault(key, {}).setdefault(float(c["peak_n"]), []).append(c)
+    pair_signs: dict[tuple, list[tuple[float, float]]] = {}
+    total = 0
+    for key, by_peak in groups.items():
+        for peak, rows in by_peak.items():
+            rows = sorted(rows, key=lambda r: r["K"])
+            for a, b in zip(rows, rows[1:], strict=False):
+                total += 1
+                dm = abs(b[key_meas]) - abs(a[key_meas])
+                pair_signs.setdefault((*key, a["K"], b["K"]), []).append((peak, float(np.sign(dm))))
+    best = 0
+    flips = []
+    for key, signs in pair_signs.items():
+        counts = [sum(1 for _, sg in signs if sg == v) for v in (1.0, -1.0, 0.0)]
+        best += max(counts)
+        if max(counts) < len(signs):
+            flips.append({"plant": key[0], "phase": key[1], "direction": key[2], "bump_s": key[3],
+                          "K_pair": [key[4], key[5]], "measured_sign_by_peak": dict(signs)})
+    worst, worst_case = 0.0, None
+    for key, by_peak in groups.items():
+        per_k: dict[float, list[tuple[float, float]]] = {}
+        for peak, rows in by_peak.items():
+            for r in rows:
+                if abs(r[key_meas]) > 0:
+                    per_k.setdefault(float(r["K"]), []).append((peak, float(r[key_meas])))
+        for K, pm in per_k.items():
+            if len(pm) < 2:
+                continue
+            _, e = _minimax_scale(np.array([p for p, _ in pm]), np.array([m for _, m in pm]))
+            if e > worst:
+                worst, worst_case = e, {"plant": key[0], "phase": key[1], "direction": key[2],
+                                        "bump_s": key[3], "K": K, "measured_m_by_peak": dict(pm)}
+    return {"sign_agreement_max": best, "sign_pairs": total, "sign_flips": flips,
+            "rel_error_worst_min": worst, "rel_error_worst_case": worst_case}
+
+
 def _plot(cases: list[dict], mode: str, out: Path) -> None:
     import matplotlib
 
@@ -509,6 +570,7 @@ def summarise_mode(cases: list[dict], mode: str) -> dict:
         rows = [c for c in sel if not c["fell"]]
         s = summarise(rows)
         s["hand"] = summarise(rows, "hand_dev_predicted_m", "hand_dev_measured_m")
+        s["force_linear_limit"] = force_linear_limits(rows)
         s["falls"] = sum(c["fell"] for c in sel)
         names = dict.fromkeys(name for c in rows for name in c["variants"])
         s["variants"] = {}
@@ -542,6 +604,11 @@ def _print_summary(label: str, s: dict) -> None:
           f"{s['hand']['rel_error_median']:.0%} worst {s['hand']['rel_error_worst']:.0%}; falls {s['falls']}")
     print(f"  realised K / K (20..200): configuration-aware {_fmt_ratio(s['realised_K_ratio_20_200'])}; "
           f"constant mass {_fmt_ratio(s['realised_K_ratio_20_200_constant_mass'])}")
+    lim = s["force_linear_limit"]
+    if lim["sign_flips"] or lim["rel_error_worst_min"] > 0:
+        print(f"  any model linear in the force: sign at most {lim['sign_agreement_max']}/{lim['sign_pairs']} "
+              f"({len(lim['sign_flips'])} K pairs change sign with the peak), ZMP worst error at least "
+              f"{lim['rel_error_worst_min']:.0%}")
     for name in ("closed-loop", "rigid-closed-loop"):
         v = s["variants"].get(name)
         if v is not None:

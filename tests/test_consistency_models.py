@@ -21,6 +21,7 @@ from ocp_preview.sim.zmp import static_zmp_with_hand_force
 from ocp_preview.studies.consistency import (
     fit_impedance,
     fit_impedance_acceleration,
+    force_linear_limits,
     hand_force_acceleration,
     summarise,
     summarise_mode,
@@ -281,6 +282,37 @@ def test_summary_of_variants_realised_and_linearisation():
     assert lin["linear_vs_rigid"]["worst"] == pytest.approx(1.0 / 3.0)  # |2 - 3| / 3
     assert lin["linear_vs_dart"]["worst"] == pytest.approx(1.0 / 3.0)
     assert lin["rigid_vs_dart"]["median"] == pytest.approx(0.025)
+
+
+def test_force_linear_limits_against_every_linear_model():
+    """Measured ZMP peaks whose dZMP/dK sign flips between 5 and 10 N for one K pair: no model
+    linear in the force beats the computed bound; a brute-force search over force-linear
+    predictions (a per-newton response per K, sign of every K pair) reaches it exactly; the
+    minimax relative error equals a fine grid search."""
+    rng = np.random.default_rng(3)
+    ks = (10.0, 50.0, 200.0)
+    meas = {(5.0, 10.0): 4.0, (5.0, 50.0): 3.0, (5.0, 200.0): 3.5,  # (peak, K): mm
+            (10.0, 10.0): 9.0, (10.0, 50.0): 5.0, (10.0, 200.0): 4.0}  # K 50 -> 200: + at 5 N, - at 10 N
+
+    def rows(pred_per_n=None):
+        return [{"plant": "standing", "direction": "lateral", "bump_s": 0.2, "peak_n": pk, "K": K, "fell": False,
+                 "mode": "consistent", "zmp_shift_measured_m": m * 1e-3,
+                 "zmp_shift_predicted_m": (pred_per_n[K] * pk if pred_per_n else m) * 1e-3}
+                for (pk, K), m in meas.items()]
+    lim = force_linear_limits(rows())
+    assert (lim["sign_agreement_max"], lim["sign_pairs"]) == (3, 4)
+    assert lim["sign_flips"] == [{"plant": "standing", "phase": None, "direction": "lateral", "bump_s": 0.2,
+                                  "K_pair": [50.0, 200.0], "measured_sign_by_peak": {5.0: 1.0, 10.0: -1.0}}]
+    best = max(summarise(rows(dict(zip(ks, rng.uniform(0.1, 1.0, 3), strict=True))))["sign_agreement"]
+               for _ in range(400))
+    assert best == lim["sign_agreement_max"]
+    grid = []
+    for K in ks:
+        m5, m10 = meas[(5.0, K)], meas[(10.0, K)]
+        a = np.linspace(0.0, 2.0, 200001)
+        grid.append(np.min(np.maximum(np.abs(5 * a - m5) / m5, np.abs(10 * a - m10) / m10)))
+    assert lim["rel_error_worst_min"] == pytest.approx(max(grid), abs=1e-4)
+    assert lim["rel_error_worst_case"]["K"] == 200.0  # 3.5 mm at 5 N, 4 mm at 10 N: 3 / 11 at best
 
 
 def test_prediction_rigid_hand_limit_and_summary(terms):
