@@ -58,6 +58,7 @@ from tqdm import tqdm
 
 from ocp_preview.argparsing import OneLineParser, non_negative_float, positive_float
 from ocp_preview.io import json_safe, write_json_atomic
+from ocp_preview.models.arm_reach import hand_reach_m
 from ocp_preview.models.arm_zmp import arm_momentum_terms, constrained_hand_mass, constrained_inverse_hand_mass
 from ocp_preview.models.standing_response import BALANCE_MODELS, predict_standing
 from ocp_preview.robots import load_robot
@@ -438,7 +439,10 @@ def model_terms(robot) -> dict:
     me = {"fixed-base": fixed, "arm": arm.me_kg,
           "constrained": constrained_hand_mass(model, q, robot.hand_frame, robot.sole_frames)}
     z = float(pin.centerOfMass(model, model.createData(), q)[2])
-    return {"arm": {"dynamic": arm, "euclidean": arm_qp}, "me": me, "z": z}
+    # how far the hand moves along each push (+x forward, +y lateral) with the arm alone
+    reach = {d: hand_reach_m(model, q, robot.hand_frame, robot.arm_joints, np.eye(3)[axis])
+             for d, axis in DIRECTIONS.items()}
+    return {"arm": {"dynamic": arm, "euclidean": arm_qp}, "me": me, "z": z, "hand_reach_m": reach}
 
 
 def _variants(K: float, C: float, force: np.ndarray, axis: int, terms: dict, loop: StandingClosedLoop) -> dict:
@@ -561,16 +565,23 @@ def _median_worst(x: list[float]) -> dict:
     return {"median": float(np.median(x)), "worst": float(np.max(x)), "n": len(x)} if x else None
 
 
-def summarise_mode(cases: list[dict], mode: str) -> dict:
+def summarise_mode(cases: list[dict], mode: str, hand_reach_m: dict[str, float] | None = None) -> dict:
     """Summary of one mode over every plant and per plant: ZMP and hand sign agreement and errors,
     falls, variants (each over the cases that carry it), realised K / K for K in [20, 200]
     (configuration-aware fit, and ``..._constant_mass``: k over the model's hand mass), the
-    linearisation errors (cases with the rigid variant; cases that fell are left out)."""
+    linearisation errors (cases with the rigid variant; cases that fell are left out), the bound of
+    force-linear models (:func:`force_linear_limits`) and, given the arm's reach along each push
+    direction (m, :func:`~ocp_preview.models.arm_reach.hand_reach_m`), the errors of the cases
+    whose measured hand deviation stays within it and of those beyond it (``by_reach``)."""
     def one(sel: list[dict]) -> dict:
         rows = [c for c in sel if not c["fell"]]
         s = summarise(rows)
         s["hand"] = summarise(rows, "hand_dev_predicted_m", "hand_dev_measured_m")
         s["force_linear_limit"] = force_linear_limits(rows)
+        if hand_reach_m is not None:
+            within = [c for c in rows if abs(c["hand_dev_measured_m"]) <= hand_reach_m[c["direction"]]]
+            beyond = [c for c in rows if abs(c["hand_dev_measured_m"]) > hand_reach_m[c["direction"]]]
+            s["by_reach"] = {"reach_m": dict(hand_reach_m), "within": summarise(within), "beyond": summarise(beyond)}
         s["falls"] = sum(c["fell"] for c in sel)
         names = dict.fromkeys(name for c in rows for name in c["variants"])
         s["variants"] = {}
@@ -604,6 +615,13 @@ def _print_summary(label: str, s: dict) -> None:
           f"{s['hand']['rel_error_median']:.0%} worst {s['hand']['rel_error_worst']:.0%}; falls {s['falls']}")
     print(f"  realised K / K (20..200): configuration-aware {_fmt_ratio(s['realised_K_ratio_20_200'])}; "
           f"constant mass {_fmt_ratio(s['realised_K_ratio_20_200_constant_mass'])}")
+    by_reach = s.get("by_reach")
+    if by_reach is not None:
+        reach = ", ".join(f"{d} {r * 1e3:.0f} mm" for d, r in by_reach["reach_m"].items())
+        parts = [f"{k} {v['n_cases']} case{'' if v['n_cases'] == 1 else 's'}, median {v['rel_error_median']:.0%} "
+                 f"worst {v['rel_error_worst']:.0%}"
+                 for k, v in (("within", by_reach["within"]), ("beyond", by_reach["beyond"])) if v["n_cases"]]
+        print(f"  hand within / beyond the arm's reach ({reach}): " + "; ".join(parts))
     lim = s["force_linear_limit"]
     if lim["sign_flips"] or lim["rel_error_worst_min"] > 0:
         print(f"  any model linear in the force: sign at most {lim['sign_agreement_max']}/{lim['sign_pairs']} "
@@ -669,7 +687,8 @@ def main(argv: list[str] | None = None) -> int:
         "arm_momentum_per_hand_velocity_kg": arm.momentum_per_hand_kg.tolist(),
         "arm_moment_per_hand_velocity_kg_m": arm.moment_per_hand_kg_m.tolist(),
         "com_per_hand": arm.com_per_hand.tolist(),
-        "me_kg": {k: v.tolist() for k, v in terms["me"].items()}},
+        "me_kg": {k: v.tolist() for k, v in terms["me"].items()},
+        "hand_reach_m": terms["hand_reach_m"]},
         "walking": {"scenario": "paper_scenario(quick=True) without its force events",
                     "bump_centre_s": {ph: cw.bump_centre_s(scenario, ph) for ph in cw.PHASES},
                     "preview": "C1 with Kbar = K, Cbar = C, com_feedback = reference"}}
@@ -712,7 +731,7 @@ def main(argv: list[str] | None = None) -> int:
     results["cases"] = cases
     summary: dict = {}
     for mode in [m for m in MODES if any(c["mode"] == m for c in cases)]:
-        s = summary[mode] = summarise_mode(cases, mode)
+        s = summary[mode] = summarise_mode(cases, mode, results["robot_terms"]["hand_reach_m"])
         for plant, sp in s["plants"].items():
             _print_summary(f"{mode} {plant}", sp)
         _plot(cases, mode, out)

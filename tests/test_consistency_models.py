@@ -271,7 +271,10 @@ def test_summary_of_variants_realised_and_linearisation():
                 "hand_dev_measured_m": 2 * meas, "hand_dev_predicted_m": 2 * lin, "variants": v,
                 "realised": {"K_r_accel": 1.05 * K, "K_r_model_mass": 1.5 * K}}
     cases = [case(20.0, 3.0, 2.0, 3.0), case(100.0, 2.0, 1.5, 2.1), case(500.0, 1.0, 1.0, 1.0, rigid=False)]
-    s = summarise_mode(cases, "consistent")
+    s = summarise_mode(cases, "consistent", {"lateral": 5.0, "forward": 1.0})  # hand devs 6, 4, 2
+    assert s["by_reach"]["within"]["n_cases"] == 2 and s["by_reach"]["beyond"]["n_cases"] == 1
+    assert s["by_reach"]["beyond"]["rel_error_worst"] == pytest.approx(1.0 / 3.0)  # K = 20: |2 - 3| / 3
+    assert "by_reach" not in summarise_mode(cases, "consistent")
     rig = s["variants"]["rigid-closed-loop"]
     assert rig["n_cases"] == 2 and s["variants"]["closed-loop"]["n_cases"] == 3
     assert rig["rel_error_worst"] == pytest.approx(0.05) and rig["hand"]["rel_error_worst"] == pytest.approx(0.05)
