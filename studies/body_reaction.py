@@ -37,26 +37,17 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy.signal import lfilter, savgol_filter
 
 from ocp_preview.argparsing import OneLineParser
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.io import json_safe, write_json_atomic
-from ocp_preview.models.arm_zmp import ArmMomentumTerms, zmp_rigid_body_arm
-from ocp_preview.models.hand import HandPreview, preview_hand
+from ocp_preview.models.arm_zmp import ArmMomentumTerms
+from ocp_preview.models.body_reaction import arx_output
 from ocp_preview.robots import load_robot
-from ocp_preview.sim.qp_closed_loop import StandingClosedLoop
+from ocp_preview.sim import body_reaction_id as bri
 from ocp_preview.studies import consistency as cs
 from ocp_preview.studies import consistency_walking as cw
 
-#: ARX orders of the body-reaction filter: poles, input taps (each input).
-ARX_POLES, ARX_TAPS = 2, 3
-#: Inputs of the filter, in the order of its coefficients.
-ARX_INPUTS = ("force", "hand-acceleration")
-DT_S = 1e-3
-#: Bumps the models are identified on: (direction, duration s), peak IDENT_PEAK_N.
-IDENT_BUMPS = (("lateral", 0.2), ("lateral", 0.5), ("forward", 0.2), ("forward", 0.5))
-IDENT_PEAK_N = 5.0
 MODELS = ("still-body", "still-body/closed-loop-hand", "fitted-arm", "body-reaction", "body-reaction/force",
           "body-reaction/hand-acceleration")
 
@@ -89,22 +80,6 @@ def load_cases(path: Path) -> tuple[str, list[dict]]:
     return str(data.get("robot", cs.PAPER_ROBOT)), rows
 
 
-def model_hand(K: float, force_n: np.ndarray, arm: ArmMomentumTerms, me_kg: np.ndarray) -> HandPreview:
-    """The preview's hand (Eqs. 10-12, from rest, reference held) under ``force_n`` (n, 3)."""
-    n = force_n.shape[0]
-    e0, zero = arm.hand_0, np.zeros((n, 3))
-    return preview_hand(np.full(n, K), np.full(n, 2.0 * np.sqrt(K)), e0_m=e0, ed0_m_s=np.zeros(3),
-                        edd0_m_s2=np.zeros(3), a0_m_s2=np.zeros(3), f0_n=np.zeros(3), f_n=force_n,
-                        eref_m=np.tile(e0, (n, 1)), edref_m_s=zero, eddref_m_s2=zero, me_kg=me_kg,
-                        g_s1=np.zeros((3, 3)), dt_s=DT_S)
-
-
-def zmp_shift_a2(arm: ArmMomentumTerms, e_m: np.ndarray, edd_m_s2: np.ndarray, force_n: np.ndarray) -> np.ndarray:
-    """Eq. A2's ZMP (n, 2) minus its value at rest."""
-    rest = zmp_rigid_body_arm(arm, arm.hand_0[None], np.zeros((1, 3)), np.zeros((1, 3)))[0]
-    return zmp_rigid_body_arm(arm, e_m, edd_m_s2, force_n) - rest
-
-
 def with_arm_rows(arm: ArmMomentumTerms, theta: np.ndarray) -> ArmMomentumTerms:
     """``arm`` with rows x, y of Lc (theta[:6]) and of Ll (theta[6:])."""
     lc, ll = arm.com_per_hand.copy(), arm.moment_per_hand_kg_m.copy()
@@ -116,76 +91,24 @@ def arm_rows(arm: ArmMomentumTerms) -> np.ndarray:
     return np.concatenate([arm.com_per_hand[:2].ravel(), arm.moment_per_hand_kg_m[:2].ravel()])
 
 
-def fit_arm_rows(arm: ArmMomentumTerms, samples: list[tuple]) -> np.ndarray:
+def fit_arm_rows(arm: ArmMomentumTerms, samples: list[bri.IdentificationSample]) -> np.ndarray:
     """Least-squares rows of Lc, Ll so that Eq. A2 on the model's hand gives the closed loop's ZMP
     (Eq. A2 is affine in them: exact columns by unit perturbations; the hand moves mostly along
     the push, so lstsq's minimum-norm change fixes the rows the bumps do not excite)."""
     theta0 = arm_rows(arm)
     blocks, rhs = [], []
-    for force, hand, zmp_cl, _ in samples:
-        base = zmp_shift_a2(arm, hand.e_m, hand.edd_m_s2, force)
+    for smp in samples:
+        force, hand, zmp_cl = smp.force_n, smp.model_hand, smp.zmp_closed_loop_m
+        base = bri.zmp_shift_a2(arm, hand.e_m, hand.edd_m_s2, force)
         cols = []
         for j in range(theta0.size):
             th = theta0.copy()
             th[j] += 1.0
-            cols.append((zmp_shift_a2(with_arm_rows(arm, th), hand.e_m, hand.edd_m_s2, force) - base).ravel())
+            cols.append((bri.zmp_shift_a2(with_arm_rows(arm, th), hand.e_m, hand.edd_m_s2, force) - base).ravel())
         blocks.append(np.column_stack(cols))
         rhs.append((zmp_cl - base).ravel())
     delta, *_ = np.linalg.lstsq(np.vstack(blocks), np.concatenate(rhs), rcond=None)
     return theta0 + delta
-
-
-def _arx_rows(y: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Regressors [y_{k-1..k-na}, u_k, u_{k-1}, ...] and targets y_k (zero initial conditions)."""
-    n = len(y)
-    ypad = np.concatenate([np.zeros(ARX_POLES), y])
-    upad = np.vstack([np.zeros((ARX_TAPS - 1, u.shape[1])), u])
-    past = np.column_stack([ypad[ARX_POLES - j - 1: ARX_POLES - j - 1 + n] for j in range(ARX_POLES)])
-    taps = np.column_stack([upad[ARX_TAPS - 1 - j: ARX_TAPS - 1 - j + n] for j in range(ARX_TAPS)])
-    return np.column_stack([past, taps]), y
-
-
-def fit_body_filter(samples: list[tuple], axis: int) -> np.ndarray:
-    """ARX coefficients [a_1..a_na, (b_F, b_edd) per tap] of the residual along ``axis``."""
-    xs, ys = [], []
-    for force, _, _, (hand_cl, zmp_res) in samples:
-        edd = savgol_filter(hand_cl, 31, 3, deriv=2, delta=DT_S, axis=0)
-        x, y = _arx_rows(zmp_res[:, axis], np.column_stack([force[:, axis], edd[:, axis]]))
-        xs.append(x)
-        ys.append(y)
-    theta, *_ = np.linalg.lstsq(np.vstack(xs), np.concatenate(ys), rcond=None)
-    return theta
-
-
-def run_filter(theta: np.ndarray, force: np.ndarray, edd: np.ndarray, keep: tuple[bool, bool] = (True, True)
-               ) -> np.ndarray:
-    """The filter's output (n,) for inputs along one axis; ``keep`` masks the force or the
-    hand-acceleration taps."""
-    b = theta[ARX_POLES:].reshape(ARX_TAPS, 2) * np.array(keep, dtype=float)
-    a = np.concatenate([[1.0], -theta[:ARX_POLES]])
-    return lfilter(b[:, 0], a, np.asarray(force, dtype=float)) + lfilter(b[:, 1], a, np.asarray(edd, dtype=float))
-
-
-def closed_loop_hand(loop: StandingClosedLoop, arm: ArmMomentumTerms, force: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The linear closed loop's (hand position, hand acceleration, ZMP shift) under ``force``."""
-    r = loop.response(force, DT_S)
-    hand = arm.hand_0 + r.hand_dev_m
-    return hand, savgol_filter(hand, 31, 3, deriv=2, delta=DT_S, axis=0), r.zmp_shift_m
-
-
-def identification_samples(loops: dict[float, StandingClosedLoop], terms: dict) -> list[tuple]:
-    """Per K and identification bump: (force, the model's hand, the closed loop's ZMP shift,
-    (the closed loop's hand position, its ZMP minus Eq. A2 on that hand))."""
-    arm, me = terms["arm"]["euclidean"], terms["me"]["constrained"]
-    out = []
-    for K, loop in loops.items():
-        for direction, bump in IDENT_BUMPS:
-            force = cs.standing_force({"direction": direction, "bump_s": bump, "peak_n": IDENT_PEAK_N})
-            hand_cl, edd_cl, zmp_cl = closed_loop_hand(loop, arm, force)
-            residual = zmp_cl - zmp_shift_a2(arm, hand_cl, edd_cl, force)
-            out.append((force, model_hand(K, force, arm, me), zmp_cl, (hand_cl, residual)))
-    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -194,29 +117,27 @@ def main(argv: list[str] | None = None) -> int:
     robot = load_robot(robot_name)
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    terms = cs.model_terms(robot)
-    arm, me = terms["arm"]["euclidean"], terms["me"]["constrained"]
+    arm, me = bri.identification_terms(robot)
     k_values = sorted({float(c["K"]) for c in cases})
-    loops = {K: StandingClosedLoop(robot, cs.qp_params("consistent", robot.arm_joints), K, 2.0 * np.sqrt(K))
-             for K in k_values}
-    samples = identification_samples(loops, terms)
+    loops = bri.closed_loops(robot, cs.qp_params("consistent", robot.arm_joints), k_values)
+    samples = bri.identification_samples(loops, arm, me)
     fitted = with_arm_rows(arm, fit_arm_rows(arm, samples))
-    filters = {axis: fit_body_filter(samples, axis) for axis in (0, 1)}
+    body = bri.fit_body_reaction(samples)
     rows: dict[str, list[dict]] = {m: [] for m in MODELS}
     for c in cases:
         axis = cs.DIRECTIONS[c["direction"]]
         force = cs.standing_force(c)
-        hand = model_hand(float(c["K"]), force, arm, me)
-        base = zmp_shift_a2(arm, hand.e_m, hand.edd_m_s2, force)[:, axis]
+        hand = bri.model_hand(float(c["K"]), force, arm, me)
+        base = bri.zmp_shift_a2(arm, hand.e_m, hand.edd_m_s2, force)[:, axis]
         f_ax, edd_ax = force[:, axis], hand.edd_m_s2[:, axis]
-        hand_cl, edd_cl, _ = closed_loop_hand(loops[float(c["K"])], arm, force)
+        hand_cl, edd_cl, _ = bri.closed_loop_hand(loops[float(c["K"])], arm, force)
         series = {
             "still-body": base,
-            "still-body/closed-loop-hand": zmp_shift_a2(arm, hand_cl, edd_cl, force)[:, axis],
-            "fitted-arm": zmp_shift_a2(fitted, hand.e_m, hand.edd_m_s2, force)[:, axis],
-            "body-reaction": base + run_filter(filters[axis], f_ax, edd_ax),
-            "body-reaction/force": base + run_filter(filters[axis], f_ax, edd_ax, (True, False)),
-            "body-reaction/hand-acceleration": base + run_filter(filters[axis], f_ax, edd_ax, (False, True)),
+            "still-body/closed-loop-hand": bri.zmp_shift_a2(arm, hand_cl, edd_cl, force)[:, axis],
+            "fitted-arm": bri.zmp_shift_a2(fitted, hand.e_m, hand.edd_m_s2, force)[:, axis],
+            "body-reaction": base + arx_output(body, axis, f_ax, edd_ax),
+            "body-reaction/force": base + arx_output(body, axis, f_ax, edd_ax, (True, False)),
+            "body-reaction/hand-acceleration": base + arx_output(body, axis, f_ax, edd_ax, (False, True)),
         }
         for name, zmp in series.items():
             rows[name].append({**{k: c[k] for k in ("key", "plant", "phase", "K", "C", "bump_s", "direction",
@@ -227,13 +148,13 @@ def main(argv: list[str] | None = None) -> int:
         summary["closed-loop (linear, full)"] = cs.summarise(
             [{**c, "zmp_shift_predicted_m": c["variants"]["closed-loop"]["zmp_shift_predicted_m"]} for c in cases])
     identified = {}
-    for axis, theta in filters.items():
-        poles = np.roots(np.concatenate([[1.0], -theta[:ARX_POLES]]))
-        s_poles = np.log(poles.astype(complex)) / DT_S
-        identified["xy"[axis]] = {"coefficients": theta.tolist(), "inputs": list(ARX_INPUTS),
-                                  "poles_s": [[float(p.real), float(p.imag)] for p in s_poles]}
+    for axis in (0, 1):
+        coefficients = np.concatenate([body.a[axis], np.column_stack([body.b_force_m_n[axis],
+                                                                      body.b_acceleration_s2[axis]]).ravel()])
+        identified["xy"[axis]] = {"coefficients": coefficients.tolist(), "inputs": list(bri.ARX_INPUTS),
+                                  "poles_s": [[float(p.real), float(p.imag)] for p in body.poles_s(axis)]}
     results = {"robot": robot.name, "source": str(args.source), "k_values": k_values, "n_cases": len(cases),
-               "models": summary, "identified": identified,
+               "models": summary, "identified": identified, "filter": body.to_dict(),
                "fitted_arm_rows": {"Lc_xy": fitted.com_per_hand[:2].tolist(),
                                    "Ll_xy": fitted.moment_per_hand_kg_m[:2].tolist()},
                "cases": rows, "wall_time_s": time.perf_counter() - t0}

@@ -64,6 +64,7 @@ from ocp_preview.robots import load_robot
 from ocp_preview.runs import modes
 from ocp_preview.runs.walking import QpInputRecorder
 from ocp_preview.scenario.scenario import ForceEvent
+from ocp_preview.sim.body_reaction_id import bump_force
 from ocp_preview.sim.dart import DartSimulator
 from ocp_preview.sim.qp_closed_loop import ClosedLoopResponse, StandingClosedLoop, rigid_closed_loop_response
 from ocp_preview.sim.standing import StandingLog, StandingRunConfig, run_standing
@@ -402,11 +403,7 @@ def _me_axis(terms: dict, hand_mass: str, axis: int) -> float:
 
 def standing_force(case: dict) -> np.ndarray:
     """(n, 3) the hand force of a standing case at the simulator's samples (N)."""
-    vec = [0.0, 0.0, 0.0]
-    vec[DIRECTIONS[case["direction"]]] = case["peak_n"]
-    event = ForceEvent(BUMP_START_S + case["bump_s"] / 2, case["bump_s"], tuple(vec))
-    n = int(round((BUMP_START_S + case["bump_s"] + SETTLE_S) / 1e-3))
-    return np.array([event.value(k * 1e-3) for k in range(n)])
+    return bump_force(DIRECTIONS[case["direction"]], case["bump_s"], case["peak_n"], BUMP_START_S, SETTLE_S)
 
 
 def standing_case(robot, sim, terms: dict, mode: str, axis: int, bump: float, peak: float, K: float,

@@ -8,7 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ocp_preview.models.body_reaction import arx_output
 from ocp_preview.robots import load_robot
+from ocp_preview.sim import body_reaction_id as bri
 from ocp_preview.studies import body_reaction as br
 from ocp_preview.studies import consistency as cs
 
@@ -24,20 +26,27 @@ def _difference_equation(theta: np.ndarray, f: np.ndarray, edd: np.ndarray) -> n
 
 
 def test_filter_is_the_arx_difference_equation():
-    """run_filter is the ARX difference equation, one step at a time; the masks keep one input."""
+    """Eq. B1 (arx_output) is the ARX difference equation, one step at a time; the masks keep one input."""
     rng = np.random.default_rng(0)
     theta = np.array([1.6, -0.7, 0.3, -0.2, 0.1, 0.05, -0.4, 0.02])
+    body = bri.body_reaction_from_arx(theta, theta)
     f, edd = rng.standard_normal(200), rng.standard_normal(200)
     zero = np.zeros_like(f)
-    np.testing.assert_allclose(br.run_filter(theta, f, edd), _difference_equation(theta, f, edd), atol=1e-12)
-    np.testing.assert_allclose(br.run_filter(theta, f, edd, (True, False)), _difference_equation(theta, f, zero),
+    np.testing.assert_allclose(arx_output(body, 0, f, edd), _difference_equation(theta, f, edd), atol=1e-12)
+    np.testing.assert_allclose(arx_output(body, 0, f, edd, (True, False)), _difference_equation(theta, f, zero),
                                atol=1e-12)
-    np.testing.assert_allclose(br.run_filter(theta, f, edd, (False, True)), _difference_equation(theta, zero, edd),
+    np.testing.assert_allclose(arx_output(body, 1, f, edd, (False, True)), _difference_equation(theta, zero, edd),
                                atol=1e-12)
     # and the regressors of the fit reproduce it: y_k = rows_k . theta exactly
-    y = br.run_filter(theta, f, edd)
-    x, target = br._arx_rows(y, np.column_stack([f, edd]))
+    y = arx_output(body, 0, f, edd)
+    x, target = bri._arx_rows(y, np.column_stack([f, edd]))
     np.testing.assert_allclose(x @ theta, target, atol=1e-12)
+
+
+def test_the_study_reads_the_library_bumps():
+    """The consistency study's standing force is the identification's bump (one definition)."""
+    np.testing.assert_array_equal(cs.standing_force({"direction": "lateral", "bump_s": 0.2, "peak_n": 5.0}),
+                                  bri.bump_force(1, 0.2, 5.0))
 
 
 def test_arm_row_fit_recovers_a_known_model():
@@ -48,15 +57,15 @@ def test_arm_row_fit_recovers_a_known_model():
     arm, me = terms["arm"]["euclidean"], terms["me"]["constrained"]
     truth = br.arm_rows(arm) * (1.0 + 0.3 * np.random.default_rng(1).standard_normal(12))
     samples = []
-    for direction, bump in br.IDENT_BUMPS:
-        force = cs.standing_force({"direction": direction, "bump_s": bump, "peak_n": 5.0})
-        hand = br.model_hand(50.0, force, arm, me)
-        zmp = br.zmp_shift_a2(br.with_arm_rows(arm, truth), hand.e_m, hand.edd_m_s2, force)
-        samples.append((force, hand, zmp, None))
+    for axis, bump in bri.IDENT_BUMPS:
+        force = bri.bump_force(axis, bump, 5.0)
+        hand = bri.model_hand(50.0, force, arm, me)
+        zmp = bri.zmp_shift_a2(br.with_arm_rows(arm, truth), hand.e_m, hand.edd_m_s2, force)
+        samples.append(bri.IdentificationSample(50.0, force, hand, zmp, hand.e_m, zmp))
     fitted = br.with_arm_rows(arm, br.fit_arm_rows(arm, samples))
-    for force, hand, zmp, _ in samples:  # exact in the output (the rows the bumps excite)
-        np.testing.assert_allclose(br.zmp_shift_a2(fitted, hand.e_m, hand.edd_m_s2, force), zmp,
-                                   rtol=0, atol=1e-9 * np.abs(zmp).max())
+    for s in samples:  # exact in the output (the rows the bumps excite)
+        np.testing.assert_allclose(bri.zmp_shift_a2(fitted, s.model_hand.e_m, s.model_hand.edd_m_s2, s.force_n),
+                                   s.zmp_closed_loop_m, rtol=0, atol=1e-9 * np.abs(s.zmp_closed_loop_m).max())
 
 
 def _results_file(tmp_path: Path) -> Path:

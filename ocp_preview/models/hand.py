@@ -20,6 +20,12 @@ class FecMode(str, Enum):
     DIRECT = "direct"  # C2: the hand force as if applied on the CoM, Fec = F
     COUPLED = "coupled"  # C3, C4: Eq. 9, Fec = F - Me edd (depends on K, C)
     RIGID_ARM = "rigid-arm"  # C3, C4 in the consistent mode: F at the hand, the arm's momentum (section 10)
+    BODY_REACTION = "body-reaction"  # rigid-arm plus the body's filtered reaction to the arm (section 11)
+
+    @property
+    def uses_arm(self) -> bool:
+        """The balance model has the arm terms Lc, Ll (rigid-arm, body-reaction)."""
+        return self in (FecMode.RIGID_ARM, FecMode.BODY_REACTION)
 
 
 def desired_acceleration(
@@ -66,7 +72,7 @@ def transmitted_force(f_n: np.ndarray, edd_m_s2: np.ndarray, me_kg: np.ndarray, 
     mode = FecMode(mode)
     if mode is FecMode.NONE:
         return np.zeros_like(np.asarray(f_n, dtype=float))
-    if mode in (FecMode.DIRECT, FecMode.RIGID_ARM):
+    if mode is FecMode.DIRECT or mode.uses_arm:
         return np.array(f_n, dtype=float)
     return np.asarray(f_n) - np.asarray(edd_m_s2) @ np.asarray(me_kg).T
 

@@ -13,7 +13,8 @@ import numpy as np
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.models.arm_balance import zmp_rigid_arm
 from ocp_preview.models.balance import com_step_matrices, zmp
-from ocp_preview.models.hand import FecMode, HandPreview, preview_hand
+from ocp_preview.models.body_reaction import body_reaction_zmp_offset
+from ocp_preview.models.hand import HandPreview, preview_hand
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.validation import as_array
 
@@ -71,11 +72,22 @@ def hand_error_terms(instance: PreviewInstance, hp: HandPreview) -> np.ndarray:
             + w.w_acc * np.sum((hp.edd_m_s2 - instance.eddref_m_s2) ** 2, axis=1))
 
 
+def body_reaction_offset(instance: PreviewInstance, hp: HandPreview) -> np.ndarray:
+    """(N, 2) the body-reaction filter's ZMP addition along the hand preview (Eqs. B3-B4,
+    docs/formulation.md section 11); zero for the other modes."""
+    if instance.body_reaction is None:
+        return np.zeros((instance.n_steps, 2))
+    s0 = np.zeros((2, 2)) if instance.body_state0_m is None else instance.body_state0_m
+    return body_reaction_zmp_offset(instance.body_reaction, instance.dt_s, s0, instance.f0_n, instance.edd0_m_s2,
+                                    instance.f_n, hp.edd_m_s2)
+
+
 def previewed_zmp(instance: PreviewInstance, hp: HandPreview, com: np.ndarray) -> np.ndarray:
     """(N, 2) ZMP of the instance's balance model along the hand preview and CoM states (N, 3, 2)."""
-    if instance.fec_mode is FecMode.RIGID_ARM:
+    if instance.fec_mode.uses_arm:  # section 10 (and the filter's addition, section 11)
         return zmp_rigid_arm(instance.arm, com[:, 0, :], com[:, 2, :], hp.e_m, instance.eref_m, hp.edd_m_s2,
-                             instance.f_n, instance.mass_kg, instance.com_height_m, instance.gravity_m_s2)
+                             instance.f_n, instance.mass_kg, instance.com_height_m,
+                             instance.gravity_m_s2) + body_reaction_offset(instance, hp)
     return zmp(com[:, 0, :], com[:, 2, :], hp.fec_n, instance.mass_kg, instance.com_height_m,
                instance.gravity_m_s2)
 

@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from ocp_preview.models.arm_balance import RigidArm
+from ocp_preview.models.body_reaction import BodyReaction
 from ocp_preview.models.hand import FecMode, desired_acceleration
 from ocp_preview.problem.instance import GainBounds, PreviewInstance, Weights
 
@@ -59,17 +60,32 @@ def random_instance(
     pref = chat0[0] + 0.05 * np.column_stack([np.sin(2 * t), np.cos(3 * t) - 1])
     if weights is None:
         weights = Weights(w_e=1e7, w_p=1e6, w_eh=10.0, w_ph=1.0)
-    arm = None
-    if FecMode(fec_mode) is FecMode.RIGID_ARM:  # iCub-like: arm 2 of 28 kg, Ll ~ 0.1 kg m
+    arm = body = None
+    if FecMode(fec_mode).uses_arm:  # iCub-like: arm 2 of 28 kg, Ll ~ 0.1 kg m
         arm = RigidArm(com_per_hand=0.07 * np.eye(3) + 0.01 * rng.normal(size=(3, 3)),
                        moment_per_hand_kg_m=0.1 * rng.normal(size=(3, 3)))
+    if FecMode(fec_mode) is FecMode.BODY_REACTION:
+        body = example_body_reaction(rng)
     return PreviewInstance(
         dt_s=dt_s, n_steps=n, mass_kg=mass, com_height_m=z, chat0=chat0, e0_m=e0, ed0_m_s=ed0,
         edd0_m_s2=a0 + rng.normal(scale=0.1, size=3), a0_m_s2=a0, f0_n=f[0] * 0.5, me_kg=me,
         g_s1=g, eref_m=eref, edref_m_s=edref, eddref_m_s2=eddref, f_n=f, pref_m=pref,
         weights=weights, kbar_s2=kbar, cbar_s1=cbar, fec_mode=FecMode(fec_mode), bounds=bounds,
-        arm=arm,
+        arm=arm, body_reaction=body,
     )
+
+
+def example_body_reaction(rng: np.random.Generator) -> BodyReaction:
+    """A body-reaction filter like the iCub's (poles near -0.6 +- 19j and -9 +- 13j 1/s at 1 ms;
+    taps near a second difference, about 3e-4 m/N and 1e-3 s^2, as identified), randomised."""
+    a = []
+    for s_pole in (complex(-0.6, 19.3), complex(-8.8, 13.3)):
+        z = np.exp(s_pole * 1e-3)
+        a.append([2.0 * z.real, -abs(z) ** 2])
+    second_difference = np.array([1.0, -2.0, 1.0])
+    b_f = np.outer(3e-4 * rng.normal(size=2), second_difference) + 1e-7 * rng.normal(size=(2, 3))
+    b_e = np.outer(1e-3 * rng.normal(size=2), second_difference) + 1e-7 * rng.normal(size=(2, 3))
+    return BodyReaction(1e-3, np.array(a), b_f, b_e)
 
 
 def with_box_constraints(instance: PreviewInstance, half_size_m: tuple[float, float] = (0.05, 0.04),

@@ -18,13 +18,13 @@ import numpy as np
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.instance import PreviewInstance
 from ocp_preview.problem.symbolic import (
-    NP_GLOBAL,
     NP_STAGE,
     NW,
-    NX,
     global_parameters,
+    global_size,
     stage_functions,
     stage_parameters,
+    state_size,
 )
 
 
@@ -33,8 +33,9 @@ def _cost_gradient_function(n_steps: int, fec_mode: FecMode) -> ca.Function:
     dyn, cost = stage_functions(FecMode(fec_mode))
     w = ca.MX.sym("w", NW, n_steps)
     ps = ca.MX.sym("p_stage", NP_STAGE, n_steps)
-    pg = ca.MX.sym("p_global", NP_GLOBAL)
-    x0 = pg[NP_GLOBAL - NX:]
+    n_global = global_size(fec_mode)
+    pg = ca.MX.sym("p_global", n_global)
+    x0 = pg[n_global - state_size(fec_mode):]
     xs = dyn.mapaccum("rollout", n_steps)(x0, w, ps, pg)
     f = ca.sum2(cost.map(n_steps)(xs, w, ps, pg)[0])
     return ca.Function("cost_gradient", [w, ps, pg], [f, ca.gradient(f, w)])

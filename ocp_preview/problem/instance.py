@@ -16,6 +16,7 @@ import numpy as np
 from ocp_preview.errors import InfeasibleModelError, InvalidInputError
 from ocp_preview.io import read_json_object, write_json_atomic
 from ocp_preview.models.arm_balance import RigidArm
+from ocp_preview.models.body_reaction import BodyReaction, samples_per_step
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.constraints import PreviewConstraints
 from ocp_preview.validation import as_array, as_float, as_int
@@ -130,6 +131,10 @@ class PreviewInstance:
     arm: Lc, Ll of the rigid-arm balance model (:class:`~ocp_preview.models.arm_balance.RigidArm`,
     docs/formulation.md section 10), required with ``fec_mode`` rigid-arm, None otherwise; optional
     JSON field ``arm``.
+    body_reaction: the body-reaction filter (:class:`~ocp_preview.models.body_reaction.BodyReaction`,
+    docs/formulation.md section 11), required with ``fec_mode`` body-reaction (with ``arm``), None
+    otherwise; body_state0_m: its state s_0 at t_0 (2 axes x 2, m), None for zero; optional JSON
+    fields ``body_reaction``, ``body_state0``.
     """
 
     dt_s: float
@@ -157,6 +162,8 @@ class PreviewInstance:
     gravity_m_s2: float = 9.81
     constraints: PreviewConstraints | None = None
     arm: RigidArm | None = None
+    body_reaction: BodyReaction | None = None
+    body_state0_m: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         k = _JSON_KEYS
@@ -180,6 +187,8 @@ class PreviewInstance:
         eig = np.linalg.eigvalsh(me)
         if eig[0] <= 0.0:
             raise InvalidInputError("Me", f"must be positive definite, smallest eigenvalue {eig[0]:.3g} kg")
+        if self.body_state0_m is not None:
+            s(self, "body_state0_m", as_array("body_state0", self.body_state0_m, (2, 2)))
         s(self, "kbar_s2", as_float("Kbar", self.kbar_s2))
         s(self, "cbar_s1", as_float("Cbar", self.cbar_s1))
         try:
@@ -209,9 +218,20 @@ class PreviewInstance:
                 )
         if self.arm is not None and not isinstance(self.arm, RigidArm):
             raise InvalidInputError("arm", f"expected RigidArm or None, got {type(self.arm).__name__}")
-        if (self.arm is None) == (self.fec_mode is FecMode.RIGID_ARM):
-            raise InvalidInputError("arm", "required (Lc, Ll) with fec_mode 'rigid-arm', and only with it"
-                                    if self.arm is None else "only with fec_mode 'rigid-arm'")
+        if (self.arm is None) == self.fec_mode.uses_arm:
+            raise InvalidInputError("arm", "required (Lc, Ll) with fec_mode 'rigid-arm' or 'body-reaction', "
+                                    "and only with them" if self.arm is None
+                                    else "only with fec_mode 'rigid-arm' or 'body-reaction'")
+        if self.body_reaction is not None and not isinstance(self.body_reaction, BodyReaction):
+            raise InvalidInputError("body_reaction", f"expected BodyReaction or None, got "
+                                    f"{type(self.body_reaction).__name__}")
+        if (self.body_reaction is None) == (self.fec_mode is FecMode.BODY_REACTION):
+            raise InvalidInputError("body_reaction", "required with fec_mode 'body-reaction', and only with it"
+                                    if self.body_reaction is None else "only with fec_mode 'body-reaction'")
+        if self.body_state0_m is not None and self.body_reaction is None:
+            raise InvalidInputError("body_state0", "only with fec_mode 'body-reaction'")
+        if self.body_reaction is not None:
+            samples_per_step(self.body_reaction, self.dt_s)
         if self.constraints is not None:
             if not isinstance(self.constraints, PreviewConstraints):
                 raise InvalidInputError("constraints", f"expected PreviewConstraints or None, got "
@@ -258,7 +278,7 @@ class PreviewInstance:
                 value = default
             else:
                 raise TypeError(f"PreviewInstance.trusted() missing field {name!r}")
-            if name in _ARRAY_FIELDS:
+            if name in _ARRAY_FIELDS or (name == "body_state0_m" and value is not None):
                 value = np.array(value, dtype=float)
                 value.setflags(write=False)
             elif name in _FLOAT_FIELDS:
@@ -314,6 +334,10 @@ class PreviewInstance:
             out["constraints"] = self.constraints.to_dict()
         if self.arm is not None:
             out["arm"] = self.arm.to_dict()
+        if self.body_reaction is not None:
+            out["body_reaction"] = self.body_reaction.to_dict()
+        if self.body_state0_m is not None:
+            out["body_state0"] = self.body_state0_m.tolist()
         return out
 
     @classmethod
@@ -321,12 +345,14 @@ class PreviewInstance:
         if not isinstance(d, dict):
             raise InvalidInputError("<instance>", f"expected a JSON object, got {type(d).__name__}")
         required = tuple(v for v in _JSON_KEYS.values())
-        _check_keys("", d, required, ("constraints", "arm"))
+        _check_keys("", d, required, ("constraints", "arm", "body_reaction", "body_state0"))
         kwargs = {attr: d[key] for attr, key in _JSON_KEYS.items()}
         kwargs["weights"] = Weights.from_dict(d["weights"])
         kwargs["bounds"] = GainBounds.from_dict(d["bounds"])
         kwargs["constraints"] = PreviewConstraints.from_dict(d.get("constraints"))
         kwargs["arm"] = RigidArm.from_dict(d.get("arm"))
+        kwargs["body_reaction"] = BodyReaction.from_dict(d.get("body_reaction"))
+        kwargs["body_state0_m"] = d.get("body_state0")
         return cls(**kwargs)
 
 

@@ -15,8 +15,8 @@ import scipy.linalg
 
 from ocp_preview.models.arm_balance import rigid_arm_zmp_terms
 from ocp_preview.models.balance import preview_matrices, zmp_alpha, zmp_disturbance
-from ocp_preview.models.hand import FecMode, HandPreview
-from ocp_preview.problem.cost import hand_error_terms, preview_hand_for
+from ocp_preview.models.hand import HandPreview
+from ocp_preview.problem.cost import body_reaction_offset, hand_error_terms, preview_hand_for
 from ocp_preview.problem.instance import PreviewInstance
 
 
@@ -32,13 +32,14 @@ class ZmpPreview:
 
 def zmp_preview(instance: PreviewInstance, hp: HandPreview) -> ZmpPreview:
     """Px, Pu, D of Eq. 3 with alpha and Fec produced by the hand preview ``hp`` (the rigid-arm
-    model: its position scale and offset)."""
-    if instance.fec_mode is FecMode.RIGID_ARM:
+    model: its position scale and offset; body-reaction: the filter's addition, fixed for fixed K, C,
+    joins the offset D, docs/formulation.md section 11)."""
+    if instance.fec_mode.uses_arm:
         t = rigid_arm_zmp_terms(instance.arm, hp.e_m, instance.eref_m, hp.edd_m_s2, instance.f_n,
                                 instance.mass_kg, instance.gravity_m_s2)
         px, pu = preview_matrices(instance.n_steps, instance.dt_s, instance.mass_kg, instance.com_height_m,
                                   t.alpha, t.scale)
-        return ZmpPreview(px, pu, t.d_m, t.alpha)
+        return ZmpPreview(px, pu, t.d_m + body_reaction_offset(instance, hp), t.alpha)
     alpha = zmp_alpha(instance.mass_kg, hp.fec_n[:, 2], instance.gravity_m_s2)
     px, pu = preview_matrices(instance.n_steps, instance.dt_s, instance.mass_kg,
                               instance.com_height_m, alpha)

@@ -2,7 +2,8 @@
 
 The lifted (multiple-shooting) form is the reference NLP (docs/formulation.md section 5): per step i the
 decision holds w_i = [K_i, C_i, u_ix, u_iy] and the state after the step
-x_i = [e (3), ed (3), edd (3), chat_x (3), chat_y (3)], with Eqs. 2 and 10-12 as equalities
+x_i = [e (3), ed (3), edd (3), chat_x (3), chat_y (3)] (NX = 15; the body-reaction mode appends the
+filter states w_x (2), w_y (2) of Eq. B3, 19 in all: :func:`state_size`), with Eqs. 2, 10-12 (and B3) as equalities
 x_i = f(x_{i-1}, w_i). Variables are ordered w_1, x_1, ..., w_N, x_N. All instance data enter as
 parameters, so one graph serves every instance of the same (N, fec_mode). The condensed cost
 f(chi) (single shooting over the same stage functions) is exposed for gradient checks.
@@ -16,15 +17,45 @@ from functools import cache, lru_cache
 import casadi as ca
 import numpy as np
 
+from ocp_preview.models.body_reaction import (
+    N_STEP_PARAMETERS,
+    STATES_PER_AXIS,
+    discretise,
+    first_step_state,
+    step_parameters,
+)
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.instance import PreviewInstance
 
-NX = 15  # state per step: e, ed, edd (hand), [c, cd, cdd] x and y (CoM)
+NX = 15  # state per step of every mode but body-reaction: e, ed, edd (hand), [c, cd, cdd] x and y (CoM)
+NX_BODY = 2 * STATES_PER_AXIS  # body-reaction: the filter states w_x, w_y (Eq. B3) appended
 NW = 4  # decision per step: K, C, u_x, u_y
 NP_STAGE = 14  # eref, edref, eddref, F (3 each), pref (2)
 #: dt, M z g, Me, Me^-1, G, b, weights, Kbar Cbar, Lc, Ll (rigid-arm model, zero otherwise), x0 (last:
-#: the solvers read x0 as the last NX entries)
+#: the solvers read x0 as the last NX entries); body-reaction: the filter's 24 step parameters
+#: (Ad, Bd, Cw, Dw per axis) before x0 of 19 (:func:`global_size`)
 NP_GLOBAL = 1 + 3 + 9 + 9 + 9 + 3 + 7 + 2 + 9 + 9 + NX
+
+
+def state_size(fec_mode: FecMode) -> int:
+    """Entries of the OCP state x_i of ``fec_mode`` (15, 19 with the body-reaction filter)."""
+    return NX + NX_BODY if FecMode(fec_mode) is FecMode.BODY_REACTION else NX
+
+
+def global_size(fec_mode: FecMode) -> int:
+    """Entries of the global parameters of ``fec_mode`` (x0 the last ``state_size`` of them)."""
+    if FecMode(fec_mode) is FecMode.BODY_REACTION:
+        return NP_GLOBAL - NX + N_STEP_PARAMETERS + state_size(fec_mode)
+    return NP_GLOBAL
+
+
+def state_size_of_globals(n_global: int) -> int:
+    """The state size of a global parameter vector of ``n_global`` entries (inverse of
+    :func:`global_size` over the modes)."""
+    for mode in (FecMode.COUPLED, FecMode.BODY_REACTION):
+        if global_size(mode) == n_global:
+            return state_size(mode)
+    raise ValueError(f"no fec_mode has {n_global} global parameters")
 
 
 def global_parameters(inst: PreviewInstance) -> np.ndarray:
@@ -37,6 +68,7 @@ def global_parameters(inst: PreviewInstance) -> np.ndarray:
         [w.w_e, w.w_p, w.w_eh, w.w_ph, w.w_pos, w.w_vel, w.w_acc, inst.kbar_s2, inst.cbar_s1],
         np.zeros(18) if inst.arm is None else np.concatenate([inst.arm.com_per_hand.ravel(),
                                                               inst.arm.moment_per_hand_kg_m.ravel()]),
+        [] if inst.body_reaction is None else step_parameters(discretise(inst.body_reaction, inst.dt_s)),
         initial_state(inst),
     ])
 
@@ -47,8 +79,13 @@ def stage_parameters(inst: PreviewInstance) -> np.ndarray:
 
 
 def initial_state(inst: PreviewInstance) -> np.ndarray:
-    """x_0 = [e0, ed0, edd0, chat0_x, chat0_y]."""
-    return np.concatenate([inst.e0_m, inst.ed0_m_s, inst.edd0_m_s2, inst.chat0[:, 0], inst.chat0[:, 1]])
+    """x_0 = [e0, ed0, edd0, chat0_x, chat0_y] (body-reaction: then w_0 of Eq. B3, x and y)."""
+    x0 = np.concatenate([inst.e0_m, inst.ed0_m_s, inst.edd0_m_s2, inst.chat0[:, 0], inst.chat0[:, 1]])
+    if inst.body_reaction is None:
+        return x0
+    s0 = np.zeros((2, STATES_PER_AXIS)) if inst.body_state0_m is None else inst.body_state0_m
+    w0 = first_step_state(discretise(inst.body_reaction, inst.dt_s), s0, inst.f0_n, inst.edd0_m_s2)
+    return np.concatenate([x0, w0.ravel()])
 
 
 def parameter_vector(inst: PreviewInstance) -> np.ndarray:
@@ -57,16 +94,20 @@ def parameter_vector(inst: PreviewInstance) -> np.ndarray:
 
 
 def _unpack_global(pg: ca.SX) -> dict[str, ca.SX]:
+    """The named global parameters; the layout (15 or 19 states) is read from the size of ``pg``."""
     out: dict[str, ca.SX] = {}
     i = 0
+    nx = state_size_of_globals(pg.numel())
+    body = (("Ad_x", 4), ("Bd_x", 4), ("Cw_x", 2), ("Dw_x", 2), ("Ad_y", 4), ("Bd_y", 4), ("Cw_y", 2),
+            ("Dw_y", 2)) if nx != NX else ()
     for name, size in (("dt", 1), ("M", 1), ("z", 1), ("g", 1), ("Me", 9), ("Me_inv", 9),
                        ("G", 9), ("b", 3), ("w_e", 1), ("w_p", 1), ("w_eh", 1), ("w_ph", 1),
                        ("w_pos", 1), ("w_vel", 1), ("w_acc", 1), ("Kbar", 1), ("Cbar", 1),
-                       ("Lc", 9), ("Ll", 9), ("x0", NX)):
+                       ("Lc", 9), ("Ll", 9), *body, ("x0", nx)):
         v = pg[i:i + size]
-        out[name] = ca.reshape(v, 3, 3).T if size == 9 else v
+        out[name] = ca.reshape(v, 3, 3).T if size == 9 else ca.reshape(v, 2, 2).T if size == 4 else v
         i += size
-    assert i == NP_GLOBAL
+    assert i == pg.numel()
     return out
 
 
@@ -74,10 +115,10 @@ def _unpack_global(pg: ca.SX) -> dict[str, ca.SX]:
 def stage_functions(fec_mode: FecMode) -> tuple[ca.Function, ca.Function]:
     """(dynamics, cost): x_i = f(x_{i-1}, w_i, p_i, pg) and l_i(x_i, w_i, p_i, pg), SX."""
     fec_mode = FecMode(fec_mode)
-    x = ca.SX.sym("x", NX)
+    x = ca.SX.sym("x", state_size(fec_mode))
     w = ca.SX.sym("w", NW)
     ps = ca.SX.sym("p_stage", NP_STAGE)
-    pg = ca.SX.sym("p_global", NP_GLOBAL)
+    pg = ca.SX.sym("p_global", global_size(fec_mode))
     g = _unpack_global(pg)
     dt = g["dt"]
     k, c, u = w[0], w[1], w[2:4]
@@ -93,6 +134,11 @@ def stage_functions(fec_mode: FecMode) -> tuple[ca.Function, ca.Function]:
     cx_n = ca.mtimes(a_com, x[9:12]) + b_com * u[0]  # Eq. 2
     cy_n = ca.mtimes(a_com, x[12:15]) + b_com * u[1]
     x_next = ca.vertcat(e_n, ed_n, edd_n, cx_n, cy_n)
+    body = fec_mode is FecMode.BODY_REACTION
+    if body:  # Eq. B3 per axis: w_i = Ad w_{i-1} + Bd (F_i, edd_i)
+        x_next = ca.vertcat(x_next, *[ca.mtimes(g[f"Ad_{a}"], x[15 + 2 * j:17 + 2 * j])
+                                      + ca.mtimes(g[f"Bd_{a}"], ca.vertcat(f[j], edd_n[j]))
+                                      for j, a in enumerate("xy")])
     dynamics = ca.Function("stage_dynamics", [x, w, ps, pg], [x_next],
                            ["x_prev", "w", "p_stage", "p_global"], ["x"])
 
@@ -102,18 +148,21 @@ def stage_functions(fec_mode: FecMode) -> tuple[ca.Function, ca.Function]:
         fec = f - ca.mtimes(g["Me"], edd_i)  # Eq. 9
     elif fec_mode is FecMode.DIRECT:
         fec = f
-    elif fec_mode is FecMode.RIGID_ARM:
-        fec = f  # the full hand force, applied at the hand (docs/formulation.md section 10)
+    elif fec_mode.uses_arm:
+        fec = f  # the full hand force, applied at the hand (docs/formulation.md sections 10, 11)
     else:
         fec = ca.SX.zeros(3)
     alpha = 1 / (g["M"] * g["g"] - fec[2])
     c_xy = ca.vertcat(x[9], x[12])
     cdd_xy = ca.vertcat(x[11], x[14])
-    if fec_mode is FecMode.RIGID_ARM:  # moment balance about the ground point below the CoM
+    if fec_mode.uses_arm:  # moment balance about the ground point below the CoM
         dl = ca.mtimes(g["Ll"], edd_i)
         moment = (-g["M"] * g["z"] * cdd_xy + e_i[2] * f[0:2] - (e_i[0:2] - c_xy) * f[2]
                   + g["M"] * g["g"] * ca.mtimes(g["Lc"][0:2, :], e_i - eref) + ca.vertcat(-dl[1], dl[0]))
         p = c_xy + alpha * moment
+        if body:  # Eq. B4 per axis: y_i = Cw w_i + Dw (F_i, edd_i)
+            p = p + ca.vertcat(*[ca.dot(g[f"Cw_{a}"], x[15 + 2 * j:17 + 2 * j])
+                                 + ca.dot(g[f"Dw_{a}"], ca.vertcat(f[j], edd_i[j])) for j, a in enumerate("xy")])
     else:
         p = c_xy - g["M"] * g["z"] * alpha * cdd_xy + g["z"] * alpha * fec[0:2]  # Eq. 1
     de = (g["w_pos"] * ca.sumsqr(e_i - eref) + g["w_vel"] * ca.sumsqr(ed_i - edref)
@@ -143,14 +192,17 @@ class LiftedSplit:
 
 
 def split_lifted(v: ca.MX, p: ca.MX, n: int, lam_g: ca.MX | None = None) -> LiftedSplit:
-    """``v`` (N (NW + NX)), ``p`` (parameter_vector layout) and ``lam_g`` (N NX) cut by step."""
-    z = ca.reshape(v, NW + NX, n)
+    """``v`` (N (NW + NX)), ``p`` (parameter_vector layout) and ``lam_g`` (N NX) cut by step (NX
+    read from the size of ``v``)."""
+    nx = v.numel() // n - NW
+    n_global = p.numel() - NP_STAGE * n
+    z = ca.reshape(v, NW + nx, n)
     ws, xs = z[:NW, :], z[NW:, :]
-    pg = p[:NP_GLOBAL]
-    ps = ca.reshape(p[NP_GLOBAL:], NP_STAGE, n)
-    x0 = pg[NP_GLOBAL - NX:]
+    pg = p[:n_global]
+    ps = ca.reshape(p[n_global:], NP_STAGE, n)
+    x0 = pg[n_global - nx:]
     xp = ca.horzcat(x0, xs[:, : n - 1]) if n > 1 else x0
-    return LiftedSplit(z, ws, xs, xp, x0, None if lam_g is None else ca.reshape(lam_g, NX, n), ps, pg)
+    return LiftedSplit(z, ws, xs, xp, x0, None if lam_g is None else ca.reshape(lam_g, nx, n), ps, pg)
 
 
 @dataclass(frozen=True)
@@ -165,23 +217,28 @@ class LiftedNlp:
     g: ca.SX  # (N NX,) x_i - f(x_{i-1}, w_i)
 
     @property
+    def nx(self) -> int:
+        """State entries per step (:func:`state_size`)."""
+        return state_size(self.fec_mode)
+
+    @property
     def n_var(self) -> int:
-        return self.n_steps * (NW + NX)
+        return self.n_steps * (NW + self.nx)
 
     def gain_indices(self) -> tuple[np.ndarray, np.ndarray]:
         """Indices of K_i and C_i in the variable vector."""
-        base = np.arange(self.n_steps) * (NW + NX)
+        base = np.arange(self.n_steps) * (NW + self.nx)
         return base, base + 1
 
     def jerk_indices(self) -> np.ndarray:
         """(N, 2) indices of u_i in the variable vector."""
-        base = np.arange(self.n_steps) * (NW + NX)
+        base = np.arange(self.n_steps) * (NW + self.nx)
         return np.column_stack([base + 2, base + 3])
 
     def state_indices(self) -> np.ndarray:
         """(N, NX) indices of x_i in the variable vector."""
-        base = np.arange(self.n_steps) * (NW + NX) + NW
-        return base[:, None] + np.arange(NX)[None, :]
+        base = np.arange(self.n_steps) * (NW + self.nx) + NW
+        return base[:, None] + np.arange(self.nx)[None, :]
 
 
 @lru_cache(maxsize=16)
@@ -189,10 +246,10 @@ def lifted_nlp(n_steps: int, fec_mode: FecMode) -> LiftedNlp:
     """Build (once) the lifted NLP graph for horizon ``n_steps`` and ``fec_mode``."""
     fec_mode = FecMode(fec_mode)
     dyn, cost = stage_functions(fec_mode)
-    pg = ca.SX.sym("p_global", NP_GLOBAL)
+    pg = ca.SX.sym("p_global", global_size(fec_mode))
     ps = ca.SX.sym("p_stage", NP_STAGE, n_steps)
     ws = ca.SX.sym("w", NW, n_steps)
-    xs = ca.SX.sym("x", NX, n_steps)
+    xs = ca.SX.sym("x", state_size(fec_mode), n_steps)
     x_prev = _unpack_global(pg)["x0"]
     f = 0
     g = []
@@ -215,13 +272,14 @@ def condensed_functions(n_steps: int, fec_mode: FecMode) -> tuple[ca.Function, c
     fec_mode = FecMode(fec_mode)
     dyn, cost = stage_functions(fec_mode)
     chi = ca.SX.sym("chi", 4 * n_steps)
-    p = ca.SX.sym("p", NP_GLOBAL + NP_STAGE * n_steps)
-    pg = p[:NP_GLOBAL]
+    n_global = global_size(fec_mode)
+    p = ca.SX.sym("p", n_global + NP_STAGE * n_steps)
+    pg = p[:n_global]
     x = _unpack_global(pg)["x0"]
     f = 0
     for i in range(n_steps):
         w = ca.vertcat(chi[2 * i], chi[2 * i + 1], chi[2 * n_steps + 2 * i], chi[2 * n_steps + 2 * i + 1])
-        ps_i = p[NP_GLOBAL + NP_STAGE * i: NP_GLOBAL + NP_STAGE * (i + 1)]
+        ps_i = p[n_global + NP_STAGE * i: n_global + NP_STAGE * (i + 1)]
         x = dyn(x, w, ps_i, pg)
         f += cost(x, w, ps_i, pg)[0]
     fn = ca.Function("condensed_cost", [chi, p], [f], ["chi", "p"], ["f"])
@@ -243,10 +301,10 @@ def unpack_chi(chi: np.ndarray, n_steps: int) -> tuple[np.ndarray, np.ndarray, n
 @lru_cache(maxsize=16)
 def _rollout_function(n_steps: int, fec_mode: FecMode) -> ca.Function:
     dyn, _ = stage_functions(fec_mode)
-    x0 = ca.MX.sym("x0", NX)
+    x0 = ca.MX.sym("x0", state_size(fec_mode))
     w = ca.MX.sym("w", NW, n_steps)
     ps = ca.MX.sym("p_stage", NP_STAGE, n_steps)
-    pg = ca.MX.sym("p_global", NP_GLOBAL)
+    pg = ca.MX.sym("p_global", global_size(fec_mode))
     acc = dyn.mapaccum("rollout", n_steps)
     xs = acc(x0, w, ps, ca.repmat(pg, 1, n_steps))
     return ca.Function("state_rollout", [x0, w, ps, pg], [xs])

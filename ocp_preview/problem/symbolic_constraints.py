@@ -26,7 +26,15 @@ from ocp_preview.problem.constraints import (
     constraint_parameters,
 )
 from ocp_preview.problem.instance import PreviewInstance
-from ocp_preview.problem.symbolic import NP_GLOBAL, NP_STAGE, NW, NX, _unpack_global, lifted_nlp, stage_functions
+from ocp_preview.problem.symbolic import (
+    NP_STAGE,
+    NW,
+    _unpack_global,
+    global_size,
+    lifted_nlp,
+    stage_functions,
+    state_size,
+)
 
 
 @cache
@@ -34,10 +42,10 @@ def stage_constraint_function(fec_mode: FecMode) -> ca.Function:
     """h_i(x_i, p_stage, p_constraint, p_global) (N_ROWS,): Eq. C1 rows, then Eq. C3 rows (>= 0 holds)."""
     fec_mode = FecMode(fec_mode)
     _, cost = stage_functions(fec_mode)
-    x = ca.SX.sym("x", NX)
+    x = ca.SX.sym("x", state_size(fec_mode))
     ps = ca.SX.sym("p_stage", NP_STAGE)
     pc = ca.SX.sym("p_constraint", NP_CONSTRAINT_STAGE)
-    pg = ca.SX.sym("p_global", NP_GLOBAL)
+    pg = ca.SX.sym("p_global", global_size(fec_mode))
     g = _unpack_global(pg)
     zmp = cost(x, ca.SX.zeros(NW), ps, pg)[1]  # Eq. 1 (the ZMP does not depend on w_i)
     omega = ca.sqrt(g["g"] / g["z"])  # Eq. C2
@@ -63,7 +71,7 @@ class ConstrainedNlp:
 
     @property
     def n_eq(self) -> int:
-        return self.n_steps * NX
+        return self.n_steps * state_size(self.fec_mode)
 
 
 @lru_cache(maxsize=16)
@@ -73,9 +81,10 @@ def constrained_nlp(n_steps: int, fec_mode: FecMode) -> ConstrainedNlp:
     base = lifted_nlp(n_steps, fec_mode)
     h_fn = stage_constraint_function(fec_mode)
     pc = ca.SX.sym("p_constraint", NP_CONSTRAINT_STAGE, n_steps)
-    pg = base.p[:NP_GLOBAL]
-    ps = ca.reshape(base.p[NP_GLOBAL:], NP_STAGE, n_steps)
-    xs = ca.reshape(base.x, NW + NX, n_steps)[NW:, :]
+    n_global = global_size(fec_mode)
+    pg = base.p[:n_global]
+    ps = ca.reshape(base.p[n_global:], NP_STAGE, n_steps)
+    xs = ca.reshape(base.x, NW + state_size(fec_mode), n_steps)[NW:, :]
     h = [h_fn(xs[:, i], ps[:, i], pc[:, i], pg) for i in range(n_steps)]
     # the DCM rows only where they can be real (step N): no free padding rows for the NLP solver
     h = [hi[:N_ZMP_ROWS] for hi in h[:-1]] + [h[-1]]

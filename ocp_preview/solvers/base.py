@@ -203,13 +203,13 @@ def reraise_interrupt() -> Iterator[None]:
 
 
 def support_margin_n(instance: PreviewInstance, states: np.ndarray) -> float:
-    """min_i (M g - Fec_z,i) (N) along lifted states x_1..x_N (N x 15, edd in columns 6:9):
+    """min_i (M g - Fec_z,i) (N) along lifted states x_1..x_N (N x NX, edd in columns 6:9):
     Eq. 1 needs it > 0; the rational NLP itself does not exclude crossing the pole."""
     mode = instance.fec_mode
     f_z = instance.f_n[:, 2]
     if mode is FecMode.NONE:
         fec_z = np.zeros_like(f_z)
-    elif mode in (FecMode.DIRECT, FecMode.RIGID_ARM):  # alpha of the full hand force
+    elif mode is FecMode.DIRECT or mode.uses_arm:  # alpha of the full hand force
         fec_z = f_z
     else:  # Eq. 9: Fec = F - Me edd
         fec_z = f_z - np.asarray(states)[:, 6:9] @ instance.me_kg[2]

@@ -83,11 +83,11 @@ from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.cost import constant_gains
 from ocp_preview.problem.gradient import projected_gradient
 from ocp_preview.problem.instance import GainBounds, PreviewInstance
-from ocp_preview.problem.symbolic import NW, NX, lifted_nlp, parameter_vector
+from ocp_preview.problem.symbolic import NW, lifted_nlp, parameter_vector, state_size
 from ocp_preview.solvers.barrier_start import initial_barrier, initial_bound_multipliers
 from ocp_preview.solvers.base import SolveResult, SolveStatus, Timer, check_warm_start, support_margin_n
 from ocp_preview.solvers.closed_form import ClosedFormOptions, ClosedFormSolver
-from ocp_preview.solvers.fatrop_oracle import MAX_COMPILED_N, NZ, OracleLibrary, fatrop_structure, oracle_library
+from ocp_preview.solvers.fatrop_oracle import MAX_COMPILED_N, OracleLibrary, fatrop_structure, oracle_library
 from ocp_preview.solvers.ipm_schedule import InertiaCorrection, monotone_barrier, step_length_barrier
 
 _BOUND_ACTIVE = 1e-6  # relative distance below which a gain counts as sitting on its bound
@@ -186,7 +186,7 @@ def _complementarity_error(v: np.ndarray, zl: np.ndarray, zu: np.ndarray, lb2: n
                            mu: float) -> float:
     """max |z s - mu| over the finite gain bounds (s: distance of the gain to its bound)."""
     n = lb2.shape[0]
-    gains = v.reshape(n, NZ)[:, :2]
+    gains = v.reshape(n, -1)[:, :2]
     with np.errstate(invalid="ignore"):
         cl = np.where(np.isfinite(lb2), np.abs(zl.reshape(n, 2) * (gains - lb2) - mu), 0.0)
         cu = np.where(np.isfinite(ub2), np.abs(zu.reshape(n, 2) * (ub2 - gains) - mu), 0.0)
@@ -230,6 +230,16 @@ class _Problem:
     fatrop_cold: ca.Function
     interpreted_note: str | None
 
+    @property
+    def nx(self) -> int:
+        """State entries per step of the problem's fec_mode."""
+        return state_size(self.oracle.fec_mode)
+
+    @property
+    def nz(self) -> int:
+        """Lifted variables per step (w_i, x_i)."""
+        return NW + self.nx
+
 
 @dataclass
 class _Outcome:
@@ -258,7 +268,7 @@ def _resimulated(prob: _Problem, p: np.ndarray, w: np.ndarray) -> tuple[float, n
     nf.args[0][:] = ws.res[0]
     nf.args[1][:] = p
     nf()
-    return float(nf.res[0][0]), ws.res[0].reshape(w.shape[0], NZ).copy()
+    return float(nf.res[0][0]), ws.res[0].reshape(w.shape[0], -1).copy()
 
 
 class FastSolver:
@@ -273,7 +283,7 @@ class FastSolver:
     def __init__(self, options: FastOptions | None = None) -> None:
         self.options = options or FastOptions()
         self._problems: dict[tuple[int, FecMode], _Problem] = {}
-        self._bounds: dict[tuple[int, GainBounds | None], tuple[ca.DM, ca.DM, ca.DM, ca.DM]] = {}
+        self._bounds: dict[tuple[int, int, GainBounds | None], tuple[ca.DM, ca.DM, ca.DM, ca.DM]] = {}
 
     # ------------------------------------------------------------------ building
     def _nlpsol(self, name: str, oracle: OracleLibrary, n: int, fec_mode: FecMode, mu_init: float
@@ -282,7 +292,7 @@ class FastSolver:
         opts: dict[str, Any] = {
             "print_time": False, "calc_lam_p": False, "error_on_fail": False,
             "fatrop": {"print_level": o.print_level, "tol": o.tol, "max_iter": o.max_iter, "mu_init": mu_init},
-            **fatrop_structure(n),
+            **fatrop_structure(n, state_size(fec_mode)),
         }
         if oracle.compiled:
             return ca.nlpsol(name, "fatrop", str(oracle.path), opts)
@@ -311,16 +321,16 @@ class FastSolver:
             )
         return self._problems[key]
 
-    def _variable_bounds(self, n: int, bounds: GainBounds | None) -> tuple[ca.DM, ca.DM, ca.DM, ca.DM]:
-        """(lbx, ubx) over the lifted variables and (lb, ub) (2 x N) of K_i, C_i, as DM."""
-        key = (n, bounds)
+    def _variable_bounds(self, n: int, nz: int, bounds: GainBounds | None) -> tuple[ca.DM, ca.DM, ca.DM, ca.DM]:
+        """(lbx, ubx) over the lifted variables (``nz`` per step) and (lb, ub) (2 x N) of K_i, C_i, as DM."""
+        key = (n, nz, bounds)
         if key not in self._bounds:
             lb = np.full((2, n), -np.inf)
             ub = np.full((2, n), np.inf)
             if bounds is not None:
                 lb[0], ub[0], lb[1], ub[1] = bounds.k_min, bounds.k_max, bounds.c_min, bounds.c_max
-            lbx = np.full((n, NZ), -np.inf)
-            ubx = np.full((n, NZ), np.inf)
+            lbx = np.full((n, nz), -np.inf)
+            ubx = np.full((n, nz), np.inf)
             lbx[:, :2], ubx[:, :2] = lb.T, ub.T
             self._bounds[key] = (ca.DM(lbx.ravel()), ca.DM(ubx.ravel()), ca.DM(lb), ca.DM(ub))
         return self._bounds[key]
@@ -372,7 +382,7 @@ class FastSolver:
         n = instance.n_steps
         prob = self.problem(n, instance.fec_mode)
         build_time_s = timer.now_s()
-        bounds = self._variable_bounds(n, instance.bounds)
+        bounds = self._variable_bounds(n, prob.nz, instance.bounds)
         p_np = parameter_vector(instance)
         w0 = self._initial_decision(instance, warm_start)
         engine, why = self._engine(prob, instance, warm_start is not None)
@@ -497,8 +507,8 @@ class FastSolver:
         if budget and not converged and status is not SolveStatus.TIME_LIMIT:
             return self._budget_outcome(prob, p, n, start, best, best_kkt, iters, status, detail, inertia.retries,
                                         history, calls)
-        x = v.reshape(n, NZ).copy()
-        lam_x = np.zeros((n, NZ))
+        x = v.reshape(n, prob.nz).copy()
+        lam_x = np.zeros((n, prob.nz))
         lam_x[:, :2] = (zu - zl).reshape(n, 2)
         states = None
         if rti:  # the cost of the decision itself, on its re-simulated states
@@ -510,7 +520,7 @@ class FastSolver:
             nf.args[1][:] = p
             nf()
             cost = float(nf.res[0][0])
-        return _Outcome("newton", x, lam.reshape(n, NX).copy(), lam_x, cost, converged, iters,
+        return _Outcome("newton", x, lam.reshape(n, prob.nx).copy(), lam_x, cost, converged, iters,
                         kkt, status, detail,
                         {"newton_regularisations": inertia.retries, "mu_final": mu, "newton_history": history}, states)
 
@@ -521,20 +531,20 @@ class FastSolver:
         candidates = {"warm start": start} if best is start else {"best iterate": best, "warm start": start}
         scored = {}
         for name, (v, lam, zl, zu) in candidates.items():
-            scored[name] = (*_resimulated(prob, p, v.reshape(n, NZ)[:, :NW]), lam, zl, zu)
+            scored[name] = (*_resimulated(prob, p, v.reshape(n, prob.nz)[:, :NW]), lam, zl, zu)
         finite = {k: sc for k, sc in scored.items() if np.isfinite(sc[0]) and np.all(np.isfinite(sc[1]))}
         if not finite:
-            return _Outcome("newton", start[0].reshape(n, NZ).copy(), start[1].reshape(n, NX).copy(),
-                            np.zeros((n, NZ)), float("nan"), False, iters, float("inf"),
+            return _Outcome("newton", start[0].reshape(n, prob.nz).copy(), start[1].reshape(n, prob.nx).copy(),
+                            np.zeros((n, prob.nz)), float("nan"), False, iters, float("inf"),
                             SolveStatus.NUMERICAL_FAILURE, f"{detail}; no finite candidate",
                             {"newton_regularisations": retries, "newton_history": history})
         choice = min(finite, key=lambda k: finite[k][0])
         cost, x, lam, zl, zu = finite[choice]
-        lam_x = np.zeros((n, NZ))
+        lam_x = np.zeros((n, prob.nz))
         lam_x[:, :2] = (zu - zl).reshape(n, 2)
         costs = ", ".join(f"{k} {sc[0]:.6g}" for k, sc in scored.items())
         why = f"{detail} ({status.value}); kept the {choice} (Eq. 13: {costs}; best kkt {best_kkt:.2g})"
-        return _Outcome("newton", x, lam.reshape(n, NX).copy(), lam_x, cost, False, iters, best_kkt
+        return _Outcome("newton", x, lam.reshape(n, prob.nx).copy(), lam_x, cost, False, iters, best_kkt
                         if choice == "best iterate" else float("inf"), SolveStatus.BUDGET, why,
                         {"newton_regularisations": retries, "newton_history": history, "budget_choice": choice,
                          "newton_step_calls": calls},
@@ -547,9 +557,9 @@ class FastSolver:
         assert ipm is not None
         n = lb2.shape[0]
         dx, lam_qp = ipm.res[11], ipm.res[12]
-        z = v.reshape(n, NZ)
+        z = v.reshape(n, prob.nz)
         sl, su = z[:, :2] - lb2, ub2 - z[:, :2]
-        dv = dx.reshape(n, NZ)[:, :2]
+        dv = dx.reshape(n, prob.nz)[:, :2]
         with np.errstate(divide="ignore", invalid="ignore"):
             dzl = np.where(np.isfinite(sl), mu / sl - zl.reshape(n, 2) - zl.reshape(n, 2) / sl * dv, 0.0)
             dzu = np.where(np.isfinite(su), mu / su - zu.reshape(n, 2) + zu.reshape(n, 2) / su * dv, 0.0)
@@ -565,7 +575,7 @@ class FastSolver:
         kp.args[0][:] = v
         kp.args[1][:] = ipm.args[4]
         kp.args[2][:] = lam
-        lx = kp.args[3].reshape(n, NZ)
+        lx = kp.args[3].reshape(n, prob.nz)
         lx[:, :2] = (zu - zl).reshape(n, 2)
         kp()
         return float(np.max([kp.res[0][0], kp.res[1][0] / max(1.0, kp.res[2][0])]))  # nan propagates
@@ -575,11 +585,11 @@ class FastSolver:
         n = w0.shape[1]
         lbx, ubx, _, _ = bounds
         x0 = prob.warm_start_x(ca.DM(w0), p)
-        nan = np.full((n, NZ), np.nan)
+        nan = np.full((n, prob.nz), np.nan)
         f0 = float(prob.nlp_f(x0, p)) if np.all(np.isfinite(np.asarray(x0))) else float("nan")
         if not np.isfinite(f0):  # fatrop was measured to loop forever from a nan cost (dt = 1 s)
-            return _Outcome("fatrop", np.asarray(x0).reshape(n, NZ), np.zeros((n, NX)), np.zeros((n, NZ)),
-                            f0, False, 0, float("inf"), SolveStatus.NUMERICAL_FAILURE,
+            return _Outcome("fatrop", np.asarray(x0).reshape(n, prob.nz), np.zeros((n, prob.nx)),
+                            np.zeros((n, prob.nz)), f0, False, 0, float("inf"), SolveStatus.NUMERICAL_FAILURE,
                             "the initial rollout or its cost is not finite (fatrop not started)")
         solver = prob.fatrop_warm if warm else prob.fatrop_cold
         box: dict[str, Any] = {}
@@ -601,7 +611,7 @@ class FastSolver:
             raise
         if worker.is_alive():
             self._abandon(instance)
-            return _Outcome("fatrop", nan, np.zeros((n, NX)), np.zeros((n, NZ)), float("nan"), False, -1,
+            return _Outcome("fatrop", nan, np.zeros((n, prob.nx)), np.zeros((n, prob.nz)), float("nan"), False, -1,
                             float("inf"), SolveStatus.TIME_LIMIT,
                             f"max_wall_time_s = {self.options.max_wall_time_s} s reached (fatrop abandoned)")
         if "error" in box:
@@ -619,8 +629,8 @@ class FastSolver:
         else:
             status = SolveStatus.NUMERICAL_FAILURE
         info = {"fatrop_return_flag": stats.get("fatrop", {}).get("return_flag")}
-        return _Outcome("fatrop", x.reshape(n, NZ), np.asarray(sol["lam_g"]).reshape(n, NX),
-                        lam_x.reshape(n, NZ), float(sol["f"]), converged,
+        return _Outcome("fatrop", x.reshape(n, prob.nz), np.asarray(sol["lam_g"]).reshape(n, prob.nx),
+                        lam_x.reshape(n, prob.nz), float(sol["f"]), converged,
                         int(stats.get("iter_count", -1)), max(prim, dual), status, detail, info)
 
     def _abandon(self, instance: PreviewInstance) -> None:

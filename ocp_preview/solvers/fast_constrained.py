@@ -45,7 +45,7 @@ from ocp_preview.errors import InvalidInputError, SolverError
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.constraints import N_ROWS, active_rows, constraint_parameters
 from ocp_preview.problem.instance import PreviewInstance
-from ocp_preview.problem.symbolic import NW, NX, parameter_vector
+from ocp_preview.problem.symbolic import parameter_vector
 from ocp_preview.solvers.barrier_start import initial_barrier, initial_bound_multipliers
 from ocp_preview.solvers.base import SolveResult, SolveStatus, Timer, check_warm_start
 from ocp_preview.solvers.codegen import BuildError, cached_library, compiler
@@ -55,7 +55,6 @@ from ocp_preview.solvers.riccati_constrained import constrained_functions
 if TYPE_CHECKING:
     from ocp_preview.solvers.fast import FastSolver
 
-NZ = NW + NX
 _VIOLATION_TOL_M = 1e-6  # a failed solve whose last iterate violates a row by more is reported "infeasible"
 # Iterative refinement of the Newton step (docs/solvers.md section 4): on once an iterate at the final
 # barrier has a KKT residual above STALL_RATIO times the previous one's (also at the final barrier);
@@ -243,8 +242,8 @@ def _newton(solver: FastSolver, prob, engine: _Engine, instance: PreviewInstance
     if not converged and np.isfinite(violation) and violation > _VIOLATION_TOL_M:
         typed = SolveStatus.INFEASIBLE
         status = f"infeasible: constraint violation {violation:.3g} m after {iters} iterations ({status})"
-    x = v.reshape(n, NZ).copy()
-    lam_x = np.zeros((n, NZ))
+    x = v.reshape(n, prob.nz).copy()
+    lam_x = np.zeros((n, prob.nz))
     lam_x[:, :2] = (zu - zl).reshape(n, 2)
     nf = prob.nlp_f_buffered
     nf.args[0][:] = v
@@ -258,5 +257,5 @@ def _newton(solver: FastSolver, prob, engine: _Engine, instance: PreviewInstance
             "stagewise_lam_h": -y.reshape(n, N_ROWS).copy(), "constraint_violation_m": violation,
             "active_constraints": int(np.count_nonzero(real & (np.abs(h) <= 1e-6))),
             "constrained": True, "refined_steps": refined, "refinement_from_iteration": refine_from}
-    return _Outcome("newton", x, lam.reshape(n, NX).copy(), lam_x, float(nf.res[0][0]), converged, iters, kkt,
+    return _Outcome("newton", x, lam.reshape(n, prob.nx).copy(), lam_x, float(nf.res[0][0]), converged, iters, kkt,
                     typed, f"{status} (constrained)", info)

@@ -39,30 +39,31 @@ import numpy as np
 
 from ocp_preview.errors import SolverError
 from ocp_preview.models.hand import FecMode
-from ocp_preview.problem.symbolic import NP_GLOBAL, NP_STAGE, NW, NX, split_lifted, stage_functions
+from ocp_preview.problem.symbolic import NP_STAGE, NW, NX, global_size, split_lifted, stage_functions, state_size
 from ocp_preview.solvers.codegen import BuildError, cached_library, compiler
 from ocp_preview.solvers.riccati import ipm_iteration_function, newton_functions
 
-NZ = NW + NX  # variables per step: w_i then x_i
 MAX_COMPILED_N = 1000  # longest horizon the fast solver builds (compile time grows with N, module docstring)
 
 
-def fatrop_structure(n_steps: int) -> dict[str, object]:
-    """fatrop's manual structure of the lifted NLP: N stages, nx, nu, ng per stage."""
+def fatrop_structure(n_steps: int, nx: int = NX) -> dict[str, object]:
+    """fatrop's manual structure of the lifted NLP: N stages, nx, nu, ng per stage (``nx`` states
+    per step, :func:`~ocp_preview.problem.symbolic.state_size`)."""
     return {"structure_detection": "manual", "N": n_steps,
-            "nx": [0] + [NX] * n_steps, "nu": [NW] * n_steps + [0], "ng": [0] * (n_steps + 1)}
+            "nx": [0] + [nx] * n_steps, "nu": [NW] * n_steps + [0], "ng": [0] * (n_steps + 1)}
 
 
 @lru_cache(maxsize=4)
 def step_functions(fec_mode: FecMode) -> dict[str, ca.Function]:
     """Per-step SX functions of (x_prev, w, x, lam, p_stage, p_global, sigma) and their blocks."""
     dyn, cost = stage_functions(FecMode(fec_mode))
-    xp = ca.SX.sym("x_prev", NX)
+    nx = state_size(fec_mode)
+    xp = ca.SX.sym("x_prev", nx)
     w = ca.SX.sym("w", NW)
-    x = ca.SX.sym("x", NX)
-    lam = ca.SX.sym("lam", NX)
+    x = ca.SX.sym("x", nx)
+    lam = ca.SX.sym("lam", nx)
     ps = ca.SX.sym("p_stage", NP_STAGE)
-    pg = ca.SX.sym("p_global", NP_GLOBAL)
+    pg = ca.SX.sym("p_global", global_size(fec_mode))
     sigma = ca.SX.sym("sigma")
     fx = dyn(xp, w, ps, pg)
     l_i = cost(x, w, ps, pg)[0]
@@ -118,45 +119,49 @@ def _block(r0: np.ndarray, c0: np.ndarray, n_r: int, n_c: int, src0: np.ndarray,
     return rows, cols, src
 
 
-def jacobian_pattern(n: int) -> tuple[ca.Sparsity, np.ndarray]:
-    """Pattern of d g / d vars (15N x 19N) and indices into [vec(-A_all); vec(-B_all); 1]."""
+def jacobian_pattern(n: int, nx: int = NX) -> tuple[ca.Sparsity, np.ndarray]:
+    """Pattern of d g / d vars (NX N x (NX + NW) N) and indices into [vec(-A_all); vec(-B_all); 1]."""
     k = np.arange(n)
+    nz = NW + nx
     parts = [
-        _block(NX * k[1:], NZ * (k[1:] - 1) + NW, NX, NX, NX * NX * k[1:], NX),  # -A_i on x_{i-1}
-        _block(NX * k, NZ * k, NX, NW, NX * NX * n + NX * NW * k, NX),  # -B_i on w_i
+        _block(nx * k[1:], nz * (k[1:] - 1) + NW, nx, nx, nx * nx * k[1:], nx),  # -A_i on x_{i-1}
+        _block(nx * k, nz * k, nx, NW, nx * nx * n + nx * NW * k, nx),  # -B_i on w_i
     ]
-    eye_r = (NX * k[:, None] + np.arange(NX)[None]).ravel()
-    eye_c = (NZ * k[:, None] + NW + np.arange(NX)[None]).ravel()
-    parts.append((eye_r, eye_c, np.full(eye_r.size, NX * NX * n + NX * NW * n)))
+    eye_r = (nx * k[:, None] + np.arange(nx)[None]).ravel()
+    eye_c = (nz * k[:, None] + NW + np.arange(nx)[None]).ravel()
+    parts.append((eye_r, eye_c, np.full(eye_r.size, nx * nx * n + nx * NW * n)))
     rows, cols, src = (np.concatenate(z) for z in zip(*parts, strict=True))
-    return _csc(NX * n, NZ * n, rows, cols, src)
+    return _csc(nx * n, nz * n, rows, cols, src)
 
 
-def hessian_pattern(n: int) -> tuple[ca.Sparsity, np.ndarray]:
-    """Full symmetric pattern of the Lagrangian Hessian (19N x 19N), indices into
+def hessian_pattern(n: int, nx: int = NX) -> tuple[ca.Sparsity, np.ndarray]:
+    """Full symmetric pattern of the Lagrangian Hessian ((NX + NW) N square), indices into
     [vec(H_ww_all); vec(H_xx_total_all); vec(H_wxp_all)]."""
     k = np.arange(n)
+    nz = NW + nx
     o_xx = NW * NW * n
-    o_wx = o_xx + NX * NX * n
+    o_wx = o_xx + nx * nx * n
     parts = [
-        _block(NZ * k, NZ * k, NW, NW, NW * NW * k, NW),  # (w_i, w_i)
-        _block(NZ * k + NW, NZ * k + NW, NX, NX, o_xx + NX * NX * k, NX),  # (x_i, x_i)
+        _block(nz * k, nz * k, NW, NW, NW * NW * k, NW),  # (w_i, w_i)
+        _block(nz * k + NW, nz * k + NW, nx, nx, o_xx + nx * nx * k, nx),  # (x_i, x_i)
     ]
     # (w_{i+1}, x_i) = H_wxp of step i+1 (4 x 15, column-major, leading dimension 4), and its transpose.
-    r, c, s = _block(NZ * k[1:], NZ * (k[1:] - 1) + NW, NW, NX, o_wx + NW * NX * k[1:], NW)
+    r, c, s = _block(nz * k[1:], nz * (k[1:] - 1) + NW, NW, nx, o_wx + NW * nx * k[1:], NW)
     parts += [(r, c, s), (c, r, s)]
     rows, cols, src = (np.concatenate(z) for z in zip(*parts, strict=True))
-    return _csc(NZ * n, NZ * n, rows, cols, src)
+    return _csc(nz * n, nz * n, rows, cols, src)
 
 
 def nlp_functions(n_steps: int, fec_mode: FecMode) -> list[ca.Function]:
     """The MX oracle functions nlpsol (fatrop) looks up, plus ``warm_start_x``."""
     n = n_steps
     sf = step_functions(FecMode(fec_mode))
-    v = ca.MX.sym("x", NZ * n)
-    p = ca.MX.sym("p", NP_GLOBAL + NP_STAGE * n)
+    nx = state_size(fec_mode)
+    nz = NW + nx
+    v = ca.MX.sym("x", nz * n)
+    p = ca.MX.sym("p", global_size(fec_mode) + NP_STAGE * n)
     lam_f = ca.MX.sym("lam_f")
-    lam_g = ca.MX.sym("lam_g", NX * n)
+    lam_g = ca.MX.sym("lam_g", nx * n)
     sp = split_lifted(v, p, n, lam_g)
     ws, xs, xp, x0, lam, ps, pg = sp.ws, sp.xs, sp.xp, sp.x0, sp.lam, sp.ps, sp.pg
 
@@ -166,22 +171,22 @@ def nlp_functions(n_steps: int, fec_mode: FecMode) -> list[ca.Function]:
     grad_f = ca.vec(ca.vertcat(gw, gx))
 
     g_j, neg_a, neg_b = sf["jac"].map(n)(xp, ws, xs, ps, pg)
-    jsp, jsrc = jacobian_pattern(n)
+    jsp, jsrc = jacobian_pattern(n, nx)
     jac = ca.MX(jsp, ca.vertcat(ca.vec(neg_a), ca.vec(neg_b), ca.MX(1.0))[jsrc.tolist()])
 
     lw, lxp, lx, h_ww, h_wxp, h_xpxp, h_xx = sf["hess"].map(n)(xp, ws, xs, ps, pg, lam, lam_f)
-    zeros = ca.MX.zeros(NX, NX)
-    zeros1 = ca.MX.zeros(NX, 1)
-    h_xx_tot = h_xx + (ca.horzcat(h_xpxp[:, NX:], zeros) if n > 1 else zeros)
+    zeros = ca.MX.zeros(nx, nx)
+    zeros1 = ca.MX.zeros(nx, 1)
+    h_xx_tot = h_xx + (ca.horzcat(h_xpxp[:, nx:], zeros) if n > 1 else zeros)
     grad_l = ca.vec(ca.vertcat(lw, lx + (ca.horzcat(lxp[:, 1:], zeros1) if n > 1 else zeros1)))
-    hsp, hsrc = hessian_pattern(n)
+    hsp, hsrc = hessian_pattern(n, nx)
     hess = ca.MX(hsp, ca.vertcat(ca.vec(h_ww), ca.vec(h_xx_tot), ca.vec(h_wxp))[hsrc.tolist()])
 
     gamma = lam_f * f + ca.dot(lam_g, g)
     grad_p = ca.gradient(gamma, p)  # only for nlpsol's lam_p (rarely needed; exact)
 
     # Stationarity of the Lagrangian with bound multipliers: grad f + J' lam_g + lam_x.
-    lam_x = ca.MX.sym("lam_x", NZ * n)
+    lam_x = ca.MX.sym("lam_x", nz * n)
     sw, sxp, sx = sf["lgrad"].map(n)(xp, ws, xs, ps, pg, lam)
     stat = ca.vec(ca.vertcat(sw, sx + (ca.horzcat(sxp[:, 1:], zeros1) if n > 1 else zeros1))) + lam_x
 

@@ -25,7 +25,7 @@ from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.constraints import N_ROWS, N_ZMP_ROWS, check_constraints
 from ocp_preview.problem.cost import constant_gains
 from ocp_preview.problem.instance import PreviewInstance
-from ocp_preview.problem.symbolic import NW, NX, lifted_nlp, parameter_vector, state_rollout
+from ocp_preview.problem.symbolic import NW, lifted_nlp, parameter_vector, state_rollout
 from ocp_preview.problem.symbolic_constraints import (
     constrained_nlp,
     constraint_vector,
@@ -153,7 +153,8 @@ class IpoptSolver:
             if constrained:
                 lbh, ubh = inequality_bounds(instance)
                 args.update(p=np.concatenate([p, constraint_vector(instance)]),
-                            lbg=np.concatenate([np.zeros(n * NX), lbh]), ubg=np.concatenate([np.zeros(n * NX), ubh]))
+                            lbg=np.concatenate([np.zeros(n * nlp.nx), lbh]),
+                            ubg=np.concatenate([np.zeros(n * nlp.nx), ubh]))
             if warm:
                 args["lam_x0"] = warm_start.extra["stagewise_lam_x"].ravel()
                 args["lam_g0"] = warm_start.extra["stagewise_lam_g"].ravel()
@@ -165,15 +166,15 @@ class IpoptSolver:
                 sol = solver(**args)
             stats = solver.stats()
             x = np.asarray(sol["x"]).ravel()
-            blocks = x.reshape(n, NW + NX)
+            blocks = x.reshape(n, NW + nlp.nx)
             k, c, u = blocks[:, 0].copy(), blocks[:, 1].copy(), blocks[:, 2:4].copy()
             iters = stats.get("iterations", {})
             inf_pr = iters.get("inf_pr", [np.inf])[-1] if iters else np.inf
             inf_du = iters.get("inf_du", [np.inf])[-1] if iters else np.inf
             lam_g = np.asarray(sol["lam_g"]).ravel()
             extra = {
-                "stagewise_lam_x": np.asarray(sol["lam_x"]).reshape(n, NW + NX),
-                "stagewise_lam_g": lam_g[: n * NX].reshape(n, NX),
+                "stagewise_lam_x": np.asarray(sol["lam_x"]).reshape(n, NW + nlp.nx),
+                "stagewise_lam_g": lam_g[: n * nlp.nx].reshape(n, nlp.nx),
                 "lifted_x": blocks, "build_time_s": build_time_s,
                 "inf_pr": float(inf_pr), "inf_du": float(inf_du),
             }
@@ -181,7 +182,7 @@ class IpoptSolver:
             status = _IPOPT_STATUS.get(detail, SolveStatus.NUMERICAL_FAILURE)
             if constrained:
                 # CasADi's sign convention (lam <= 0 on an active lower bound h >= 0), as the fast solver's
-                extra["stagewise_lam_h"] = stagewise_rows(lam_g[n * NX:], n)
+                extra["stagewise_lam_h"] = stagewise_rows(lam_g[n * nlp.nx:], n)
                 chk = check_constraints(instance, k, c, u)
                 extra.update(constraint_slack_m=chk.worst_m, active_constraints=chk.n_active)
                 if detail in _INFEASIBLE_STATUSES:

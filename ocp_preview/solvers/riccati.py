@@ -32,9 +32,7 @@ from functools import lru_cache
 import casadi as ca
 
 from ocp_preview.models.hand import FecMode
-from ocp_preview.problem.symbolic import NP_GLOBAL, NP_STAGE, NW, NX, split_lifted, stage_functions
-
-NZ = NW + NX
+from ocp_preview.problem.symbolic import NP_STAGE, NW, global_size, split_lifted, stage_functions, state_size
 
 
 @lru_cache(maxsize=4)
@@ -46,12 +44,13 @@ def newton_stage_function(fec_mode: FecMode) -> ca.Function:
     the generated Riccati code skips the zeros.
     """
     dyn, cost = stage_functions(FecMode(fec_mode))
-    xp = ca.SX.sym("x_prev", NX)
+    nx = state_size(fec_mode)
+    xp = ca.SX.sym("x_prev", nx)
     w = ca.SX.sym("w", NW)
-    x = ca.SX.sym("x", NX)
-    lam = ca.SX.sym("lam", NX)
+    x = ca.SX.sym("x", nx)
+    lam = ca.SX.sym("lam", nx)
     ps = ca.SX.sym("p_stage", NP_STAGE)
-    pg = ca.SX.sym("p_global", NP_GLOBAL)
+    pg = ca.SX.sym("p_global", global_size(fec_mode))
     fx = dyn(xp, w, ps, pg)
     l_i = cost(x, w, ps, pg)[0]
     dl_dw = ca.gradient(l_i, w)
@@ -120,11 +119,12 @@ def riccati_steps_for(stage: ca.Function, with_factor: bool = False) -> tuple[ca
     :func:`newton_stage_function`'s; the constrained stage has a denser h_xx). ``with_factor``:
     the backward function also returns the Cholesky factor L of Quu (for
     :func:`riccati_vector_step`, a re-solve with the same factorisation)."""
+    nx = stage.size1_in(0)
     a = ca.SX.sym("a", stage.sparsity_out(1))
     b = ca.SX.sym("b", stage.sparsity_out(2))
-    p_mat = ca.SX.sym("P", NX, NX)
-    p_vec = ca.SX.sym("p", NX)
-    c = ca.SX.sym("c", NX)
+    p_mat = ca.SX.sym("P", nx, nx)
+    p_vec = ca.SX.sym("p", nx)
+    c = ca.SX.sym("c", nx)
     h_ww = ca.SX.sym("h_ww", stage.sparsity_out(5))
     dhess = ca.SX.sym("dhess", NW)
     delta = ca.SX.sym("delta")
@@ -132,9 +132,9 @@ def riccati_steps_for(stage: ca.Function, with_factor: bool = False) -> tuple[ca
     r_vec = ca.SX.sym("r", NW)
     h_xx_prev = ca.SX.sym("h_xx_prev", stage.sparsity_out(8))
     h_xpxp = ca.SX.sym("h_xpxp", stage.sparsity_out(7))
-    q_vec = ca.SX.sym("q", NX)
+    q_vec = ca.SX.sym("q", nx)
     r_mat = h_ww + ca.diag(dhess + delta)
-    q_mat = h_xx_prev + h_xpxp + delta * ca.SX.eye(NX)
+    q_mat = h_xx_prev + h_xpxp + delta * ca.SX.eye(nx)
     pa = ca.mtimes(p_mat, a)
     pb = ca.mtimes(p_mat, b)
     pc = ca.mtimes(p_mat, c) + p_vec
@@ -145,8 +145,8 @@ def riccati_steps_for(stage: ca.Function, with_factor: bool = False) -> tuple[ca
     qu = r_vec + ca.mtimes(b.T, pc)
     qx = q_vec + ca.mtimes(a.T, pc)
     sol, min_pivot, low = _cholesky_solve(quu, ca.horzcat(qux, qu))
-    k_mat = -sol[:, :NX]
-    k_vec = -sol[:, NX]
+    k_mat = -sol[:, :nx]
+    k_vec = -sol[:, nx]
     # Only the lower triangle is computed (the SX graph drops the unused upper entries), then mirrored.
     p_new = _symmetric_from_lower(qxx + ca.mtimes(qux.T, k_mat))
     outs = [p_new, qx + ca.mtimes(qux.T, k_vec), k_mat, k_vec, min_pivot]
@@ -158,8 +158,8 @@ def riccati_steps_for(stage: ca.Function, with_factor: bool = False) -> tuple[ca
         "riccati_backward",
         [p_mat, p_vec, a, b, c, h_ww, dhess, delta, s_mat, r_vec, h_xx_prev, h_xpxp, q_vec], outs,
         ["P", "p", "a", "b", "c", "h_ww", "dhess", "delta", "S", "r", "h_xx_prev", "h_xpxp", "q"], names)
-    dx = ca.SX.sym("dx", NX)
-    k_in = ca.SX.sym("K", NW, NX)
+    dx = ca.SX.sym("dx", nx)
+    k_in = ca.SX.sym("K", NW, nx)
     kv_in = ca.SX.sym("k", NW)
     dw = ca.mtimes(k_in, dx) + kv_in
     dx_new = ca.mtimes(a, dx) + ca.mtimes(b, dw) + c
@@ -174,15 +174,16 @@ def riccati_vector_step(stage: ca.Function) -> ca.Function:
     """The vector part of one backward stage with the factorisation of :func:`riccati_steps_for`
     (``with_factor``) given: p_prev = qx + K' qu, k = -Quu^-1 qu with qu = r + B' (P c + p),
     qx = q + A' (P c + p) (Qux' k = K' qu). A new right-hand side costs matrix-vector products only."""
+    nx = stage.size1_in(0)
     a = ca.SX.sym("a", stage.sparsity_out(1))
     b = ca.SX.sym("b", stage.sparsity_out(2))
-    p_mat = ca.SX.sym("P", NX, NX)
-    p_vec = ca.SX.sym("p", NX)
-    c = ca.SX.sym("c", NX)
-    k_mat = ca.SX.sym("K", NW, NX)
+    p_mat = ca.SX.sym("P", nx, nx)
+    p_vec = ca.SX.sym("p", nx)
+    c = ca.SX.sym("c", nx)
+    k_mat = ca.SX.sym("K", NW, nx)
     low = ca.SX.sym("L", ca.Sparsity.lower(NW))
     r_vec = ca.SX.sym("r", NW)
-    q_vec = ca.SX.sym("q", NX)
+    q_vec = ca.SX.sym("q", nx)
     pc = ca.mtimes(_symmetric_from_lower(p_mat), c) + p_vec
     qu = r_vec + ca.mtimes(b.T, pc)
     qx = q_vec + ca.mtimes(a.T, pc)
@@ -210,9 +211,10 @@ def newton_functions(n_steps: int, fec_mode: FecMode) -> list[ca.Function]:
     fec_mode = FecMode(fec_mode)
     stage = newton_stage_function(fec_mode)
     backward, forward = riccati_steps(fec_mode)
-    v = ca.MX.sym("x", NZ * n)
-    lam_g = ca.MX.sym("lam_g", NX * n)
-    p = ca.MX.sym("p", NP_GLOBAL + NP_STAGE * n)
+    nx = state_size(fec_mode)
+    v = ca.MX.sym("x", (NW + nx) * n)
+    lam_g = ca.MX.sym("lam_g", nx * n)
+    p = ca.MX.sym("p", global_size(fec_mode) + NP_STAGE * n)
     dgrad = ca.MX.sym("dgrad", NW, n)
     dhess = ca.MX.sym("dhess", NW, n)
     delta = ca.MX.sym("delta")
@@ -254,25 +256,25 @@ def riccati_solve_factored(n: int, stage: ca.Function, backward: ca.Function, fo
                            ) -> tuple[ca.MX, ca.MX, ca.MX, RiccatiFactor]:
     """:func:`riccati_solve` and the factorisation it used (:class:`RiccatiFactor`)."""
     g, a, b, gw, gx, h_ww, h_wxp, h_xpxp, h_xx = blocks
-
+    nx = stage.size1_in(0)
     # Step i (1..N) of the backward pass: R_i, S_i, r_i of w_i; Q, q of x_{i-1} (unused for i = 1).
-    h_xx_prev = ca.horzcat(ca.MX.zeros(stage.sparsity_out(8)), h_xx[:, : NX * (n - 1)])
-    q_vecs = ca.horzcat(ca.MX.zeros(NX, 1), gx[:, : n - 1])
-    p_n = h_xx[:, NX * (n - 1):] + delta * ca.MX.eye(NX)
+    h_xx_prev = ca.horzcat(ca.MX.zeros(stage.sparsity_out(8)), h_xx[:, : nx * (n - 1)])
+    q_vecs = ca.horzcat(ca.MX.zeros(nx, 1), gx[:, : n - 1])
+    p_n = h_xx[:, nx * (n - 1):] + delta * ca.MX.eye(nx)
     bw = backward.mapaccum("riccati_backward_pass", n, 2)
-    a_rev, b_rev = _reverse_blocks(a, NX, n), _reverse_blocks(b, NW, n)
+    a_rev, b_rev = _reverse_blocks(a, nx, n), _reverse_blocks(b, NW, n)
     outs = bw(
         p_n, gx[:, n - 1], a_rev, b_rev, _reverse_blocks(-g, 1, n),
-        _reverse_blocks(h_ww, NW, n), _reverse_blocks(dhess, 1, n), delta, _reverse_blocks(h_wxp, NX, n),
-        _reverse_blocks(gw + dgrad, 1, n), _reverse_blocks(h_xx_prev, NX, n), _reverse_blocks(h_xpxp, NX, n),
+        _reverse_blocks(h_ww, NW, n), _reverse_blocks(dhess, 1, n), delta, _reverse_blocks(h_wxp, nx, n),
+        _reverse_blocks(gw + dgrad, 1, n), _reverse_blocks(h_xx_prev, nx, n), _reverse_blocks(h_xpxp, nx, n),
         _reverse_blocks(q_vecs, 1, n))
     p_all, pv_all, k_all, kv_all, piv = outs[:5]
     # Value function at x_i, i = 1..N: P_N, then the backward outputs P_{N-1} .. P_1 reversed.
-    p_fw = ca.horzcat(_reverse_blocks(p_all[:, : NX * (n - 1)], NX, n - 1), p_n)
+    p_fw = ca.horzcat(_reverse_blocks(p_all[:, : nx * (n - 1)], nx, n - 1), p_n)
     pv_fw = ca.horzcat(_reverse_blocks(pv_all[:, : n - 1], 1, n - 1), gx[:, n - 1])
     fw = forward.mapaccum("riccati_forward_pass", n, 1)
-    k_fw = _reverse_blocks(k_all, NX, n)
-    dxs, dws, lam_new = fw(ca.MX.zeros(NX, 1), k_fw, _reverse_blocks(kv_all, 1, n), a, b, -g, p_fw, pv_fw)
+    k_fw = _reverse_blocks(k_all, nx, n)
+    dxs, dws, lam_new = fw(ca.MX.zeros(nx, 1), k_fw, _reverse_blocks(kv_all, 1, n), a, b, -g, p_fw, pv_fw)
     factor = RiccatiFactor(p_n, p_all, outs[5] if len(outs) > 5 else None, k_all, k_fw, p_fw, a, b, a_rev, b_rev)
     return ca.vec(ca.vertcat(dws, dxs)), ca.vec(lam_new), ca.mmin(piv), factor
 
@@ -284,14 +286,15 @@ def riccati_resolve(n: int, factor: RiccatiFactor, vector_step: ca.Function, for
     products only (:func:`riccati_vector_step`)."""
     if factor.l_rev is None:
         raise ValueError("a re-solve needs the Cholesky factors: build the backward pass with_factor")
-    q_vecs = ca.horzcat(ca.MX.zeros(NX, 1), gx[:, : n - 1])
+    nx = factor.p_n.size1()
+    q_vecs = ca.horzcat(ca.MX.zeros(nx, 1), gx[:, : n - 1])
     vb = vector_step.mapaccum("riccati_vector_pass", n, 1)
-    p_in_rev = ca.horzcat(factor.p_n, factor.p_rev[:, : NX * (n - 1)])  # P of each backward stage's successor
+    p_in_rev = ca.horzcat(factor.p_n, factor.p_rev[:, : nx * (n - 1)])  # P of each backward stage's successor
     pv_all, kv_all = vb(gx[:, n - 1], p_in_rev, factor.a_rev, factor.b_rev, _reverse_blocks(-g, 1, n), factor.k_rev,
                         factor.l_rev, _reverse_blocks(gw, 1, n), _reverse_blocks(q_vecs, 1, n))
     pv_fw = ca.horzcat(_reverse_blocks(pv_all[:, : n - 1], 1, n - 1), gx[:, n - 1])
     fw = forward.mapaccum("riccati_forward_pass", n, 1)
-    dxs, dws, lam_new = fw(ca.MX.zeros(NX, 1), factor.k_fw, _reverse_blocks(kv_all, 1, n), factor.a, factor.b, -g,
+    dxs, dws, lam_new = fw(ca.MX.zeros(nx, 1), factor.k_fw, _reverse_blocks(kv_all, 1, n), factor.a, factor.b, -g,
                            factor.p_fw, pv_fw)
     return ca.vec(ca.vertcat(dws, dxs)), ca.vec(lam_new)
 
@@ -314,8 +317,10 @@ def ipm_iteration_function(n_steps: int, fec_mode: FecMode, newton_step: ca.Func
     dx, lam_g_qp: the full Newton step and the multipliers of the quadratic subproblem.
     """
     n = n_steps
-    v = ca.MX.sym("x", NZ * n)
-    lam = ca.MX.sym("lam_g", NX * n)
+    nx = state_size(fec_mode)
+    nz = NW + nx
+    v = ca.MX.sym("x", nz * n)
+    lam = ca.MX.sym("lam_g", nx * n)
     zl = ca.MX.sym("z_l", 2, n)
     zu = ca.MX.sym("z_u", 2, n)
     p = ca.MX.sym("p", newton_step.size1_in(2))
@@ -323,13 +328,13 @@ def ipm_iteration_function(n_steps: int, fec_mode: FecMode, newton_step: ca.Func
     ub = ca.MX.sym("ub", 2, n)
     mu = ca.MX.sym("mu")
     delta = ca.MX.sym("delta")
-    z = ca.reshape(v, NZ, n)
+    z = ca.reshape(v, nz, n)
     sl = z[0:2, :] - lb
     su = ub - z[0:2, :]
     dhess = ca.vertcat(zl / sl + zu / su, ca.MX.zeros(NW - 2, n))
     dgrad = ca.vertcat(-mu / sl + mu / su, ca.MX.zeros(NW - 2, n))
     dx, lam_qp, min_pivot = newton_step(v, lam, p, dgrad, dhess, delta)
-    dv = ca.reshape(dx, NZ, n)[0:2, :]
+    dv = ca.reshape(dx, nz, n)[0:2, :]
     dzl = mu / sl - zl - zl / sl * dv
     dzu = mu / su - zu + zu / su * dv
     a_pr = ca.fmin(_fraction_to_boundary(ca.vec(sl), ca.vec(dv), tau),
@@ -340,9 +345,9 @@ def ipm_iteration_function(n_steps: int, fec_mode: FecMode, newton_step: ca.Func
     lam_new = lam + a_pr * (lam_qp - lam)
     zl_new = zl + a_du * dzl
     zu_new = zu + a_du * dzu
-    lam_x = ca.vec(ca.vertcat(zu_new - zl_new, ca.MX.zeros(NZ - 2, n)))
+    lam_x = ca.vec(ca.vertcat(zu_new - zl_new, ca.MX.zeros(nz - 2, n)))
     g_inf, stat_inf, gf_inf = kkt_point(v_new, p, lam_new, lam_x)
-    z_new = ca.reshape(v_new, NZ, n)
+    z_new = ca.reshape(v_new, nz, n)
     compl = ca.fmax(ca.mmax(ca.if_else(lb > -ca.inf, zl_new * (z_new[0:2, :] - lb), 0.0)),
                     ca.mmax(ca.if_else(ub < ca.inf, zu_new * (ub - z_new[0:2, :]), 0.0)))
     return ca.Function(

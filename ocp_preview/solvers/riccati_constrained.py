@@ -42,7 +42,15 @@ import casadi as ca
 
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.constraints import N_ROWS, N_ZMP_ROWS, NP_CONSTRAINT_STAGE
-from ocp_preview.problem.symbolic import NP_GLOBAL, NP_STAGE, NW, NX, _unpack_global, split_lifted, stage_functions
+from ocp_preview.problem.symbolic import (
+    NP_STAGE,
+    NW,
+    _unpack_global,
+    global_size,
+    split_lifted,
+    stage_functions,
+    state_size,
+)
 from ocp_preview.solvers.riccati import (
     RiccatiFactor,
     _fraction_to_boundary,
@@ -52,7 +60,6 @@ from ocp_preview.solvers.riccati import (
     riccati_vector_step,
 )
 
-NZ = NW + NX
 PIN_HESSIAN = 1e20  # diagonal of a gain fixed by equal bounds in the Newton step
 REFINEMENT_ROUNDS = 2  # iterative refinement rounds of the Newton step (docs/solvers.md section 4)
 
@@ -79,12 +86,14 @@ def constrained_stage_functions(fec_mode: FecMode) -> dict[str, ca.Function]:
     residual terms (``residual``)."""
     fec_mode = FecMode(fec_mode)
     dyn, cost = stage_functions(fec_mode)
-    xp = ca.SX.sym("x_prev", NX)
+    nx = state_size(fec_mode)
+    n_global = global_size(fec_mode)
+    xp = ca.SX.sym("x_prev", nx)
     w = ca.SX.sym("w", NW)
-    x = ca.SX.sym("x", NX)
-    lam = ca.SX.sym("lam", NX)
+    x = ca.SX.sym("x", nx)
+    lam = ca.SX.sym("lam", nx)
     ps = ca.SX.sym("p_stage", NP_STAGE)
-    pg = ca.SX.sym("p_global", NP_GLOBAL)
+    pg = ca.SX.sym("p_global", n_global)
     pc = ca.SX.sym("p_constraint", NP_CONSTRAINT_STAGE)
     s = ca.SX.sym("s", N_ROWS)
     y = ca.SX.sym("y", N_ROWS)
@@ -115,7 +124,7 @@ def constrained_stage_functions(fec_mode: FecMode) -> dict[str, ca.Function]:
          -ca.jacobian(ca.gradient(lf, xp), xp), h_xx],
         ["x_prev", "w", "x", "lam", "p_stage", "p_global", "p_constraint", "s", "y", "mu"],
         ["g", "a", "b", "gw", "gx", "h_ww", "h_wxp", "h_xpxp", "h_xx"])
-    dx = ca.SX.sym("dx", NX)
+    dx = ca.SX.sym("dx", nx)
     ds = h + ca.mtimes(ca.jacobian(h, x), dx) - s
     dy = mu / s - y - sig * ds
     slack_step = ca.Function("slack_step", [x, dx, ps, pc, pg, s, y, mu], [ds, dy],
@@ -129,9 +138,9 @@ def constrained_stage_functions(fec_mode: FecMode) -> dict[str, ca.Function]:
     # Residual of the uncondensed Newton system of a step (dxp, dw, dx) with new multipliers
     # (lam_new, y_new): gradient of the stage Lagrangian at the new multipliers plus its Hessian at the
     # current ones times the step, the linearised defect, and J_h dx (iterative refinement).
-    dxp = ca.SX.sym("dx_prev", NX)
+    dxp = ca.SX.sym("dx_prev", nx)
     dw = ca.SX.sym("dw", NW)
-    lam_new = ca.SX.sym("lam_new", NX)
+    lam_new = ca.SX.sym("lam_new", nx)
     y_new = ca.SX.sym("y_new", N_ROWS)
     zs, dzs = ca.vertcat(xp, w, x), ca.vertcat(dxp, dw, dx)
 
@@ -142,7 +151,7 @@ def constrained_stage_functions(fec_mode: FecMode) -> dict[str, ca.Function]:
     defect = x - fx + ca.jtimes(x - fx, zs, dzs)
     step_residual = ca.Function(
         "step_residual", [xp, w, x, dxp, dw, dx, lam, y, lam_new, y_new, ps, pg, pc],
-        [d(r[:NX]), d(r[NX:NX + NW]), d(r[NX + NW:]), d(defect), d(ca.vertcat(dl_dw, dl_dx))],
+        [d(r[:nx]), d(r[nx:nx + NW]), d(r[nx + NW:]), d(defect), d(ca.vertcat(dl_dw, dl_dx))],
         ["x_prev", "w", "x", "dx_prev", "dw", "dx", "lam", "y", "lam_new", "y_new", "p_stage", "p_global",
          "p_constraint"], ["r_xp", "r_w", "r_x", "defect", "grad_l"])
     row_step = ca.Function("row_step", [x, dx, ps, pc, pg], [d(ca.jtimes(h, x, dx))],
@@ -183,13 +192,16 @@ def constrained_functions(n_steps: int, fec_mode: FecMode, kkt_stationarity: ca.
     fns = constrained_stage_functions(fec_mode)
     stage = fns["stage"]
     backward, forward, vector = _riccati(fec_mode)
-    v = ca.MX.sym("x", NZ * n)
-    lam_g = ca.MX.sym("lam_g", NX * n)
+    nx = state_size(fec_mode)
+    nz = NW + nx
+    n_global = global_size(fec_mode)
+    v = ca.MX.sym("x", nz * n)
+    lam_g = ca.MX.sym("lam_g", nx * n)
     zl = ca.MX.sym("z_l", 2, n)
     zu = ca.MX.sym("z_u", 2, n)
     s = ca.MX.sym("s", N_ROWS, n)
     y = ca.MX.sym("y", N_ROWS, n)
-    p = ca.MX.sym("p", NP_GLOBAL + NP_STAGE * n)
+    p = ca.MX.sym("p", n_global + NP_STAGE * n)
     pc = ca.MX.sym("p_c", NP_CONSTRAINT_STAGE, n)
     lb = ca.MX.sym("lb", 2, n)
     ub = ca.MX.sym("ub", 2, n)
@@ -210,9 +222,9 @@ def constrained_functions(n_steps: int, fec_mode: FecMode, kkt_stationarity: ca.
     dgrad = ca.vertcat(free * (-mu / sl + mu / su), ca.MX.zeros(NW - 2, n))
     dx, lam_qp, min_pivot, factor = riccati_solve_factored(n, stage, backward, forward, blocks, dgrad, dhess,
                                                            delta)
-    dz = ca.reshape(dx, NZ, n)
+    dz = ca.reshape(dx, nz, n)
     dz = ca.vertcat(dz[0:2, :] * free, dz[2:, :])
-    lam_qp = ca.reshape(lam_qp, NX, n)
+    lam_qp = ca.reshape(lam_qp, nx, n)
     ds, dy = fns["slack_step"].map(n)(xs, dz[NW:, :], ps, pc, pg, s, y, mu)
 
     # Iterative refinement (module docstring): residual of the uncondensed system, correction by the
@@ -243,12 +255,12 @@ def constrained_functions(n_steps: int, fec_mode: FecMode, kkt_stationarity: ca.
     y_new = y + a_du * dy
 
     # residuals of the new iterate
-    z_new = ca.reshape(v_new, NZ, n)
+    z_new = ca.reshape(v_new, nz, n)
     h_new = fns["residual"].map(n)(z_new[NW:, :], ps, pc, pg)
     stat_x = fns["stationarity"].map(n)(z_new[NW:, :], ps, pc, pg, y_new)
     lam_x = ca.vec(ca.vertcat(zu_new - zl_new, ca.MX.zeros(NW - 2, n), stat_x))
     stat, grad_f_inf = kkt_stationarity(v_new, p, ca.vec(lam_new), lam_x)
-    stat = ca.reshape(stat, NZ, n)
+    stat = ca.reshape(stat, nz, n)
     stat_inf = ca.mmax(ca.fabs(ca.vertcat(stat[0:2, :] * free, stat[2:, :])))
     g_inf = kkt_point_defects(v_new, p, n, fec_mode)
     primal = ca.fmax(g_inf, ca.mmax(ca.fabs(h_new - s_new)))
@@ -276,7 +288,8 @@ def _step_residual(n: int, fns: dict[str, ca.Function], ctx: dict[str, ca.MX], d
     y + dy): the w and x rows of its stationarity (with the gain-bound multipliers of the step and the
     regularisation delta, fixed gains excluded), the linearised defects, and err = max(|defect|_inf,
     |r|_inf / max(1, |grad f|_inf)) (the KKT residual's scaling)."""
-    zeros_x = ca.MX.zeros(NX, 1)
+    nx = ctx["xs"].size1()
+    zeros_x = ca.MX.zeros(nx, 1)
     dxs = dz[NW:, :]
     free, delta = ctx["free"], ctx["delta"]
     r_xp, r_w, r_x, defect, grad_l = fns["step_residual"].map(n)(
@@ -297,15 +310,17 @@ def _refinement_round(n: int, fns: dict[str, ca.Function], vector: ca.Function, 
     unchanged otherwise; one conditional call, so a step that needs no refinement costs nothing more."""
     sym = {k: ca.MX.sym(k, e.sparsity()) for k, e in ctx.items()}
     names = ["dz", "lam_step", "ds", "dy", "r_w", "r_x", "defect", "err"]
-    shapes = [(NZ, n), (NX, n), (N_ROWS, n), (N_ROWS, n), (NW, n), (NX, n), (NX, n), (1, 1)]
+    nx = sym["xs"].size1()
+    nz = NW + nx
+    shapes = [(nz, n), (nx, n), (N_ROWS, n), (N_ROWS, n), (NW, n), (nx, n), (nx, n), (1, 1)]
     st = [ca.MX.sym(k, *sh) for k, sh in zip(names, shapes, strict=True)]
     dz, lam_qp, ds, dy, r_w, r_x, defect, err = st
     factor = RiccatiFactor(*(sym[f.name] for f in fields(RiccatiFactor)))
     ddz, ddlam = riccati_resolve(n, factor, vector, forward, defect, r_w, r_x)
-    ddz = ca.reshape(ddz, NZ, n)
+    ddz = ca.reshape(ddz, nz, n)
     ddz = ca.vertcat(ddz[0:2, :] * sym["free"], ddz[2:, :])
     jdx = fns["row_step"].map(n)(sym["xs"], ddz[NW:, :], sym["ps"], sym["pc"], sym["pg"])
-    new = [dz + ddz, lam_qp + ca.reshape(ddlam, NX, n), ds + jdx, dy - sym["sig"] * jdx]
+    new = [dz + ddz, lam_qp + ca.reshape(ddlam, nx, n), ds + jdx, dy - sym["sig"] * jdx]
     new += _step_residual(n, fns, sym, new[0], new[1], new[3])
     better = new[-1] < err
     out = [ca.if_else(better, a1, a0) for a1, a0 in zip(new, st, strict=True)]
@@ -324,7 +339,9 @@ def _refinement(n: int, fns: dict[str, ca.Function], vector: ca.Function, forwar
     the step unchanged and NaN residuals, at no cost (one conditional call)."""
     sym = {k: ca.MX.sym(k, e.sparsity()) for k, e in ctx.items()}
     names = ["dz", "lam_step", "ds", "dy"]
-    shapes = [(NZ, n), (NX, n), (N_ROWS, n), (N_ROWS, n)]
+    nx = sym["xs"].size1()
+    nz = NW + nx
+    shapes = [(nz, n), (nx, n), (N_ROWS, n), (N_ROWS, n)]
     st = [ca.MX.sym(k, *sh) for k, sh in zip(names, shapes, strict=True)]
     above = ca.MX.sym("refine_above")
     state = [*st, *_step_residual(n, fns, sym, st[0], st[1], st[3])]

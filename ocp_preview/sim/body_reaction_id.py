@@ -1,0 +1,168 @@
+"""Identification of the body-reaction filter (Eq. B1, docs/formulation.md section 11) from the
+linear closed loop of a whole-body QP (:mod:`ocp_preview.sim.qp_closed_loop`).
+
+For every stiffness K of ``k_values`` (damping 2 sqrt(K)) the linear closed loop answers 5 N hand
+force bumps (both horizontal directions, 0.2 and 0.5 s long, at the simulator's 1 ms step). The
+filter is fitted to the closed loop's ZMP minus the rigid-arm ZMP (Eq. A2, the body held still)
+on the closed loop's own hand: a least-squares ARX fit, per horizontal axis, from the hand force
+and the hand acceleration (Savitzky-Golay second derivative of the hand position) along that
+axis, zero initial conditions, one filter for every K. Robot-agnostic: a robot, the QP's
+parameters and the arm terms at the nominal posture. Building the closed loops (2 nv QP solves
+per K) takes most of the time: measured about 1 s per K on the iCub (2 shared cores).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import savgol_filter
+
+from ocp_preview.errors import InvalidInputError
+from ocp_preview.models.arm_zmp import ArmMomentumTerms, arm_momentum_terms, constrained_hand_mass, zmp_rigid_body_arm
+from ocp_preview.models.body_reaction import TAPS, BodyReaction
+from ocp_preview.models.hand import HandPreview, preview_hand
+from ocp_preview.robot import Robot
+from ocp_preview.scenario.scenario import ForceEvent
+from ocp_preview.sim.qp_closed_loop import StandingClosedLoop
+from ocp_preview.wbc.qp import WbcParams
+
+#: ARX orders of Eq. B1: poles, input taps per input.
+ARX_POLES, ARX_TAPS = 2, TAPS
+#: The filter's inputs in the order of its coefficients.
+ARX_INPUTS = ("force", "hand-acceleration")
+#: Sample period of the closed loop and of the filter (s).
+SAMPLE_S = 1e-3
+#: Identification bumps: (axis, duration s) with peak IDENT_PEAK_N, starting at BUMP_START_S and
+#: followed by SETTLE_S of rest.
+IDENT_BUMPS = ((1, 0.2), (1, 0.5), (0, 0.2), (0, 0.5))
+IDENT_PEAK_N = 5.0
+BUMP_START_S = 0.4
+SETTLE_S = 0.6
+#: Stiffnesses (1/s^2) of the closed loops the default identification uses (the standing sweep's).
+DEFAULT_K_VALUES = (10.0, 20.0, 50.0, 100.0, 200.0, 500.0)
+#: Savitzky-Golay window (samples) and order of the hand acceleration.
+SAVGOL_WINDOW, SAVGOL_ORDER = 31, 3
+
+
+@dataclass(frozen=True)
+class IdentificationSample:
+    """One closed-loop answer: force (n, 3) N; model_hand: the preview's hand (Eqs. 10-12, 1 ms)
+    under it; zmp_closed_loop_m (n, 2) the closed loop's ZMP shift; hand_closed_loop_m (n, 3) its
+    hand; residual_m (n, 2) its ZMP minus Eq. A2 on its hand."""
+
+    k_s2: float
+    force_n: np.ndarray
+    model_hand: HandPreview
+    zmp_closed_loop_m: np.ndarray
+    hand_closed_loop_m: np.ndarray
+    residual_m: np.ndarray
+
+
+def bump_force(axis: int, duration_s: float, peak_n: float, start_s: float = BUMP_START_S,
+               settle_s: float = SETTLE_S) -> np.ndarray:
+    """(n, 3) a 1 - cos bump along ``axis`` at the 1 ms samples (N): rest, the bump, ``settle_s`` of rest."""
+    vec = [0.0, 0.0, 0.0]
+    vec[axis] = peak_n
+    event = ForceEvent(start_s + duration_s / 2, duration_s, tuple(vec))
+    n = int(round((start_s + duration_s + settle_s) / SAMPLE_S))
+    return np.array([event.value(k * SAMPLE_S) for k in range(n)])
+
+
+def hand_acceleration(hand_m: np.ndarray) -> np.ndarray:
+    """(n, 3) second derivative of a 1 ms hand trajectory (Savitzky-Golay)."""
+    return savgol_filter(hand_m, SAVGOL_WINDOW, SAVGOL_ORDER, deriv=2, delta=SAMPLE_S, axis=0)
+
+
+def model_hand(k_s2: float, force_n: np.ndarray, arm: ArmMomentumTerms, me_kg: np.ndarray) -> HandPreview:
+    """The preview's hand (Eqs. 10-12, from rest, reference held, C = 2 sqrt(K)) under ``force_n`` (n, 3)."""
+    n = force_n.shape[0]
+    e0, zero = arm.hand_0, np.zeros((n, 3))
+    return preview_hand(np.full(n, k_s2), np.full(n, 2.0 * np.sqrt(k_s2)), e0_m=e0, ed0_m_s=np.zeros(3),
+                        edd0_m_s2=np.zeros(3), a0_m_s2=np.zeros(3), f0_n=np.zeros(3), f_n=force_n,
+                        eref_m=np.tile(e0, (n, 1)), edref_m_s=zero, eddref_m_s2=zero, me_kg=me_kg,
+                        g_s1=np.zeros((3, 3)), dt_s=SAMPLE_S)
+
+
+def zmp_shift_a2(arm: ArmMomentumTerms, e_m: np.ndarray, edd_m_s2: np.ndarray, force_n: np.ndarray) -> np.ndarray:
+    """Eq. A2's ZMP (n, 2) minus its value at rest."""
+    rest = zmp_rigid_body_arm(arm, arm.hand_0[None], np.zeros((1, 3)), np.zeros((1, 3)))[0]
+    return zmp_rigid_body_arm(arm, e_m, edd_m_s2, force_n) - rest
+
+
+def closed_loop_hand(loop: StandingClosedLoop, arm: ArmMomentumTerms, force_n: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The linear closed loop's (hand position, hand acceleration, ZMP shift) under ``force_n``."""
+    r = loop.response(force_n, SAMPLE_S)
+    hand = arm.hand_0 + r.hand_dev_m
+    return hand, hand_acceleration(hand), r.zmp_shift_m
+
+
+def identification_samples(loops: dict[float, StandingClosedLoop], arm: ArmMomentumTerms, me_kg: np.ndarray
+                           ) -> list[IdentificationSample]:
+    """Per K (the keys of ``loops``) and identification bump the closed loop's answer."""
+    out = []
+    for k_s2, loop in loops.items():
+        for axis, duration in IDENT_BUMPS:
+            force = bump_force(axis, duration, IDENT_PEAK_N)
+            hand_cl, edd_cl, zmp_cl = closed_loop_hand(loop, arm, force)
+            residual = zmp_cl - zmp_shift_a2(arm, hand_cl, edd_cl, force)
+            out.append(IdentificationSample(float(k_s2), force, model_hand(k_s2, force, arm, me_kg), zmp_cl,
+                                            hand_cl, residual))
+    return out
+
+
+def _arx_rows(y: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Regressors [y_{k-1..k-na}, u_k, u_{k-1}, ...] and targets y_k (zero initial conditions)."""
+    n = len(y)
+    ypad = np.concatenate([np.zeros(ARX_POLES), y])
+    upad = np.vstack([np.zeros((ARX_TAPS - 1, u.shape[1])), u])
+    past = np.column_stack([ypad[ARX_POLES - j - 1: ARX_POLES - j - 1 + n] for j in range(ARX_POLES)])
+    taps = np.column_stack([upad[ARX_TAPS - 1 - j: ARX_TAPS - 1 - j + n] for j in range(ARX_TAPS)])
+    return np.column_stack([past, taps]), y
+
+
+def fit_arx(samples: Iterable[IdentificationSample], axis: int) -> np.ndarray:
+    """Eq. B1's coefficients [a_1, a_2, (bF_m, bE_m) for m = 0, 1, 2] of the residual along ``axis``."""
+    xs, ys = [], []
+    for s in samples:
+        edd = hand_acceleration(s.hand_closed_loop_m)
+        x, y = _arx_rows(s.residual_m[:, axis], np.column_stack([s.force_n[:, axis], edd[:, axis]]))
+        xs.append(x)
+        ys.append(y)
+    theta, *_ = np.linalg.lstsq(np.vstack(xs), np.concatenate(ys), rcond=None)
+    return theta
+
+
+def body_reaction_from_arx(theta_x: np.ndarray, theta_y: np.ndarray) -> BodyReaction:
+    """The filter of two coefficient vectors of :func:`fit_arx` (axes x, y)."""
+    th = np.vstack([theta_x, theta_y])
+    return BodyReaction(SAMPLE_S, th[:, :ARX_POLES], th[:, ARX_POLES::2], th[:, ARX_POLES + 1::2])
+
+
+def fit_body_reaction(samples: list[IdentificationSample]) -> BodyReaction:
+    """Eq. B1 per axis fitted to the samples (one filter for every K)."""
+    return body_reaction_from_arx(fit_arx(samples, 0), fit_arx(samples, 1))
+
+
+def closed_loops(robot: Robot, params: WbcParams, k_values: Iterable[float]) -> dict[float, StandingClosedLoop]:
+    """The linear closed loop of ``params`` at each K (C = 2 sqrt(K))."""
+    ks = sorted({float(k) for k in k_values})
+    if len(ks) < 1 or any(not np.isfinite(k) or k <= 0.0 for k in ks):
+        raise InvalidInputError("k_values", f"expected positive stiffnesses, got {ks}")
+    return {k: StandingClosedLoop(robot, params, k, 2.0 * np.sqrt(k)) for k in ks}
+
+
+def identification_terms(robot: Robot) -> tuple[ArmMomentumTerms, np.ndarray]:
+    """(arm terms with the Euclidean inverse, the contact-constrained hand mass) at the nominal posture."""
+    arm = arm_momentum_terms(robot.model, robot.q_nominal, robot.hand_frame, robot.arm_joints, inverse="euclidean")
+    me = constrained_hand_mass(robot.model, robot.q_nominal, robot.hand_frame, robot.sole_frames)
+    return arm, me
+
+
+def identify_body_reaction(robot: Robot, params: WbcParams, k_values: Iterable[float] = DEFAULT_K_VALUES
+                           ) -> BodyReaction:
+    """The body-reaction filter of ``robot`` under the QP ``params`` (module docstring)."""
+    arm, me = identification_terms(robot)
+    return fit_body_reaction(identification_samples(closed_loops(robot, params, k_values), arm, me))
