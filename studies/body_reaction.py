@@ -21,6 +21,12 @@ stood), reduced models that keep the OCP's structure:
   hand-acceleration part alone (the force part is K-independent: an offset the OCP could
   take as known over the horizon).
 
+- ``ocp rigid-arm (dt 10 ms)``, ``ocp body-reaction (dt 10 ms)``: the preview OCP's own models
+  (fec_modes rigid-arm and body-reaction, docs/formulation.md sections 10, 11) at the preview
+  period with the case's K, C and force, the CoM held (u = 0): the numpy twin of the stage
+  functions (checked against the CasADi stage function on every case), the filter discretised
+  with held inputs.
+
 Every other model is driven by the preview's own hand (Eqs. 10-12 with K, C and the contact-constrained
 hand mass, from rest) and identified on the closed loop's answers to 5 N bumps (both directions,
 0.2 and 0.5 s) at every K of the file. ``results.json``: ``models`` (per model the sign agreement
@@ -41,8 +47,13 @@ import numpy as np
 from ocp_preview.argparsing import OneLineParser
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.io import json_safe, write_json_atomic
+from ocp_preview.models.arm_balance import rigid_arm_from_terms
 from ocp_preview.models.arm_zmp import ArmMomentumTerms
-from ocp_preview.models.body_reaction import arx_output
+from ocp_preview.models.body_reaction import BodyReaction, arx_output
+from ocp_preview.models.hand import FecMode
+from ocp_preview.problem.cost import evaluate_cost
+from ocp_preview.problem.instance import PreviewInstance, Weights
+from ocp_preview.problem.symbolic import global_parameters, stage_functions, stage_parameters, state_rollout
 from ocp_preview.robots import load_robot
 from ocp_preview.sim import body_reaction_id as bri
 from ocp_preview.studies import consistency as cs
@@ -50,6 +61,10 @@ from ocp_preview.studies import consistency_walking as cw
 
 MODELS = ("still-body", "still-body/closed-loop-hand", "fitted-arm", "body-reaction", "body-reaction/force",
           "body-reaction/hand-acceleration")
+#: The OCP's own balance models at the preview period (the numpy twin of the stage functions, the
+#: hand by Eqs. 10-12 at PREVIEW_DT_S, the force sampled at t_i, the CoM held still: u = 0).
+PREVIEW_DT_S = 0.01
+OCP_MODELS = {"ocp rigid-arm (dt 10 ms)": FecMode.RIGID_ARM, "ocp body-reaction (dt 10 ms)": FecMode.BODY_REACTION}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -111,6 +126,38 @@ def fit_arm_rows(arm: ArmMomentumTerms, samples: list[bri.IdentificationSample])
     return theta0 + delta
 
 
+def ocp_instance(k_s2: float, force_n: np.ndarray, arm: ArmMomentumTerms, me_kg: np.ndarray, fec_mode: FecMode,
+                 body: BodyReaction) -> PreviewInstance:
+    """The preview instance of a standing case at PREVIEW_DT_S: the robot at rest, the hand
+    reference held, the 1 ms force sampled at t_i = i dt (F0 at t = 0), C = 2 sqrt(K) (via the
+    gain references), no bounds."""
+    every = int(round(PREVIEW_DT_S / bri.SAMPLE_S))
+    n = (force_n.shape[0] - 1) // every
+    f = force_n[every * np.arange(1, n + 1)]
+    zero, e0 = np.zeros(3), arm.hand_0
+    chat0 = np.vstack([arm.com_0[:2], np.zeros(2), np.zeros(2)])
+    return PreviewInstance(
+        dt_s=PREVIEW_DT_S, n_steps=n, mass_kg=arm.mass_kg, com_height_m=float(arm.com_0[2]), chat0=chat0, e0_m=e0,
+        ed0_m_s=zero, edd0_m_s2=zero, a0_m_s2=zero, f0_n=force_n[0], me_kg=me_kg, g_s1=np.zeros((3, 3)),
+        eref_m=np.tile(e0, (n, 1)), edref_m_s=np.zeros((n, 3)), eddref_m_s2=np.zeros((n, 3)), f_n=f,
+        pref_m=np.tile(arm.com_0[:2], (n, 1)), weights=Weights(1.0, 1.0, 1.0, 1.0), kbar_s2=k_s2,
+        cbar_s1=2.0 * np.sqrt(k_s2), fec_mode=fec_mode, bounds=None, arm=rigid_arm_from_terms(arm),
+        body_reaction=body if fec_mode is FecMode.BODY_REACTION else None)
+
+
+def ocp_zmp_shift(inst: PreviewInstance) -> tuple[np.ndarray, float]:
+    """(ZMP shift (N, 2) of the numpy twin with K = Kbar, C = Cbar, u = 0; its largest difference
+    to the CasADi stage function's ZMP, m)."""
+    n = inst.n_steps
+    k, c, u = np.full(n, inst.kbar_s2), np.full(n, inst.cbar_s1), np.zeros((n, 2))
+    zmp = evaluate_cost(inst, k, c, u).zmp_m
+    _, cost = stage_functions(inst.fec_mode)
+    xs, ps, pg = state_rollout(inst, k, c, u), stage_parameters(inst), global_parameters(inst)
+    w = np.column_stack([k, c, u])
+    stage = np.array([np.asarray(cost(xs[i], w[i], ps[i], pg)[1]).ravel() for i in range(n)])
+    return zmp - inst.chat0[0], float(np.max(np.abs(stage - zmp)))
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     robot_name, cases = load_cases(args.source)
@@ -123,7 +170,8 @@ def main(argv: list[str] | None = None) -> int:
     samples = bri.identification_samples(loops, arm, me)
     fitted = with_arm_rows(arm, fit_arm_rows(arm, samples))
     body = bri.fit_body_reaction(samples)
-    rows: dict[str, list[dict]] = {m: [] for m in MODELS}
+    rows: dict[str, list[dict]] = {m: [] for m in (*MODELS, *OCP_MODELS)}
+    twin_vs_stage_m = 0.0
     for c in cases:
         axis = cs.DIRECTIONS[c["direction"]]
         force = cs.standing_force(c)
@@ -139,6 +187,10 @@ def main(argv: list[str] | None = None) -> int:
             "body-reaction/force": base + arx_output(body, axis, f_ax, edd_ax, (True, False)),
             "body-reaction/hand-acceleration": base + arx_output(body, axis, f_ax, edd_ax, (False, True)),
         }
+        for name, mode in OCP_MODELS.items():
+            shift, diff = ocp_zmp_shift(ocp_instance(float(c["K"]), force, arm, me, mode, body))
+            series[name] = shift[:, axis]
+            twin_vs_stage_m = max(twin_vs_stage_m, diff)
         for name, zmp in series.items():
             rows[name].append({**{k: c[k] for k in ("key", "plant", "phase", "K", "C", "bump_s", "direction",
                                                    "peak_n", "zmp_shift_measured_m") if k in c},
@@ -155,6 +207,7 @@ def main(argv: list[str] | None = None) -> int:
                                   "poles_s": [[float(p.real), float(p.imag)] for p in body.poles_s(axis)]}
     results = {"robot": robot.name, "source": str(args.source), "k_values": k_values, "n_cases": len(cases),
                "models": summary, "identified": identified, "filter": body.to_dict(),
+               "ocp_twin_vs_stage_max_m": twin_vs_stage_m,
                "fitted_arm_rows": {"Lc_xy": fitted.com_per_hand[:2].tolist(),
                                    "Ll_xy": fitted.moment_per_hand_kg_m[:2].tolist()},
                "cases": rows, "wall_time_s": time.perf_counter() - t0}
@@ -168,6 +221,7 @@ def main(argv: list[str] | None = None) -> int:
     for ax, d in identified.items():
         poles = ", ".join(f"{re:.1f}{im:+.1f}j" for re, im in d["poles_s"])
         print(f"body-reaction filter {ax}: poles {poles} 1/s")
+    print(f"ocp rows: the numpy twin's ZMP and the CasADi stage function's differ by at most {twin_vs_stage_m:.1e} m")
     print(f"wrote {path}")
     return 0
 

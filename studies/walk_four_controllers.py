@@ -39,7 +39,7 @@ from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.io import json_safe, write_json_atomic
 from ocp_preview.metrics import horizon_prediction, summarise
 from ocp_preview.robot import Robot
-from ocp_preview.runs.modes import MODES, mode_controller, mode_settings, mode_walking_params
+from ocp_preview.runs.modes import BALANCE_MODELS, MODES, mode_controller, mode_settings, mode_walking_params
 from ocp_preview.runs.reduced_loop import RunLog
 from ocp_preview.runs.walking import COM_FEEDBACK, WalkingParams, WalkLog, run_walking
 from ocp_preview.scenario.scenario import Scenario, check_vertical_force
@@ -86,6 +86,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="paper: the paper's QP and models; consistent: the QP on the CoM without the arm, C3/C4 "
                         "with the rigid-arm model and the constrained hand mass, C1/C2 unchanged "
                         "(ocp_preview.runs.modes)")
+    p.add_argument("--balance-model", choices=BALANCE_MODELS, default=BALANCE_MODELS[0],
+                   help="consistent mode: the balance model C3/C4 preview with (default rigid-arm; body-reaction: "
+                   "plus the body-reaction filter identified from the consistent QP's linear closed loop, "
+                   "docs/formulation.md section 11)")
     p.add_argument("--duration", type=positive_float, help="simulated time (s), default the whole scenario")
     p.add_argument("--scenario", type=Path, help="scenario JSON (default: the paper's experiment)")
     p.add_argument("--constraints", action="store_true",
@@ -135,11 +139,14 @@ def run_one(name: str, scenario: Scenario, args: argparse.Namespace, out_npz: Pa
     """One controller's walk; writes its npz and returns its walking-quality row."""
     with threadpool_limits(1):
         robot, sim, z0 = _setup(args.robot)
+        balance = getattr(args, "balance_model", BALANCE_MODELS[0])
+        config = mode_controller(name, args.mode, balance)
         settings = mode_settings(PreviewSettings.for_robot(robot.geometry, n_steps=args.horizon,
-                                                           constraints=args.constraints), args.mode, robot)
+                                                           constraints=args.constraints), args.mode, robot,
+                                 balance if config.fec_mode.uses_arm else BALANCE_MODELS[0])
         n = int(round((args.duration or scenario.t_end_s) / scenario.dt_s))
         bar = tqdm(total=n, desc=name, disable=not progress, file=sys.stderr)
-        log = run_walking(robot, sim, scenario, mode_controller(name, args.mode), settings,
+        log = run_walking(robot, sim, scenario, config, settings,
                           walk_solver(args),
                           mode_walking_params(walking_params(robot, args.com_feedback), args.mode, robot),
                           duration_s=args.duration,
@@ -251,6 +258,8 @@ def main(argv: list[str] | None = None) -> int:
               "nm_budget": args.nm_budget, "newton_budget": args.newton_budget,
               "com_feedback": args.com_feedback, "duration": args.duration,
               "mode": args.mode, "constraints": args.constraints}
+    if args.balance_model != BALANCE_MODELS[0]:  # configs of the default stay as before (--resume)
+        config["balance_model"] = args.balance_model
     for name in args.controllers:
         controller(name)  # unknown names fail before any run
     todo, rows = [], {}
@@ -282,7 +291,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = {name: quality(log, scenario, robot.mass_kg, z0) for name, log in logs.items()}
     control = _common_length({k: v.control for k, v in logs.items()})
     print(f"\n{args.robot} in DART, N = {args.horizon}, solver for C3/C4: {args.solver}, "
-          f"CoM feedback: {args.com_feedback}, mode: {args.mode}, wall time {wall:.1f} s")
+          f"CoM feedback: {args.com_feedback}, mode: {args.mode}"
+          f"{f' ({args.balance_model})' if args.mode == 'consistent' else ''}, wall time {wall:.1f} s")
     summary = None
     if "C1" in control:
         summary = summarise(control, scenario, kbar_s2)
@@ -295,7 +305,8 @@ def main(argv: list[str] | None = None) -> int:
     planned = [] if summary is None else [*FIGURES, *(["fig2_reduced_vs_dart.png"] if args.reduced_dir else [])]
     # results first: a figure that cannot be drawn (matplotlib set-up, full disk) loses no result
     write_json_atomic(out / "results.json", json_safe({
-        "robot": args.robot, "mode": args.mode, "constraints": args.constraints, "quality": rows, "config": config,
+        "robot": args.robot, "mode": args.mode, "balance_model": args.balance_model, "constraints": args.constraints,
+        "quality": rows, "config": config,
         "kbar_s2": kbar_s2, "wall_time_s": wall, "figures": [str(out / f) for f in planned],
         "horizon_prediction": horizon,
         **({"rows": summary["rows"], "claims": summary["claims"]} if summary else {}),

@@ -83,7 +83,8 @@ def test_study_end_to_end(tmp_path, capsys):
     out = tmp_path / "out"
     assert br.main(["--from", str(_results_file(tmp_path)), "--out", str(out)]) == 0
     res = json.loads((out / "results.json").read_text())
-    assert set(res["models"]) == set(br.MODELS) and res["n_cases"] == 4
+    assert set(res["models"]) == {*br.MODELS, *br.OCP_MODELS} and res["n_cases"] == 4
+    assert res["ocp_twin_vs_stage_max_m"] < 1e-12
     for s in res["models"].values():
         assert s["sign_pairs"] == 2 and np.isfinite(s["rel_error_median"])
     # the filter's poles: a stable pair (the body held by the CoM task)

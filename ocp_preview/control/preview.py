@@ -36,6 +36,7 @@ import numpy as np
 from ocp_preview.control.controllers import ControllerConfig
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.models.arm_balance import RigidArm
+from ocp_preview.models.body_reaction import BodyReaction, discretise, first_step_state, steady_state
 from ocp_preview.models.hand import FecMode, desired_acceleration
 from ocp_preview.problem.instance import GainBounds, PreviewInstance
 from ocp_preview.robot import RobotGeometry
@@ -80,7 +81,9 @@ class PreviewSettings:
     at Kbar, Cbar by equal bounds) with the controller's solver (ipopt or fast) instead of the
     unconstrained Eq. 14.
     arm: the arm terms (Lc, Ll) of the rigid-arm balance model (docs/formulation.md section 10),
-    given to the instances of the controllers whose fec_mode is rigid-arm (None: no such controller)."""
+    given to the instances of the controllers whose fec_mode is rigid-arm or body-reaction (None: no
+    such controller); body_reaction: the body-reaction filter (section 11), given to the instances
+    of the body-reaction controllers."""
 
     n_steps: int = 150
     mass_kg: float = field(kw_only=True)
@@ -95,6 +98,7 @@ class PreviewSettings:
     zmp_margin_m: float = 0.005
     terminal_dcm: bool = True
     arm: RigidArm | None = None
+    body_reaction: BodyReaction | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.n_steps, bool) or not isinstance(self.n_steps, int) or self.n_steps < 1:
@@ -136,8 +140,10 @@ class PreviewDecision:
 
 
 def build_instance(scenario: Scenario, config: ControllerConfig, settings: PreviewSettings,
-                   state: PreviewState, dt_s: float | None = None) -> PreviewInstance:
-    """The preview instance the controller faces at ``state.t_s`` (docs/formulation.md section 8).
+                   state: PreviewState, dt_s: float | None = None, body_state0_m: np.ndarray | None = None
+                   ) -> PreviewInstance:
+    """The preview instance the controller faces at ``state.t_s`` (docs/formulation.md section 8);
+    ``body_state0_m``: the body-reaction filter's state s_0 (body-reaction controllers, None: zero).
 
     Built by the trusted constructor (:meth:`PreviewInstance.trusted`: the loop's measured
     state, model terms and scenario references are valid by construction; the scalar and Eq. 1
@@ -164,7 +170,9 @@ def build_instance(scenario: Scenario, config: ControllerConfig, settings: Previ
         eddref_m_s2=eddref, f_n=f, pref_m=zmp_reference(scenario, t), weights=config.weights,
         kbar_s2=settings.kbar_s2, cbar_s1=settings.cbar_s1, fec_mode=config.fec_mode,
         bounds=bounds, gravity_m_s2=settings.gravity_m_s2, constraints=constraints,
-        arm=settings.arm if config.fec_mode is FecMode.RIGID_ARM else None,
+        arm=settings.arm if config.fec_mode.uses_arm else None,
+        **({"body_reaction": settings.body_reaction, "body_state0_m": body_state0_m}
+           if config.fec_mode is FecMode.BODY_REACTION else {}),
     )
 
 
@@ -186,12 +194,21 @@ class PreviewController:
         self.rescue = rescue if iterative else None
         self._previous: SolveResult | None = None  # the last applied plan (shifted on every update)
         self._shifts = 0  # failures in a row since the last solved plan
+        self._body_state: np.ndarray | None = None  # body-reaction filter state s_0 at the next update
 
     def instance(self, state: PreviewState) -> PreviewInstance:
-        return build_instance(self.scenario, self.config, self.settings, state)
+        return build_instance(self.scenario, self.config, self.settings, state, body_state0_m=self._body_state)
 
     def update(self, state: PreviewState) -> PreviewDecision:
+        """One receding-horizon step; a body-reaction controller runs its filter on the measured
+        (F, edd) held over each period (Eq. B3, from the steady state of the first update's)."""
+        body = self.settings.body_reaction if self.config.fec_mode is FecMode.BODY_REACTION else None
+        if body is not None and self._body_state is None:
+            self._body_state = steady_state(body, state.f_n, state.edd_m_s2)
         inst = self.instance(state)
+        if body is not None:
+            step = discretise(body, inst.dt_s)
+            self._body_state = first_step_state(step, self._body_state, state.f_n, state.edd_m_s2)
         warm = shift_solution(self._previous) if self._previous is not None else None
         result = self.solver.solve(inst, warm_start=warm)
         rescued = None

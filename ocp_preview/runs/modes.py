@@ -9,6 +9,11 @@
   rigid-arm balance model (arm terms at the nominal posture) and the contact-constrained hand
   mass. C1 and C2 keep their models (Fec = 0, Fec = F at the CoM): they do not model the hand.
 
+The consistent mode's balance model of C3 and C4 (``balance_model``): ``rigid-arm`` (the
+default, docs/formulation.md section 10) or ``body-reaction`` (section 11: the rigid-arm model
+plus the body-reaction filter, identified once per run from the linear closed loop of the
+consistent QP, :func:`ocp_preview.sim.body_reaction_id.identify_body_reaction`).
+
 Robot-agnostic: the arm is named by its joints (``Robot.arm_joints``, shoulder first: the root of
 the excluded subtree).
 """
@@ -23,13 +28,17 @@ from ocp_preview.control.preview import PreviewSettings
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.models.arm_balance import RigidArm, rigid_arm_from_terms
 from ocp_preview.models.arm_zmp import arm_momentum_terms
+from ocp_preview.models.body_reaction import BodyReaction
 from ocp_preview.models.hand import FecMode
 from ocp_preview.robot import Robot
 from ocp_preview.runs.walking import WalkingParams
+from ocp_preview.sim.body_reaction_id import identify_body_reaction
 from ocp_preview.wbc.qp import WbcParams
 from ocp_preview.wbc.tasks import TaskGains
 
 MODES = ("paper", "consistent")
+#: Balance models of C3, C4 in the consistent mode (module docstring); the first is the default.
+BALANCE_MODELS = ("rigid-arm", "body-reaction")
 
 
 def qp_params(mode: str, arm_joints: Sequence[str]) -> WbcParams:
@@ -46,15 +55,22 @@ def qp_params(mode: str, arm_joints: Sequence[str]) -> WbcParams:
                    null_space_posture=TaskGains(400.0, 40.0, 10.0))
 
 
-def mode_controller(name: str, mode: str) -> ControllerConfig:
-    """Controller ``name`` in ``mode``: the coupled controllers (C3, C4) preview with the rigid-arm
-    model in the consistent mode; the others are unchanged."""
+def _check_balance_model(balance_model: str) -> FecMode:
+    if balance_model not in BALANCE_MODELS:
+        raise InvalidInputError("balance_model", f"expected one of {BALANCE_MODELS}, got {balance_model!r}")
+    return FecMode(balance_model)
+
+
+def mode_controller(name: str, mode: str, balance_model: str = BALANCE_MODELS[0]) -> ControllerConfig:
+    """Controller ``name`` in ``mode``: the coupled controllers (C3, C4) preview with the
+    ``balance_model`` (rigid-arm or body-reaction) in the consistent mode; the others are unchanged."""
     config = controller(name)
     if mode not in MODES:
         raise InvalidInputError("mode", f"expected one of {MODES}, got {mode!r}")
+    fec_mode = _check_balance_model(balance_model)
     if mode == "consistent" and config.fec_mode is FecMode.COUPLED:
-        return replace(config, fec_mode=FecMode.RIGID_ARM,
-                       description=config.description.replace("coupled preview", "rigid-arm preview"))
+        return replace(config, fec_mode=fec_mode,
+                       description=config.description.replace("coupled preview", f"{balance_model} preview"))
     return config
 
 
@@ -73,8 +89,17 @@ def mode_walking_params(params: WalkingParams, mode: str, robot: Robot) -> Walki
     return replace(params, wbc=qp_params(mode, robot.arm_joints), hand_mass="constrained")
 
 
-def mode_settings(settings: PreviewSettings, mode: str, robot: Robot) -> PreviewSettings:
-    """``settings`` with the arm terms of the rigid-arm model in the consistent mode."""
+def body_reaction_filter(robot: Robot) -> BodyReaction:
+    """The body-reaction filter of ``robot`` under the consistent QP (identified, about 3 s)."""
+    return identify_body_reaction(robot, qp_params("consistent", robot.arm_joints))
+
+
+def mode_settings(settings: PreviewSettings, mode: str, robot: Robot, balance_model: str = BALANCE_MODELS[0]
+                  ) -> PreviewSettings:
+    """``settings`` with the arm terms of the rigid-arm model in the consistent mode (and with
+    ``balance_model`` body-reaction the identified filter)."""
     if mode not in MODES:
         raise InvalidInputError("mode", f"expected one of {MODES}, got {mode!r}")
-    return replace(settings, arm=rigid_arm_terms(robot) if mode == "consistent" else None)
+    body = _check_balance_model(balance_model) is FecMode.BODY_REACTION and mode == "consistent"
+    return replace(settings, arm=rigid_arm_terms(robot) if mode == "consistent" else None,
+                   body_reaction=body_reaction_filter(robot) if body else None)

@@ -8,7 +8,8 @@ on the closed loop's own hand: a least-squares ARX fit, per horizontal axis, fro
 and the hand acceleration (Savitzky-Golay second derivative of the hand position) along that
 axis, zero initial conditions, one filter for every K. Robot-agnostic: a robot, the QP's
 parameters and the arm terms at the nominal posture. Building the closed loops (2 nv QP solves
-per K) takes most of the time: measured about 1 s per K on the iCub (2 shared cores).
+per K) takes most of the time: :func:`identify_body_reaction` measured 3.3 s for the 6 default K
+on the iCub (2 shared cores, load 2.2), once per run, so it is not cached.
 """
 
 from __future__ import annotations
