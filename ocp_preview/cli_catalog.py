@@ -287,6 +287,8 @@ def cases() -> list[BadInput]:
                     lambda f: ["study", "consistency", "--damping", "nan", "--out", str(f / "out")]),
         _names_case("walk-mode", "study icub --mode bogus", "--mode",
                     lambda f: ["study", "icub", "--mode", "bogus", "--out", str(f / "out")]),
+        _names_case("walk-balance-model", "study icub --balance-model bogus", "--balance-model",
+                    lambda f: ["study", "icub", "--balance-model", "bogus", "--out", str(f / "out")]),
         _names_case("walk-newton-budget", "study icub --newton-budget 0", "--newton-budget",
                     lambda f: ["study", "icub", "--newton-budget", "0", "--out", str(f / "out")]),
         _names_case("walk-newton-budget-constraints", "study icub --newton-budget 5 --constraints",
