@@ -196,6 +196,18 @@ def test_fatrop_engine_and_constrained_engine_match_ipopt() -> None:
     np.testing.assert_allclose(rc.k_s2, refc.k_s2, atol=1e-4 * (1 + np.max(np.abs(refc.k_s2))))
 
 
+def test_closed_form_and_nelder_mead_take_the_mode() -> None:
+    """Eq. 14 (closed form) and Nelder-Mead over it: their costs are the numpy cost of their decisions,
+    Nelder-Mead at or below the closed form's."""
+    from ocp_preview.solvers.registry import make_solver
+
+    inst = _instance(12, 6)
+    cf, nm = make_solver("closed-form").solve(inst), make_solver("nelder-mead").solve(inst)
+    for r in (cf, nm):
+        assert r.cost == pytest.approx(evaluate_cost(inst, r.k_s2, r.c_s1, r.u_m_s3).total, rel=1e-12)
+    assert nm.cost <= cf.cost
+
+
 def test_identification_recovers_a_known_filter() -> None:
     """Residuals made by a known Eq. B1 from random forces and hand motions: the fit returns it."""
     rng = np.random.default_rng(2)
