@@ -8,7 +8,7 @@ at the sample period T (1 ms, the simulator's step):
     y_k = a_1 y_{k-1} + a_2 y_{k-2} + sum_{m=0..2} (bF_m F_{k-m} + bE_m edd_{k-m})        (Eq. B1)
 
 identified from the linear closed loop of the consistent QP
-(:mod:`ocp_preview.models.body_reaction_fit`). Its observer-canonical realisation (Eq. B2)
+(:mod:`ocp_preview.sim.body_reaction_id`). Its observer-canonical realisation (Eq. B2)
 
     s_{k+1} = A s_k + B u_k,  y_k = C s_k + D u_k,  u = (F_j, edd_j),
     A = [[a_1, 1], [a_2, 0]],  B = [b_1 + a_1 b_0; b_2 + a_2 b_0],  C = [1, 0],  D = b_0,
