@@ -31,7 +31,10 @@ Every other model is driven by the preview's own hand (Eqs. 10-12 with K, C and 
 hand mass, from rest) and identified on the closed loop's answers to 5 N bumps (both directions,
 0.2 and 0.5 s) at every K of the file. ``results.json``: ``models`` (per model the sign agreement
 of dZMP/dK, median and worst relative error of the peak, as the consistency study's summary),
-``identified`` (the filter coefficients and their poles), ``cases`` (per case the peaks).
+``by_reach`` (the arm's reach along each push, m, and per model the same over the cases whose
+measured hand deviation stays within it and over the others), ``force_linear_limit`` (what no
+model linear in the force can beat on these measurements), ``identified`` (the filter
+coefficients and their poles), ``cases`` (per case the peaks).
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ from ocp_preview.argparsing import OneLineParser
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.io import json_safe, write_json_atomic
 from ocp_preview.models.arm_balance import rigid_arm_from_terms
+from ocp_preview.models.arm_reach import hand_reach_m
 from ocp_preview.models.arm_zmp import ArmMomentumTerms
 from ocp_preview.models.body_reaction import BodyReaction, arx_output
 from ocp_preview.models.hand import FecMode
@@ -65,6 +69,11 @@ MODELS = ("still-body", "still-body/closed-loop-hand", "fitted-arm", "body-react
 #: hand by Eqs. 10-12 at PREVIEW_DT_S, the force sampled at t_i, the CoM held still: u = 0).
 PREVIEW_DT_S = 0.01
 OCP_MODELS = {"ocp rigid-arm (dt 10 ms)": FecMode.RIGID_ARM, "ocp body-reaction (dt 10 ms)": FecMode.BODY_REACTION}
+
+
+#: The keys of a source case each model's row keeps.
+CASE_KEYS = ("key", "plant", "phase", "K", "C", "bump_s", "direction", "peak_n", "zmp_shift_measured_m",
+             "hand_dev_measured_m")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -192,13 +201,22 @@ def main(argv: list[str] | None = None) -> int:
             series[name] = shift[:, axis]
             twin_vs_stage_m = max(twin_vs_stage_m, diff)
         for name, zmp in series.items():
-            rows[name].append({**{k: c[k] for k in ("key", "plant", "phase", "K", "C", "bump_s", "direction",
-                                                   "peak_n", "zmp_shift_measured_m") if k in c},
+            rows[name].append({**{k: c[k] for k in CASE_KEYS if k in c},
                                "zmp_shift_predicted_m": cw.signed_peak(zmp)})
-    summary = {name: cs.summarise(r) for name, r in rows.items()}
     if "closed-loop" in (cases[0].get("variants") or {}):
-        summary["closed-loop (linear, full)"] = cs.summarise(
-            [{**c, "zmp_shift_predicted_m": c["variants"]["closed-loop"]["zmp_shift_predicted_m"]} for c in cases])
+        rows["closed-loop (linear, full)"] = [
+            {**{k: c[k] for k in CASE_KEYS if k in c},
+             "zmp_shift_predicted_m": c["variants"]["closed-loop"]["zmp_shift_predicted_m"]} for c in cases]
+    summary = {name: cs.summarise(r) for name, r in rows.items()}
+    # the cases whose measured hand stays within the arm's reach along the push, and the others
+    reach = {d: hand_reach_m(robot.model, robot.q_nominal, robot.hand_frame, robot.arm_joints, np.eye(3)[axis])
+             for d, axis in cs.DIRECTIONS.items()}
+    by_reach = {}
+    for name, r in rows.items():
+        inside = [c for c in r if "hand_dev_measured_m" in c and abs(c["hand_dev_measured_m"]) <= reach[c["direction"]]]
+        outside = [c for c in r if "hand_dev_measured_m" in c and abs(c["hand_dev_measured_m"]) > reach[c["direction"]]]
+        by_reach[name] = {"within": cs.summarise(inside), "beyond": cs.summarise(outside)}
+    limit = cs.force_linear_limits(cases)
     identified = {}
     for axis in (0, 1):
         coefficients = np.concatenate([body.a[axis], np.column_stack([body.b_force_m_n[axis],
@@ -206,7 +224,8 @@ def main(argv: list[str] | None = None) -> int:
         identified["xy"[axis]] = {"coefficients": coefficients.tolist(), "inputs": list(bri.ARX_INPUTS),
                                   "poles_s": [[float(p.real), float(p.imag)] for p in body.poles_s(axis)]}
     results = {"robot": robot.name, "source": str(args.source), "k_values": k_values, "n_cases": len(cases),
-               "models": summary, "identified": identified, "filter": body.to_dict(),
+               "models": summary, "by_reach": {"reach_m": reach, "models": by_reach},
+               "force_linear_limit": limit, "identified": identified, "filter": body.to_dict(),
                "ocp_twin_vs_stage_max_m": twin_vs_stage_m,
                "fitted_arm_rows": {"Lc_xy": fitted.com_per_hand[:2].tolist(),
                                    "Ll_xy": fitted.moment_per_hand_kg_m[:2].tolist()},
@@ -214,10 +233,17 @@ def main(argv: list[str] | None = None) -> int:
     path = args.out / "results.json"
     write_json_atomic(path, json_safe(results))
     print(f"{robot.name}: {len(cases)} standing consistent cases of {args.source}, K = {k_values}")
-    print(f"{'model':<34} {'sign agrees':>12} {'median':>8} {'worst':>8}")
+    reach_txt = ", ".join(f"{d} {r * 1e3:.0f} mm" for d, r in reach.items())
+    print(f"{'model':<34} {'sign agrees':>12} {'median':>8} {'worst':>8}   "
+          f"within / beyond the arm's reach ({reach_txt}): median, worst")
     for name, s in summary.items():
+        w, b = by_reach[name]["within"], by_reach[name]["beyond"]
         print(f"{name:<34} {s['sign_agreement']:>5} / {s['sign_pairs']:<4} {s['rel_error_median']:>8.0%} "
-              f"{s['rel_error_worst']:>8.0%}")
+              f"{s['rel_error_worst']:>8.0%}   {w['n_cases']} cases {w['rel_error_median']:.0%} "
+              f"{w['rel_error_worst']:.0%} / {b['n_cases']} cases {b['rel_error_median']:.0%} "
+              f"{b['rel_error_worst']:.0%}")
+    print(f"any model linear in the force: sign at most {limit['sign_agreement_max']} / {limit['sign_pairs']}, "
+          f"worst error at least {limit['rel_error_worst_min']:.0%}")
     for ax, d in identified.items():
         poles = ", ".join(f"{re:.1f}{im:+.1f}j" for re, im in d["poles_s"])
         print(f"body-reaction filter {ax}: poles {poles} 1/s")

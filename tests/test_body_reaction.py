@@ -71,7 +71,7 @@ def test_arm_row_fit_recovers_a_known_model():
 def _results_file(tmp_path: Path) -> Path:
     cases = [{"key": f"standing/consistent/{d}/0.5/5/{K:g}", "plant": "standing", "phase": "standing", "K": K,
               "C": 2 * np.sqrt(K), "bump_s": 0.5, "direction": d, "peak_n": 5.0, "mode": "consistent",
-              "fell": False, "zmp_shift_measured_m": m}
+              "fell": False, "zmp_shift_measured_m": m, "hand_dev_measured_m": 0.03 if d == "lateral" else 0.2}
              for d, ms in (("lateral", (0.020, 0.015)), ("forward", (0.016, 0.013)))
              for K, m in zip((50.0, 200.0), ms, strict=True)]
     path = tmp_path / "consistency.json"
@@ -91,6 +91,13 @@ def test_study_end_to_end(tmp_path, capsys):
     for d in res["identified"].values():
         assert all(re < 0 for re, _ in d["poles_s"])
     assert "body-reaction filter x" in capsys.readouterr().out
+    # the iCub's arm reaches 46 mm forward and 97 mm laterally: the lateral cases (hand 30 mm) are
+    # within, the forward ones (200 mm) beyond
+    reach = res["by_reach"]["reach_m"]
+    assert 0.03 < reach["forward"] < 0.06 and 0.08 < reach["lateral"] < 0.12
+    for split in res["by_reach"]["models"].values():
+        assert split["within"]["n_cases"] == 2 and split["beyond"]["n_cases"] == 2
+    assert res["force_linear_limit"]["sign_pairs"] == 2
 
 
 @pytest.mark.parametrize("content", ["not json", json.dumps({"cases": []}), json.dumps([1, 2])])
