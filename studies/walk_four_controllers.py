@@ -244,6 +244,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.newton_budget is not None and (args.solver != "fast" or args.constraints):
         parser.error("--newton-budget: only with --solver fast and without --constraints (the constrained "
                      "engine has no admissible early iterate)")
+    if args.balance_model != BALANCE_MODELS[0] and args.mode != "consistent":
+        parser.error(f"--balance-model: only with --mode consistent (the {args.mode} mode's C3, C4 preview "
+                     "with Eq. 1)")
     scenario = load_scenario(args)
     from ocp_preview.robots import load_robot
 
