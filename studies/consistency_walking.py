@@ -30,10 +30,12 @@ from scipy.signal import medfilt, savgol_filter
 
 from ocp_preview.control.controllers import controller
 from ocp_preview.control.preview import PreviewSettings
+from ocp_preview.models.body_reaction import BodyReaction
 from ocp_preview.robot import Robot
 from ocp_preview.runs.walking import QpInputRecord, QpInputRecorder, WalkLog, run_walking
 from ocp_preview.scenario.scenario import ForceEvent, Scenario
 from ocp_preview.scenario.swing import foot_reference
+from ocp_preview.sim import body_reaction_id as bri
 from ocp_preview.sim.base import Simulator
 from ocp_preview.sim.qp_closed_loop import LandingDetection, RigidWalk, rigid_walking_replay
 from ocp_preview.solvers.registry import make_solver
@@ -228,3 +230,43 @@ def rigid_walking_variant(robot: Robot, params: WbcParams, record: QpInputRecord
         out["replay_drift_com_m"] = float(np.abs(base.com_m - baseline.com[k0:n])[sel].max())
         out["replay_drift_zmp_m"] = float(np.abs(medfilt(base.zmp_m[:, axis], ZMP_MEDIAN) - dart_zmp)[sel].max())
     return out
+
+
+#: Stiffnesses (1/s^2) of the walks :func:`walking_body_reaction` identifies on.
+IDENT_K_VALUES = (20.0, 50.0, 100.0, 200.0)
+
+
+def identification_segments(robot: Robot, sim: Simulator, scenario: Scenario, params: WbcParams,
+                            k_values: tuple[float, ...] = IDENT_K_VALUES,
+                            phases: tuple[str, ...] = PHASES) -> list[bri.WalkSegment]:
+    """Per K one no-bump walk of :func:`run_walk` (its QP inputs recorded) and per phase the stretch
+    a replay with the identification bumps needs: from REPLAY_LEAD_S before the longest bump to
+    SETTLE_S after it (within the walk), contact-triggered landings (:func:`landing_detection`)."""
+    dt = sim.dt_s
+    if abs(dt - bri.SAMPLE_S) > 1e-12:
+        raise ValueError(f"the simulator's step must be the filter's {bri.SAMPLE_S} s, got {dt}")
+    longest = max(d for _, d in bri.IDENT_BUMPS)
+    centres = {ph: bump_centre_s(scenario, ph) for ph in phases}
+    t_end = min(scenario.t_end_s, max(centres.values()) + longest / 2 + SETTLE_S)
+    out = []
+    for K in k_values:
+        recorder = QpInputRecorder()
+        run_walk(robot, sim, scenario, K, 2.0 * np.sqrt(K), params, t_end, recorder)
+        record = recorder.build()
+        for ph in phases:
+            k0 = int(round((centres[ph] - longest / 2 - REPLAY_LEAD_S) / dt))
+            n = min(len(record.inputs), int(round((centres[ph] + longest / 2 + SETTLE_S) / dt)))
+            out.append(bri.WalkSegment(float(K), record.q[k0], record.v[k0], record.inputs[k0:n],
+                                       centres[ph] - k0 * dt, landing_detection(robot, scenario, k0, n, dt)))
+    return out
+
+
+def walking_body_reaction(robot: Robot, params: WbcParams, k_values: tuple[float, ...] = IDENT_K_VALUES,
+                          phases: tuple[str, ...] = PHASES) -> BodyReaction:
+    """The body-reaction filter identified on the walking robot (``bri.identify_body_reaction_walking``
+    on :func:`identification_segments` of the short paper walk in DART)."""
+    from ocp_preview.sim.dart import DartSimulator
+
+    sim = DartSimulator(robot.urdf_xml, robot.model, robot.hand_frame)
+    segments = identification_segments(robot, sim, walking_scenario(robot.name), params, k_values, phases)
+    return bri.identify_body_reaction_walking(robot, params, segments)

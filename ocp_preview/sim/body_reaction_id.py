@@ -10,11 +10,17 @@ axis, zero initial conditions, one filter for every K. Robot-agnostic: a robot, 
 parameters and the arm terms at the nominal posture. Building the closed loops (2 nv QP solves
 per K) takes most of the time: :func:`identify_body_reaction` measured 3.3 s for the 6 default K
 on the iCub (2 shared cores, load 2.2), once per run, so it is not cached.
+
+From a walk (:func:`identify_body_reaction_walking`): the same bumps and fit on the rigid walking
+loop (:func:`~ocp_preview.sim.qp_closed_loop.rigid_walking_replay`): stretches of recorded
+no-bump walks (:class:`WalkSegment`, one per K and support phase) replayed with each bump and
+without, the residual the replay's ZMP difference minus Eq. A2 on its own hand difference, cut
+where the two replays do not have the same soles in contact (a landing the bump moved).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,8 +32,8 @@ from ocp_preview.models.body_reaction import TAPS, BodyReaction
 from ocp_preview.models.hand import HandPreview, preview_hand
 from ocp_preview.robot import Robot
 from ocp_preview.scenario.scenario import ForceEvent
-from ocp_preview.sim.qp_closed_loop import StandingClosedLoop
-from ocp_preview.wbc.qp import WbcParams
+from ocp_preview.sim.qp_closed_loop import LandingDetection, StandingClosedLoop, rigid_walking_replay
+from ocp_preview.wbc.qp import WbcInput, WbcParams
 
 #: ARX orders of Eq. B1: poles, input taps per input.
 ARX_POLES, ARX_TAPS = 2, TAPS
@@ -45,13 +51,17 @@ SETTLE_S = 0.6
 DEFAULT_K_VALUES = (10.0, 20.0, 50.0, 100.0, 200.0, 500.0)
 #: Savitzky-Golay window (samples) and order of the hand acceleration.
 SAVGOL_WINDOW, SAVGOL_ORDER = 31, 3
+#: Walking: samples within this time (s) of a step where the bump replay and the no-bump one do
+#: not have the same soles in contact are left out of the fit.
+CONTACT_GUARD_S = 0.02
 
 
 @dataclass(frozen=True)
 class IdentificationSample:
     """One closed-loop answer: force (n, 3) N; model_hand: the preview's hand (Eqs. 10-12, 1 ms)
     under it; zmp_closed_loop_m (n, 2) the closed loop's ZMP shift; hand_closed_loop_m (n, 3) its
-    hand; residual_m (n, 2) its ZMP minus Eq. A2 on its hand."""
+    hand; residual_m (n, 2) its ZMP minus Eq. A2 on its hand; valid (n,) bool or None (every
+    sample): the samples the fit may use (a fit row needs its sample and the two before valid)."""
 
     k_s2: float
     force_n: np.ndarray
@@ -59,6 +69,7 @@ class IdentificationSample:
     zmp_closed_loop_m: np.ndarray
     hand_closed_loop_m: np.ndarray
     residual_m: np.ndarray
+    valid: np.ndarray | None = None
 
 
 def bump_force(axis: int, duration_s: float, peak_n: float, start_s: float = BUMP_START_S,
@@ -130,6 +141,10 @@ def fit_arx(samples: Iterable[IdentificationSample], axis: int) -> np.ndarray:
     for s in samples:
         edd = hand_acceleration(s.hand_closed_loop_m)
         x, y = _arx_rows(s.residual_m[:, axis], np.column_stack([s.force_n[:, axis], edd[:, axis]]))
+        if s.valid is not None:
+            ok = np.concatenate([np.ones(ARX_POLES, dtype=bool), np.asarray(s.valid, dtype=bool)])
+            rows = np.all([ok[ARX_POLES - j: ARX_POLES - j + len(y)] for j in range(ARX_POLES + 1)], axis=0)
+            x, y = x[rows], y[rows]
         xs.append(x)
         ys.append(y)
     theta, *_ = np.linalg.lstsq(np.vstack(xs), np.concatenate(ys), rcond=None)
@@ -167,3 +182,79 @@ def identify_body_reaction(robot: Robot, params: WbcParams, k_values: Iterable[f
     """The body-reaction filter of ``robot`` under the QP ``params`` (module docstring)."""
     arm, me = identification_terms(robot)
     return fit_body_reaction(identification_samples(closed_loops(robot, params, k_values), arm, me))
+
+
+@dataclass(frozen=True)
+class WalkSegment:
+    """A stretch of a recorded no-bump walk to replay (:func:`rigid_walking_replay`): ``k_s2`` the
+    walk's hand stiffness (1/s^2, C = 2 sqrt(K) in its QP inputs); ``q0`` (nq,), ``v0`` (nv,) the
+    state at its start; ``inputs`` the QP inputs recorded from there (one per 1 ms step);
+    ``bump_centre_s`` the centre of the identification bumps after its start (s); ``landing``
+    the contact-triggered landings of the replay (None: the record's contact sets)."""
+
+    k_s2: float
+    q0: np.ndarray
+    v0: np.ndarray
+    inputs: tuple[WbcInput, ...]
+    bump_centre_s: float
+    landing: LandingDetection | None = None
+
+
+def segment_force(segment: WalkSegment, axis: int, duration_s: float, peak_n: float) -> np.ndarray:
+    """(n, 3) a 1 - cos bump along ``axis`` centred at ``segment.bump_centre_s`` (N, 1 ms samples)."""
+    half = duration_s / 2
+    if not (half <= segment.bump_centre_s and segment.bump_centre_s + half <= len(segment.inputs) * SAMPLE_S):
+        raise InvalidInputError("bump_centre_s", f"a {duration_s} s bump centred at {segment.bump_centre_s} s "
+                                f"does not fit in the {len(segment.inputs) * SAMPLE_S:.3f} s segment")
+    vec = [0.0, 0.0, 0.0]
+    vec[axis] = peak_n
+    event = ForceEvent(segment.bump_centre_s, duration_s, tuple(vec))
+    return np.array([event.value(k * SAMPLE_S) for k in range(len(segment.inputs))])
+
+
+def contact_match(base_impacts: tuple[int, ...], bump_impacts: tuple[int, ...], n: int, guard: int) -> np.ndarray:
+    """(n,) bool: the steps where two replays have the same soles in contact, ``guard`` steps
+    either side of a mismatch left out. Lift-offs are the record's in both, so they differ only
+    by when a sole lands: the impacts one of them has and the other not, paired in time order,
+    bound the mismatches (an unpaired last one lasts to the end)."""
+    odd = sorted(set(base_impacts) ^ set(bump_impacts))
+    ok = np.ones(n, dtype=bool)
+    for i in range(0, len(odd), 2):
+        stop = odd[i + 1] if i + 1 < len(odd) else n
+        ok[max(0, odd[i] - guard): min(n, stop + guard + 1)] = False
+    return ok
+
+
+def walking_identification_samples(robot: Robot, params: WbcParams, segments: Sequence[WalkSegment],
+                                   arm: ArmMomentumTerms, me_kg: np.ndarray,
+                                   bumps: Iterable[tuple[int, float]] = IDENT_BUMPS,
+                                   peak_n: float = IDENT_PEAK_N) -> list[IdentificationSample]:
+    """Per segment and bump (axis, duration s) the rigid walking loop's answer: the replay with the
+    bump minus without it, the residual its ZMP minus Eq. A2 on its own hand (``arm`` terms at the
+    nominal posture), valid where both have the same soles in contact (:func:`contact_match`,
+    CONTACT_GUARD_S either side)."""
+    out = []
+    guard = int(round(CONTACT_GUARD_S / SAMPLE_S))
+    for seg in segments:
+        n = len(seg.inputs)
+        base = rigid_walking_replay(robot, params, seg.q0, seg.v0, seg.inputs, np.zeros((n, 3)), SAMPLE_S,
+                                    seg.landing)
+        for axis, duration in bumps:
+            force = segment_force(seg, axis, duration, peak_n)
+            bump = rigid_walking_replay(robot, params, seg.q0, seg.v0, seg.inputs, force, SAMPLE_S, seg.landing)
+            hand = arm.hand_0 + (bump.hand_m - base.hand_m)
+            zmp = bump.zmp_m - base.zmp_m
+            residual = zmp - zmp_shift_a2(arm, hand, hand_acceleration(hand), force)
+            out.append(IdentificationSample(float(seg.k_s2), force, model_hand(seg.k_s2, force, arm, me_kg), zmp,
+                                            hand, residual, contact_match(base.impacts, bump.impacts, n, guard)))
+    return out
+
+
+def identify_body_reaction_walking(robot: Robot, params: WbcParams, segments: Sequence[WalkSegment]
+                                   ) -> BodyReaction:
+    """The body-reaction filter of ``robot`` under the QP ``params`` identified on the rigid
+    walking loop over ``segments`` (module docstring; the fit of :func:`fit_body_reaction`)."""
+    if not segments:
+        raise InvalidInputError("segments", "expected at least one walk segment")
+    arm, me = identification_terms(robot)
+    return fit_body_reaction(walking_identification_samples(robot, params, segments, arm, me))
