@@ -26,6 +26,15 @@ stood), reduced models that keep the OCP's structure:
   period with the case's K, C and force, the CoM held (u = 0): the numpy twin of the stage
   functions (checked against the CasADi stage function on every case), the filter discretised
   with held inputs.
+- ``body-reaction walking-identified``, ``ocp body-reaction walking-identified (dt 10 ms)``: the
+  same two with the filter identified on the rigid walking loop (``--walking-filter``, the
+  ``body_reaction_filter.json`` of `study walk --balance-model body-reaction-walking`, or
+  identified here: :func:`ocp_preview.studies.consistency_walking.walking_body_reaction`).
+
+``--plant walking`` scores the walking consistent cases instead (their measured shifts are bump
+run minus no-bump walk). Every model is driven as on the standing cases (the preview's hand from
+rest under the case's bump; the models are linear and time-invariant, so the peak does not
+depend on when in the walk the bump comes); the standing closed loops stay the standing robot's.
 
 Every other model is driven by the preview's own hand (Eqs. 10-12 with K, C and the contact-constrained
 hand mass, from rest) and identified on the closed loop's answers to 5 N bumps (both directions,
@@ -69,6 +78,9 @@ MODELS = ("still-body", "still-body/closed-loop-hand", "fitted-arm", "body-react
 #: hand by Eqs. 10-12 at PREVIEW_DT_S, the force sampled at t_i, the CoM held still: u = 0).
 PREVIEW_DT_S = 0.01
 OCP_MODELS = {"ocp rigid-arm (dt 10 ms)": FecMode.RIGID_ARM, "ocp body-reaction (dt 10 ms)": FecMode.BODY_REACTION}
+#: The rows of the walking-identified filter: (1 ms, the OCP's at PREVIEW_DT_S).
+WALKING_MODELS = ("body-reaction walking-identified", "ocp body-reaction walking-identified (dt 10 ms)")
+PLANTS = ("standing", "walking")
 
 
 #: The keys of a source case each model's row keeps.
@@ -84,11 +96,31 @@ def build_parser() -> argparse.ArgumentParser:
                    help="results.json of `ocp-preview study consistency` with standing consistent cases")
     p.add_argument("--out", type=Path, default=Path("results/body_reaction"),
                    help="output folder (results.json), default results/body_reaction")
+    p.add_argument("--plant", choices=PLANTS, default=PLANTS[0],
+                   help="the consistent cases scored: standing (default) or walking")
+    p.add_argument("--walking-filter", metavar="FILE", type=Path,
+                   help="body-reaction filter identified on the walking robot (JSON: sample_dt, a, b_force, "
+                   "b_acceleration), e.g. the body_reaction_filter.json of `study walk --balance-model "
+                   "body-reaction-walking`; default: identified here (about 1.5 min)")
     return p
 
 
-def load_cases(path: Path) -> tuple[str, list[dict]]:
-    """(robot name, the standing ``consistent`` cases that stood) of a consistency results.json."""
+def load_filter(path: Path) -> BodyReaction:
+    """A body-reaction filter from a JSON file (its keys; extra keys ``source``, ``identification_s`` allowed)."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise InvalidInputError("--walking-filter", f"cannot read {path} as JSON ({err.__class__.__name__})") from None
+    if not isinstance(data, dict):
+        raise InvalidInputError("--walking-filter", f"{path}: expected an object, got {type(data).__name__}")
+    try:
+        return BodyReaction.from_dict({k: v for k, v in data.items() if k not in ("source", "identification_s")})
+    except InvalidInputError as err:
+        raise InvalidInputError("--walking-filter", f"{path}: {err}") from None
+
+
+def load_cases(path: Path, plant: str = PLANTS[0]) -> tuple[str, list[dict]]:
+    """(robot name, the ``plant`` ``consistent`` cases that stood) of a consistency results.json."""
     try:
         data = json.loads(path.read_text())
     except (OSError, ValueError) as err:
@@ -96,10 +128,10 @@ def load_cases(path: Path) -> tuple[str, list[dict]]:
     cases = data.get("cases") if isinstance(data, dict) else None
     if not isinstance(cases, list):
         raise InvalidInputError("--from", f"{path} has no 'cases' list (expected a consistency study's results.json)")
-    rows = [c for c in cases if isinstance(c, dict) and c.get("plant") == "standing"
+    rows = [c for c in cases if isinstance(c, dict) and c.get("plant") == plant
             and c.get("mode") == "consistent" and not c.get("fell")]
     if len({c["K"] for c in rows}) < 2:
-        raise InvalidInputError("--from", f"{path} needs standing consistent cases at two K or more, "
+        raise InvalidInputError("--from", f"{path} needs {plant} consistent cases at two K or more, "
                                 f"found {len(rows)} cases")
     return str(data.get("robot", cs.PAPER_ROBOT)), rows
 
@@ -167,19 +199,33 @@ def ocp_zmp_shift(inst: PreviewInstance) -> tuple[np.ndarray, float]:
     return zmp - inst.chat0[0], float(np.max(np.abs(stage - zmp)))
 
 
+def _identified(body: BodyReaction) -> dict:
+    """Per axis the filter's coefficients [a_1, a_2, (bF_m, bE_m) for m = 0..2] and its poles (1/s)."""
+    out = {}
+    for axis in (0, 1):
+        coefficients = np.concatenate([body.a[axis], np.column_stack([body.b_force_m_n[axis],
+                                                                      body.b_acceleration_s2[axis]]).ravel()])
+        out["xy"[axis]] = {"coefficients": coefficients.tolist(), "inputs": list(bri.ARX_INPUTS),
+                           "poles_s": [[float(p.real), float(p.imag)] for p in body.poles_s(axis)]}
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    robot_name, cases = load_cases(args.source)
+    robot_name, cases = load_cases(args.source, args.plant)
+    walking_filter = None if args.walking_filter is None else load_filter(args.walking_filter)
     robot = load_robot(robot_name)
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    if walking_filter is None:
+        walking_filter = cw.walking_body_reaction(robot, cs.qp_params("consistent", robot.arm_joints))
     arm, me = bri.identification_terms(robot)
     k_values = sorted({float(c["K"]) for c in cases})
     loops = bri.closed_loops(robot, cs.qp_params("consistent", robot.arm_joints), k_values)
     samples = bri.identification_samples(loops, arm, me)
     fitted = with_arm_rows(arm, fit_arm_rows(arm, samples))
     body = bri.fit_body_reaction(samples)
-    rows: dict[str, list[dict]] = {m: [] for m in (*MODELS, *OCP_MODELS)}
+    rows: dict[str, list[dict]] = {m: [] for m in (*MODELS, *OCP_MODELS, *WALKING_MODELS)}
     twin_vs_stage_m = 0.0
     for c in cases:
         axis = cs.DIRECTIONS[c["direction"]]
@@ -196,17 +242,21 @@ def main(argv: list[str] | None = None) -> int:
             "body-reaction/force": base + arx_output(body, axis, f_ax, edd_ax, (True, False)),
             "body-reaction/hand-acceleration": base + arx_output(body, axis, f_ax, edd_ax, (False, True)),
         }
-        for name, mode in OCP_MODELS.items():
-            shift, diff = ocp_zmp_shift(ocp_instance(float(c["K"]), force, arm, me, mode, body))
+        series[WALKING_MODELS[0]] = base + arx_output(walking_filter, axis, f_ax, edd_ax)
+        for name, mode, filt in (*((n, m, body) for n, m in OCP_MODELS.items()),
+                                 (WALKING_MODELS[1], FecMode.BODY_REACTION, walking_filter)):
+            shift, diff = ocp_zmp_shift(ocp_instance(float(c["K"]), force, arm, me, mode, filt))
             series[name] = shift[:, axis]
             twin_vs_stage_m = max(twin_vs_stage_m, diff)
         for name, zmp in series.items():
             rows[name].append({**{k: c[k] for k in CASE_KEYS if k in c},
                                "zmp_shift_predicted_m": cw.signed_peak(zmp)})
-    if "closed-loop" in (cases[0].get("variants") or {}):
-        rows["closed-loop (linear, full)"] = [
-            {**{k: c[k] for k in CASE_KEYS if k in c},
-             "zmp_shift_predicted_m": c["variants"]["closed-loop"]["zmp_shift_predicted_m"]} for c in cases]
+    for variant, label in (("closed-loop", "closed-loop (linear, full)"),
+                           ("rigid-closed-loop", "rigid closed loop (the plant's, full)")):
+        if all(variant in (c.get("variants") or {}) for c in cases):
+            rows[label] = [{**{k: c[k] for k in CASE_KEYS if k in c},
+                            "zmp_shift_predicted_m": c["variants"][variant]["zmp_shift_predicted_m"]}
+                           for c in cases]
     summary = {name: cs.summarise(r) for name, r in rows.items()}
     # the cases whose measured hand stays within the arm's reach along the push, and the others
     reach = {d: hand_reach_m(robot.model, robot.q_nominal, robot.hand_frame, robot.arm_joints, np.eye(3)[axis])
@@ -217,22 +267,19 @@ def main(argv: list[str] | None = None) -> int:
         outside = [c for c in r if "hand_dev_measured_m" in c and abs(c["hand_dev_measured_m"]) > reach[c["direction"]]]
         by_reach[name] = {"within": cs.summarise(inside), "beyond": cs.summarise(outside)}
     limit = cs.force_linear_limits(cases)
-    identified = {}
-    for axis in (0, 1):
-        coefficients = np.concatenate([body.a[axis], np.column_stack([body.b_force_m_n[axis],
-                                                                      body.b_acceleration_s2[axis]]).ravel()])
-        identified["xy"[axis]] = {"coefficients": coefficients.tolist(), "inputs": list(bri.ARX_INPUTS),
-                                  "poles_s": [[float(p.real), float(p.imag)] for p in body.poles_s(axis)]}
+    identified = _identified(body)
     results = {"robot": robot.name, "source": str(args.source), "k_values": k_values, "n_cases": len(cases),
                "models": summary, "by_reach": {"reach_m": reach, "models": by_reach},
                "force_linear_limit": limit, "identified": identified, "filter": body.to_dict(),
+               "plant": args.plant, "walking_identified": _identified(walking_filter),
+               "walking_filter": walking_filter.to_dict(),
                "ocp_twin_vs_stage_max_m": twin_vs_stage_m,
                "fitted_arm_rows": {"Lc_xy": fitted.com_per_hand[:2].tolist(),
                                    "Ll_xy": fitted.moment_per_hand_kg_m[:2].tolist()},
                "cases": rows, "wall_time_s": time.perf_counter() - t0}
     path = args.out / "results.json"
     write_json_atomic(path, json_safe(results))
-    print(f"{robot.name}: {len(cases)} standing consistent cases of {args.source}, K = {k_values}")
+    print(f"{robot.name}: {len(cases)} {args.plant} consistent cases of {args.source}, K = {k_values}")
     reach_txt = ", ".join(f"{d} {r * 1e3:.0f} mm" for d, r in reach.items())
     print(f"{'model':<34} {'sign agrees':>12} {'median':>8} {'worst':>8}   "
           f"within / beyond the arm's reach ({reach_txt}): median, worst")
@@ -244,9 +291,11 @@ def main(argv: list[str] | None = None) -> int:
               f"{b['rel_error_worst']:.0%}")
     print(f"any model linear in the force: sign at most {limit['sign_agreement_max']} / {limit['sign_pairs']}, "
           f"worst error at least {limit['rel_error_worst_min']:.0%}")
-    for ax, d in identified.items():
-        poles = ", ".join(f"{re:.1f}{im:+.1f}j" for re, im in d["poles_s"])
-        print(f"body-reaction filter {ax}: poles {poles} 1/s")
+    for label, ident in (("body-reaction filter", identified), ("walking-identified filter", results[
+            "walking_identified"])):
+        for ax, d in ident.items():
+            poles = ", ".join(f"{re:.1f}{im:+.1f}j" for re, im in d["poles_s"])
+            print(f"{label} {ax}: poles {poles} 1/s")
     print(f"ocp rows: the numpy twin's ZMP and the CasADi stage function's differ by at most {twin_vs_stage_m:.1e} m")
     print(f"wrote {path}")
     return 0

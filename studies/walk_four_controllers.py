@@ -38,8 +38,19 @@ from ocp_preview.control.controllers import DEFAULT_CONTROLLERS, controller
 from ocp_preview.control.preview import Fallback, PreviewSettings
 from ocp_preview.io import json_safe, write_json_atomic
 from ocp_preview.metrics import horizon_prediction, summarise
+from ocp_preview.models.body_reaction import BodyReaction
 from ocp_preview.robot import Robot
-from ocp_preview.runs.modes import BALANCE_MODELS, MODES, mode_controller, mode_settings, mode_walking_params
+from ocp_preview.runs.modes import (
+    BALANCE_MODELS,
+    BODY_REACTION_SOURCES,
+    MODES,
+    body_reaction_filter,
+    mode_controller,
+    mode_settings,
+    mode_walking_params,
+    qp_params,
+    uses_body_reaction,
+)
 from ocp_preview.runs.reduced_loop import RunLog
 from ocp_preview.runs.walking import COM_FEEDBACK, WalkingParams, WalkLog, run_walking
 from ocp_preview.scenario.scenario import Scenario, check_vertical_force
@@ -88,8 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "(ocp_preview.runs.modes)")
     p.add_argument("--balance-model", choices=BALANCE_MODELS, default=BALANCE_MODELS[0],
                    help="consistent mode: the balance model C3/C4 preview with (default rigid-arm; body-reaction: "
-                   "plus the body-reaction filter identified from the consistent QP's linear closed loop, "
-                   "docs/formulation.md section 11)")
+                   "plus the body-reaction filter identified from the consistent QP's linear closed loop of the "
+                   "standing robot; body-reaction-walking: the filter identified on the rigid walking loop, "
+                   "about 1.5 min; docs/formulation.md section 11)")
     p.add_argument("--duration", type=positive_float, help="simulated time (s), default the whole scenario")
     p.add_argument("--scenario", type=Path, help="scenario JSON (default: the paper's experiment)")
     p.add_argument("--constraints", action="store_true",
@@ -143,7 +155,8 @@ def run_one(name: str, scenario: Scenario, args: argparse.Namespace, out_npz: Pa
         config = mode_controller(name, args.mode, balance)
         settings = mode_settings(PreviewSettings.for_robot(robot.geometry, n_steps=args.horizon,
                                                            constraints=args.constraints), args.mode, robot,
-                                 balance if config.fec_mode.uses_arm else BALANCE_MODELS[0])
+                                 balance if config.fec_mode.uses_arm else BALANCE_MODELS[0],
+                                 getattr(args, "body_reaction", None))
         n = int(round((args.duration or scenario.t_end_s) / scenario.dt_s))
         bar = tqdm(total=n, desc=name, disable=not progress, file=sys.stderr)
         log = run_walking(robot, sim, scenario, config, settings,
@@ -155,6 +168,16 @@ def run_one(name: str, scenario: Scenario, args: argparse.Namespace, out_npz: Pa
         bar.close()
         log.save(out_npz)
     return quality(log, scenario, robot.mass_kg, z0)
+
+
+def identify_filter(robot: Robot, source: str) -> BodyReaction:
+    """The body-reaction filter identified on the standing robot (``standing``) or on the walking one
+    (``walking``: :func:`ocp_preview.studies.consistency_walking.walking_body_reaction`)."""
+    if source == "walking":
+        from ocp_preview.studies.consistency_walking import walking_body_reaction  # it imports this module
+
+        return walking_body_reaction(robot, qp_params("consistent", robot.arm_joints))
+    return body_reaction_filter(robot)
 
 
 def walk_solver(args: argparse.Namespace) -> Solver:
@@ -271,6 +294,15 @@ def main(argv: list[str] | None = None) -> int:
         else:
             todo.append(name)
     t0 = time.perf_counter()
+    args.body_reaction = None
+    if uses_body_reaction(args.mode, args.balance_model) and any(
+            mode_controller(n, args.mode, args.balance_model).fec_mode.uses_arm for n in todo):
+        args.body_reaction = identify_filter(load_robot(args.robot), BODY_REACTION_SOURCES[args.balance_model])
+        write_json_atomic(out / "body_reaction_filter.json", {**args.body_reaction.to_dict(),
+                                                               "source": BODY_REACTION_SOURCES[args.balance_model],
+                                                               "identification_s": time.perf_counter() - t0})
+        print(f"body-reaction filter ({BODY_REACTION_SOURCES[args.balance_model]}) identified in "
+              f"{time.perf_counter() - t0:.1f} s, written to {out / 'body_reaction_filter.json'}", flush=True)
     progress = not args.no_progress and args.workers <= 1
     if args.workers > 1 and len(todo) > 1:
         with ProcessPoolExecutor(max_workers=args.workers) as pool:

@@ -81,9 +81,14 @@ def _results_file(tmp_path: Path) -> Path:
 
 def test_study_end_to_end(tmp_path, capsys):
     out = tmp_path / "out"
-    assert br.main(["--from", str(_results_file(tmp_path)), "--out", str(out)]) == 0
+    walking = tmp_path / "walking_filter.json"
+    walking.write_text(json.dumps(bri.fit_body_reaction(bri.identification_samples(
+        bri.closed_loops(load_robot("icub"), cs.qp_params("consistent", load_robot("icub").arm_joints), [50.0]),
+        *bri.identification_terms(load_robot("icub")))).to_dict()))
+    assert br.main(["--from", str(_results_file(tmp_path)), "--out", str(out), "--walking-filter", str(walking)]) == 0
     res = json.loads((out / "results.json").read_text())
-    assert set(res["models"]) == {*br.MODELS, *br.OCP_MODELS} and res["n_cases"] == 4
+    assert set(res["models"]) == {*br.MODELS, *br.OCP_MODELS, *br.WALKING_MODELS} and res["n_cases"] == 4
+    assert res["plant"] == "standing" and set(res["walking_identified"]) == {"x", "y"}
     assert res["ocp_twin_vs_stage_max_m"] < 1e-12
     for s in res["models"].values():
         assert s["sign_pairs"] == 2 and np.isfinite(s["rel_error_median"])

@@ -10,9 +10,12 @@
   mass. C1 and C2 keep their models (Fec = 0, Fec = F at the CoM): they do not model the hand.
 
 The consistent mode's balance model of C3 and C4 (``balance_model``): ``rigid-arm`` (the
-default, docs/formulation.md section 10) or ``body-reaction`` (section 11: the rigid-arm model
+default, docs/formulation.md section 10), ``body-reaction`` (section 11: the rigid-arm model
 plus the body-reaction filter, identified once per run from the linear closed loop of the
-consistent QP, :func:`ocp_preview.sim.body_reaction_id.identify_body_reaction`).
+consistent QP on the standing robot, :func:`ocp_preview.sim.body_reaction_id.identify_body_reaction`)
+or ``body-reaction-walking`` (the same model, the filter identified on the rigid walking loop of
+the consistent QP, :func:`ocp_preview.studies.consistency_walking.walking_body_reaction`, which
+needs DART walks: the caller identifies it and passes it to :func:`mode_settings`).
 
 Robot-agnostic: the arm is named by its joints (``Robot.arm_joints``, shoulder first: the root of
 the excluded subtree).
@@ -38,7 +41,9 @@ from ocp_preview.wbc.tasks import TaskGains
 
 MODES = ("paper", "consistent")
 #: Balance models of C3, C4 in the consistent mode (module docstring); the first is the default.
-BALANCE_MODELS = ("rigid-arm", "body-reaction")
+BALANCE_MODELS = ("rigid-arm", "body-reaction", "body-reaction-walking")
+#: Where the body-reaction filter of each body-reaction balance model is identified.
+BODY_REACTION_SOURCES = {"body-reaction": "standing", "body-reaction-walking": "walking"}
 
 
 def qp_params(mode: str, arm_joints: Sequence[str]) -> WbcParams:
@@ -58,7 +63,7 @@ def qp_params(mode: str, arm_joints: Sequence[str]) -> WbcParams:
 def _check_balance_model(balance_model: str) -> FecMode:
     if balance_model not in BALANCE_MODELS:
         raise InvalidInputError("balance_model", f"expected one of {BALANCE_MODELS}, got {balance_model!r}")
-    return FecMode(balance_model)
+    return FecMode.BODY_REACTION if balance_model in BODY_REACTION_SOURCES else FecMode(balance_model)
 
 
 def mode_controller(name: str, mode: str, balance_model: str = BALANCE_MODELS[0]) -> ControllerConfig:
@@ -90,16 +95,31 @@ def mode_walking_params(params: WalkingParams, mode: str, robot: Robot) -> Walki
 
 
 def body_reaction_filter(robot: Robot) -> BodyReaction:
-    """The body-reaction filter of ``robot`` under the consistent QP (identified, about 3 s)."""
+    """The body-reaction filter of ``robot`` under the consistent QP, identified on the standing
+    robot's linear closed loop (about 3 s; the walking one needs DART walks:
+    :func:`ocp_preview.studies.consistency_walking.walking_body_reaction`)."""
     return identify_body_reaction(robot, qp_params("consistent", robot.arm_joints))
 
 
-def mode_settings(settings: PreviewSettings, mode: str, robot: Robot, balance_model: str = BALANCE_MODELS[0]
-                  ) -> PreviewSettings:
-    """``settings`` with the arm terms of the rigid-arm model in the consistent mode (and with
-    ``balance_model`` body-reaction the identified filter)."""
+def uses_body_reaction(mode: str, balance_model: str) -> bool:
+    """Whether C3, C4 of ``mode`` preview with a body-reaction filter under ``balance_model``."""
+    return mode == "consistent" and _check_balance_model(balance_model) is FecMode.BODY_REACTION
+
+
+def mode_settings(settings: PreviewSettings, mode: str, robot: Robot, balance_model: str = BALANCE_MODELS[0],
+                  body_reaction: BodyReaction | None = None) -> PreviewSettings:
+    """``settings`` with the arm terms of the rigid-arm model in the consistent mode (and with a
+    body-reaction ``balance_model`` its filter: ``body_reaction`` if given; else the standing one
+    is identified here, and ``body-reaction-walking`` needs it given)."""
     if mode not in MODES:
         raise InvalidInputError("mode", f"expected one of {MODES}, got {mode!r}")
-    body = _check_balance_model(balance_model) is FecMode.BODY_REACTION and mode == "consistent"
-    return replace(settings, arm=rigid_arm_terms(robot) if mode == "consistent" else None,
-                   body_reaction=body_reaction_filter(robot) if body else None)
+    body = None
+    if uses_body_reaction(mode, balance_model):
+        body = body_reaction
+        if body is None and BODY_REACTION_SOURCES[balance_model] != "standing":
+            raise InvalidInputError("body_reaction", f"balance model {balance_model!r}: the filter identified on "
+                                    "the walking robot must be given (studies.consistency_walking."
+                                    "walking_body_reaction)")
+        if body is None:
+            body = body_reaction_filter(robot)
+    return replace(settings, arm=rigid_arm_terms(robot) if mode == "consistent" else None, body_reaction=body)
