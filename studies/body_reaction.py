@@ -71,6 +71,7 @@ from ocp_preview.robots import load_robot
 from ocp_preview.sim import body_reaction_id as bri
 from ocp_preview.studies import consistency as cs
 from ocp_preview.studies import consistency_walking as cw
+from ocp_preview.studies.common import load_body_reaction
 
 MODELS = ("still-body", "still-body/closed-loop-hand", "fitted-arm", "body-reaction", "body-reaction/force",
           "body-reaction/hand-acceleration")
@@ -103,20 +104,6 @@ def build_parser() -> argparse.ArgumentParser:
                    "b_acceleration), e.g. the body_reaction_filter.json of `study walk --balance-model "
                    "body-reaction-walking`; default: identified here (about 1.5 min)")
     return p
-
-
-def load_filter(path: Path) -> BodyReaction:
-    """A body-reaction filter from a JSON file (its keys; extra keys ``source``, ``identification_s`` allowed)."""
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError) as err:
-        raise InvalidInputError("--walking-filter", f"cannot read {path} as JSON ({err.__class__.__name__})") from None
-    if not isinstance(data, dict):
-        raise InvalidInputError("--walking-filter", f"{path}: expected an object, got {type(data).__name__}")
-    try:
-        return BodyReaction.from_dict({k: v for k, v in data.items() if k not in ("source", "identification_s")})
-    except InvalidInputError as err:
-        raise InvalidInputError("--walking-filter", f"{path}: {err}") from None
 
 
 def load_cases(path: Path, plant: str = PLANTS[0]) -> tuple[str, list[dict]]:
@@ -213,7 +200,8 @@ def _identified(body: BodyReaction) -> dict:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     robot_name, cases = load_cases(args.source, args.plant)
-    walking_filter = None if args.walking_filter is None else load_filter(args.walking_filter)
+    walking_filter = (None if args.walking_filter is None
+                      else load_body_reaction(args.walking_filter, "--walking-filter"))
     robot = load_robot(robot_name)
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.io import checked_output_dir
+from ocp_preview.models.body_reaction import BodyReaction
 
 
 def prepare_out_dir(out: str | Path) -> Path:
@@ -63,3 +64,22 @@ def check_resumed_controller(path: Path, expected: str, recorded: str) -> None:
     if recorded != expected:
         raise InvalidInputError(str(path), f"holds the run of controller {recorded!r}, not {expected!r}; "
                                 "remove it or run without --resume")
+
+
+#: Keys a filter file may carry besides the filter's own (``study walk`` writes them).
+FILTER_FILE_EXTRAS = ("source", "identification_s")
+
+
+def load_body_reaction(path: Path, option: str) -> BodyReaction:
+    """A body-reaction filter from a JSON file (``BodyReaction.to_dict`` keys, and FILTER_FILE_EXTRAS);
+    bad input is an InvalidInputError naming ``option``."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as err:
+        raise InvalidInputError(option, f"cannot read {path} as JSON ({err.__class__.__name__})") from None
+    if not isinstance(data, dict):
+        raise InvalidInputError(option, f"{path}: expected an object, got {type(data).__name__}")
+    try:
+        return BodyReaction.from_dict({k: v for k, v in data.items() if k not in FILTER_FILE_EXTRAS})
+    except InvalidInputError as err:
+        raise InvalidInputError(option, f"{path}: {err}") from None

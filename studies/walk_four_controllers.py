@@ -61,6 +61,7 @@ from ocp_preview.studies.common import (
     PAPER_ROBOT,
     add_robot_option,
     check_resumed_controller,
+    load_body_reaction,
     out_folder,
     prepare_out_dir,
     same_config,
@@ -102,6 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "plus the body-reaction filter identified from the consistent QP's linear closed loop of the "
                    "standing robot; body-reaction-walking: the filter identified on the rigid walking loop, "
                    "about 1.5 min; docs/formulation.md section 11)")
+    p.add_argument("--body-reaction-filter", metavar="FILE", type=Path,
+                   help="with a body-reaction balance model: this filter (JSON, e.g. a previous run's "
+                   "body_reaction_filter.json) instead of identifying it")
     p.add_argument("--duration", type=positive_float, help="simulated time (s), default the whole scenario")
     p.add_argument("--scenario", type=Path, help="scenario JSON (default: the paper's experiment)")
     p.add_argument("--constraints", action="store_true",
@@ -268,6 +272,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--newton-budget: only with --solver fast and without --constraints (the constrained "
                      "engine has no admissible early iterate)")
     scenario = load_scenario(args)
+    given = None if args.body_reaction_filter is None else load_body_reaction(args.body_reaction_filter,
+                                                                               "--body-reaction-filter")
     from ocp_preview.robots import load_robot
 
     if args.horizon is None:
@@ -283,6 +289,8 @@ def main(argv: list[str] | None = None) -> int:
               "mode": args.mode, "constraints": args.constraints}
     if args.balance_model != BALANCE_MODELS[0]:  # configs of the default stay as before (--resume)
         config["balance_model"] = args.balance_model
+    if given is not None:
+        config["body_reaction_filter"] = given.to_dict()
     for name in args.controllers:
         controller(name)  # unknown names fail before any run
     todo, rows = [], {}
@@ -297,12 +305,16 @@ def main(argv: list[str] | None = None) -> int:
     args.body_reaction = None
     if uses_body_reaction(args.mode, args.balance_model) and any(
             mode_controller(n, args.mode, args.balance_model).fec_mode.uses_arm for n in todo):
-        args.body_reaction = identify_filter(load_robot(args.robot), BODY_REACTION_SOURCES[args.balance_model])
-        write_json_atomic(out / "body_reaction_filter.json", {**args.body_reaction.to_dict(),
-                                                               "source": BODY_REACTION_SOURCES[args.balance_model],
-                                                               "identification_s": time.perf_counter() - t0})
-        print(f"body-reaction filter ({BODY_REACTION_SOURCES[args.balance_model]}) identified in "
-              f"{time.perf_counter() - t0:.1f} s, written to {out / 'body_reaction_filter.json'}", flush=True)
+        source = BODY_REACTION_SOURCES[args.balance_model]
+        if given is not None:
+            args.body_reaction = given
+            print(f"body-reaction filter from {args.body_reaction_filter}", flush=True)
+        else:
+            args.body_reaction = identify_filter(load_robot(args.robot), source)
+            write_json_atomic(out / "body_reaction_filter.json", {**args.body_reaction.to_dict(), "source": source,
+                                                                   "identification_s": time.perf_counter() - t0})
+            print(f"body-reaction filter ({source}) identified in {time.perf_counter() - t0:.1f} s, written to "
+                  f"{out / 'body_reaction_filter.json'}", flush=True)
     progress = not args.no_progress and args.workers <= 1
     if args.workers > 1 and len(todo) > 1:
         with ProcessPoolExecutor(max_workers=args.workers) as pool:
