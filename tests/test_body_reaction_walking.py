@@ -39,9 +39,9 @@ def test_contact_match_pairs_the_landings():
 
 def test_walking_identification_recovers_a_known_filter(robot, monkeypatch):
     """A stand-in for the rigid walking replay whose ZMP is Eq. A2 on its hand plus the known
-    filter's output (a landing 4 ms late in each bump replay, with a 50 mm ZMP spike there): the
-    walking identification's own code path (forces, residuals, contact masks, the least squares)
-    gives the filter back."""
+    filter's output, plus an answer across the push and a landing 4 ms late in each bump replay
+    with a 50 mm ZMP spike there: the walking identification's own code path (forces, residuals,
+    contact masks, the least squares on the bumps along each axis) gives the filter back."""
     arm, me = bri.identification_terms(robot)
     rng = np.random.default_rng(3)
     n, landing = 900, 600
@@ -60,6 +60,8 @@ def test_walking_identification_recovers_a_known_filter(robot, monkeypatch):
         for j in (0, 1):
             zmp[:, j] += arx_output(TRUTH, j, f[:, j], edd[:, j])
         zmp[landing: landing + 4] += 0.05  # the landing the bump moved
+        push = int(np.argmax(np.abs(f[:, :2]).max(axis=0)))
+        zmp[:, 1 - push] += 0.3 * dev[:, push] * gain  # an answer across the push: not the filter's
         return RigidWalk(hand, np.zeros((n, 3)), np.zeros((n, 3)), zmp, np.zeros((n, 3)), (0, landing + 4))
 
     monkeypatch.setattr(bri, "rigid_walking_replay", replay)
@@ -71,9 +73,13 @@ def test_walking_identification_recovers_a_known_filter(robot, monkeypatch):
     fitted = bri.identify_body_reaction_walking(robot, None, segments)
     for name in ("a", "b_force_m_n", "b_acceleration_s2"):
         np.testing.assert_allclose(getattr(fitted, name), getattr(TRUTH, name), rtol=0, atol=1e-6)
+    # all the samples on each axis: the answer across the push corrupts the fit
+    across = bri.fit_body_reaction(samples)
+    assert np.abs(across.b_force_m_n - TRUTH.b_force_m_n).max() > 1e-4
     # without the masks the spike corrupts the fit
     unmasked = bri.fit_body_reaction([bri.IdentificationSample(s.k_s2, s.force_n, s.model_hand, s.zmp_closed_loop_m,
-                                                               s.hand_closed_loop_m, s.residual_m) for s in samples])
+                                                               s.hand_closed_loop_m, s.residual_m) for s in samples],
+                                     pushed_axis_only=True)
     assert np.abs(unmasked.b_force_m_n - TRUTH.b_force_m_n).max() > 1e-4
     with pytest.raises(InvalidInputError, match="segments"):
         bri.identify_body_reaction_walking(robot, None, [])
@@ -120,6 +126,16 @@ def test_walk_study_identifies_once_and_passes_the_filter(tmp_path, monkeypatch)
     saved = json.loads((tmp_path / "out" / "body_reaction_filter.json").read_text())
     assert saved["source"] == "walking" and BodyReaction.from_dict(
         {k: v for k, v in saved.items() if k not in ("source", "identification_s")}).to_dict() == TRUTH.to_dict()
+    # a filter file instead of the identification
+    calls.clear()
+    given = tmp_path / "given.json"
+    given.write_text(json.dumps({**TRUTH.to_dict(), "source": "walking"}))
+    seen.clear()
+    with pytest.raises(Stop):
+        wf.main(["--quick", "--mode", "consistent", "--balance-model", "body-reaction-walking",
+                 "--body-reaction-filter", str(given), "--controllers", "C4", "--no-progress",
+                 "--out", str(tmp_path / "out2")])
+    assert calls == [] and seen[0][1].to_dict() == TRUTH.to_dict()
     # C1 alone needs no filter
     calls.clear()
     with pytest.raises(Stop):
@@ -141,8 +157,25 @@ def test_walk_bad_balance_model_is_one_line(tmp_path, capsys, argv, field):
     assert len(err) == 1 and field in err[0] and "body-reaction-walking" in err[0], err
 
 
-@pytest.mark.parametrize("content", ["not json", json.dumps([1]), json.dumps({"sample_dt": 1e-3}),
-                                     json.dumps({**TRUTH.to_dict(), "a": [[1.0, 0.5], [1.0, 0.5]]})])
+BAD_FILTERS = ["not json", json.dumps([1]), json.dumps({"sample_dt": 1e-3}),
+               json.dumps({**TRUTH.to_dict(), "a": [[1.0, 0.5], [1.0, 0.5]]})]
+
+
+@pytest.mark.parametrize("content", BAD_FILTERS)
+def test_bad_body_reaction_filter_of_study_walk_is_one_line(tmp_path, capsys, content):
+    from ocp_preview.cli import main as cli_main
+
+    bad = tmp_path / "filter.json"
+    bad.write_text(content)
+    out = tmp_path / "out"
+    assert cli_main(["study", "walk", "--quick", "--mode", "consistent", "--balance-model", "body-reaction-walking",
+                     "--body-reaction-filter", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--body-reaction-filter" in err[0], err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("content", BAD_FILTERS)
 def test_bad_walking_filter_is_one_line(tmp_path, capsys, content):
     from ocp_preview.cli import main as cli_main
 

@@ -15,7 +15,8 @@ From a walk (:func:`identify_body_reaction_walking`): the same bumps and fit on 
 loop (:func:`~ocp_preview.sim.qp_closed_loop.rigid_walking_replay`): stretches of recorded
 no-bump walks (:class:`WalkSegment`, one per K and support phase) replayed with each bump and
 without, the residual the replay's ZMP difference minus Eq. A2 on its own hand difference, cut
-where the two replays do not have the same soles in contact (a landing the bump moved).
+where the two replays do not have the same soles in contact (a landing the bump moved); each
+axis fitted on the bumps along it.
 """
 
 from __future__ import annotations
@@ -157,9 +158,19 @@ def body_reaction_from_arx(theta_x: np.ndarray, theta_y: np.ndarray) -> BodyReac
     return BodyReaction(SAMPLE_S, th[:, :ARX_POLES], th[:, ARX_POLES::2], th[:, ARX_POLES + 1::2])
 
 
-def fit_body_reaction(samples: list[IdentificationSample]) -> BodyReaction:
-    """Eq. B1 per axis fitted to the samples (one filter for every K)."""
-    return body_reaction_from_arx(fit_arx(samples, 0), fit_arx(samples, 1))
+def push_axis(sample: IdentificationSample) -> int:
+    """The horizontal axis (0 x, 1 y) the sample's force pushes along (its largest |F|)."""
+    return int(np.argmax(np.abs(sample.force_n[:, :2]).max(axis=0)))
+
+
+def fit_body_reaction(samples: list[IdentificationSample], pushed_axis_only: bool = False) -> BodyReaction:
+    """Eq. B1 per axis fitted to the samples (one filter for every K); ``pushed_axis_only``: each
+    axis on the samples pushed along it (the other samples' answer along it, which has no input
+    of that axis, left out)."""
+    def on(axis: int) -> list[IdentificationSample]:
+        return [s for s in samples if push_axis(s) == axis] if pushed_axis_only else samples
+
+    return body_reaction_from_arx(fit_arx(on(0), 0), fit_arx(on(1), 1))
 
 
 def closed_loops(robot: Robot, params: WbcParams, k_values: Iterable[float]) -> dict[float, StandingClosedLoop]:
@@ -253,8 +264,12 @@ def walking_identification_samples(robot: Robot, params: WbcParams, segments: Se
 def identify_body_reaction_walking(robot: Robot, params: WbcParams, segments: Sequence[WalkSegment]
                                    ) -> BodyReaction:
     """The body-reaction filter of ``robot`` under the QP ``params`` identified on the rigid
-    walking loop over ``segments`` (module docstring; the fit of :func:`fit_body_reaction`)."""
+    walking loop over ``segments`` (module docstring; :func:`fit_body_reaction`, each axis on the
+    bumps along it: on the walking robot a push moves the hand and the ZMP across it too, and
+    that answer, with no input of its own axis, is not the filter's: docs/formulation.md
+    section 11)."""
     if not segments:
         raise InvalidInputError("segments", "expected at least one walk segment")
     arm, me = identification_terms(robot)
-    return fit_body_reaction(walking_identification_samples(robot, params, segments, arm, me))
+    return fit_body_reaction(walking_identification_samples(robot, params, segments, arm, me),
+                             pushed_axis_only=True)
