@@ -14,9 +14,10 @@ on the iCub (2 shared cores, load 2.2), once per run, so it is not cached.
 From a walk (:func:`identify_body_reaction_walking`): the same bumps and fit on the rigid walking
 loop (:func:`~ocp_preview.sim.qp_closed_loop.rigid_walking_replay`): stretches of recorded
 no-bump walks (:class:`WalkSegment`, one per K and support phase) replayed with each bump and
-without, the residual the replay's ZMP difference minus Eq. A2 on its own hand difference, cut
-where the two replays do not have the same soles in contact (a landing the bump moved); each
-axis fitted on the bumps along it.
+without, the residual the replay's ZMP difference minus Eq. A2 on its own hand difference, left
+out of the fit where the two replays do not have the same soles in contact (a landing the bump
+moved); each axis fitted on the bumps along it. 85-90 s on the iCub (4 K, 2 phases), so the
+walk study identifies it once per run and can read it from a file.
 """
 
 from __future__ import annotations
