@@ -271,6 +271,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.newton_budget is not None and (args.solver != "fast" or args.constraints):
         parser.error("--newton-budget: only with --solver fast and without --constraints (the constrained "
                      "engine has no admissible early iterate)")
+    if args.body_reaction_filter is not None and not uses_body_reaction(args.mode, args.balance_model):
+        parser.error("--body-reaction-filter: only with --mode consistent and a body-reaction --balance-model")
     scenario = load_scenario(args)
     given = None if args.body_reaction_filter is None else load_body_reaction(args.body_reaction_filter,
                                                                                "--body-reaction-filter")

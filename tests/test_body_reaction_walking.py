@@ -144,17 +144,21 @@ def test_walk_study_identifies_once_and_passes_the_filter(tmp_path, monkeypatch)
     assert calls == []
 
 
-@pytest.mark.parametrize("argv, field", [
-    (["--balance-model", "bogus"], "--balance-model"),
+@pytest.mark.parametrize("argv, field, names", [
+    (["--balance-model", "bogus"], "--balance-model", "body-reaction-walking"),
+    (["--mode", "consistent", "--body-reaction-filter", "f.json"], "--body-reaction-filter", "body-reaction"),
+    (["--balance-model", "body-reaction-walking", "--body-reaction-filter", "f.json"], "--body-reaction-filter",
+     "consistent"),
 ])
-def test_walk_bad_balance_model_is_one_line(tmp_path, capsys, argv, field):
+def test_walk_bad_balance_model_is_one_line(tmp_path, capsys, argv, field, names):
     from ocp_preview.cli import main as cli_main
 
     with pytest.raises(SystemExit) as stop:
         cli_main(["study", "walk", *argv, "--out", str(tmp_path / "out")])
     assert stop.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and field in err[0] and "body-reaction-walking" in err[0], err
+    assert len(err) == 1 and field in err[0] and names in err[0], err
+    assert not (tmp_path / "out").exists()
 
 
 BAD_FILTERS = ["not json", json.dumps([1]), json.dumps({"sample_dt": 1e-3}),
