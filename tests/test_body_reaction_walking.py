@@ -205,3 +205,24 @@ def test_plant_selects_the_cases(tmp_path):
     assert {c["plant"] for c in br.load_cases(src, "walking")[1]} == {"walking"}
     with pytest.raises(InvalidInputError, match="--from"):
         br.load_cases(tmp_path / "missing.json", "walking")
+
+
+def test_study_scores_walking_cases_with_the_given_filter(tmp_path):
+    """study body-reaction --plant walking --walking-filter: the walking cases, the given filter's rows."""
+    cases = [{"key": f"walking/consistent/single/{d}/0.5/5/{K:g}", "plant": "walking", "phase": "single", "K": K,
+              "C": 2 * np.sqrt(K), "bump_s": 0.5, "direction": d, "peak_n": 5.0, "mode": "consistent",
+              "fell": False, "zmp_shift_measured_m": m, "hand_dev_measured_m": 0.05}
+             for d, ms in (("lateral", (0.020, 0.015)), ("forward", (0.016, 0.013)))
+             for K, m in zip((50.0, 200.0), ms, strict=True)]
+    src = tmp_path / "cases.json"
+    src.write_text(json.dumps({"robot": "icub", "cases": cases}))
+    filt = tmp_path / "filter.json"
+    filt.write_text(json.dumps({**TRUTH.to_dict(), "source": "walking", "identification_s": 1.0}))
+    out = tmp_path / "out"
+    assert br.main(["--from", str(src), "--plant", "walking", "--walking-filter", str(filt), "--out", str(out)]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert res["plant"] == "walking" and res["n_cases"] == 4
+    assert BodyReaction.from_dict(res["walking_filter"]).to_dict() == TRUTH.to_dict()
+    for name in br.WALKING_MODELS:
+        assert res["models"][name]["sign_pairs"] == 2 and np.isfinite(res["models"][name]["rel_error_median"])
+    assert res["ocp_twin_vs_stage_max_m"] < 1e-12
