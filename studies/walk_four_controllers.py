@@ -38,8 +38,19 @@ from ocp_preview.control.controllers import DEFAULT_CONTROLLERS, controller
 from ocp_preview.control.preview import Fallback, PreviewSettings
 from ocp_preview.io import json_safe, write_json_atomic
 from ocp_preview.metrics import horizon_prediction, summarise
+from ocp_preview.models.body_reaction import BodyReaction
 from ocp_preview.robot import Robot
-from ocp_preview.runs.modes import BALANCE_MODELS, MODES, mode_controller, mode_settings, mode_walking_params
+from ocp_preview.runs.modes import (
+    BALANCE_MODELS,
+    BODY_REACTION_SOURCES,
+    MODES,
+    body_reaction_filter,
+    mode_controller,
+    mode_settings,
+    mode_walking_params,
+    qp_params,
+    uses_body_reaction,
+)
 from ocp_preview.runs.reduced_loop import RunLog
 from ocp_preview.runs.walking import COM_FEEDBACK, WalkingParams, WalkLog, run_walking
 from ocp_preview.scenario.scenario import Scenario, check_vertical_force
@@ -50,6 +61,7 @@ from ocp_preview.studies.common import (
     PAPER_ROBOT,
     add_robot_option,
     check_resumed_controller,
+    load_body_reaction,
     out_folder,
     prepare_out_dir,
     same_config,
@@ -88,8 +100,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "(ocp_preview.runs.modes)")
     p.add_argument("--balance-model", choices=BALANCE_MODELS, default=BALANCE_MODELS[0],
                    help="consistent mode: the balance model C3/C4 preview with (default rigid-arm; body-reaction: "
-                   "plus the body-reaction filter identified from the consistent QP's linear closed loop, "
-                   "docs/formulation.md section 11)")
+                   "plus the body-reaction filter identified from the consistent QP's linear closed loop of the "
+                   "standing robot; body-reaction-walking: the filter identified on the rigid walking loop, "
+                   "about 1.5 min; docs/formulation.md section 11)")
+    p.add_argument("--body-reaction-filter", metavar="FILE", type=Path,
+                   help="with a body-reaction balance model: this filter (JSON, e.g. a previous run's "
+                   "body_reaction_filter.json) instead of identifying it")
     p.add_argument("--duration", type=positive_float, help="simulated time (s), default the whole scenario")
     p.add_argument("--scenario", type=Path, help="scenario JSON (default: the paper's experiment)")
     p.add_argument("--constraints", action="store_true",
@@ -143,7 +159,8 @@ def run_one(name: str, scenario: Scenario, args: argparse.Namespace, out_npz: Pa
         config = mode_controller(name, args.mode, balance)
         settings = mode_settings(PreviewSettings.for_robot(robot.geometry, n_steps=args.horizon,
                                                            constraints=args.constraints), args.mode, robot,
-                                 balance if config.fec_mode.uses_arm else BALANCE_MODELS[0])
+                                 balance if config.fec_mode.uses_arm else BALANCE_MODELS[0],
+                                 getattr(args, "body_reaction", None))
         n = int(round((args.duration or scenario.t_end_s) / scenario.dt_s))
         bar = tqdm(total=n, desc=name, disable=not progress, file=sys.stderr)
         log = run_walking(robot, sim, scenario, config, settings,
@@ -155,6 +172,16 @@ def run_one(name: str, scenario: Scenario, args: argparse.Namespace, out_npz: Pa
         bar.close()
         log.save(out_npz)
     return quality(log, scenario, robot.mass_kg, z0)
+
+
+def identify_filter(robot: Robot, source: str) -> BodyReaction:
+    """The body-reaction filter identified on the standing robot (``standing``) or on the walking one
+    (``walking``: :func:`ocp_preview.studies.consistency_walking.walking_body_reaction`)."""
+    if source == "walking":
+        from ocp_preview.studies.consistency_walking import walking_body_reaction  # it imports this module
+
+        return walking_body_reaction(robot, qp_params("consistent", robot.arm_joints))
+    return body_reaction_filter(robot)
 
 
 def walk_solver(args: argparse.Namespace) -> Solver:
@@ -247,7 +274,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.balance_model != BALANCE_MODELS[0] and args.mode != "consistent":
         parser.error(f"--balance-model: only with --mode consistent (the {args.mode} mode's C3, C4 preview "
                      "with Eq. 1)")
+    if args.body_reaction_filter is not None and not uses_body_reaction(args.mode, args.balance_model):
+        parser.error("--body-reaction-filter: only with --mode consistent and a body-reaction --balance-model")
     scenario = load_scenario(args)
+    given = None if args.body_reaction_filter is None else load_body_reaction(args.body_reaction_filter,
+                                                                               "--body-reaction-filter")
     from ocp_preview.robots import load_robot
 
     if args.horizon is None:
@@ -263,6 +294,8 @@ def main(argv: list[str] | None = None) -> int:
               "mode": args.mode, "constraints": args.constraints}
     if args.balance_model != BALANCE_MODELS[0]:  # configs of the default stay as before (--resume)
         config["balance_model"] = args.balance_model
+    if given is not None:
+        config["body_reaction_filter"] = given.to_dict()
     for name in args.controllers:
         controller(name)  # unknown names fail before any run
     todo, rows = [], {}
@@ -274,6 +307,19 @@ def main(argv: list[str] | None = None) -> int:
         else:
             todo.append(name)
     t0 = time.perf_counter()
+    args.body_reaction = None
+    if uses_body_reaction(args.mode, args.balance_model) and any(
+            mode_controller(n, args.mode, args.balance_model).fec_mode.uses_arm for n in todo):
+        source = BODY_REACTION_SOURCES[args.balance_model]
+        if given is not None:
+            args.body_reaction = given
+            print(f"body-reaction filter from {args.body_reaction_filter}", flush=True)
+        else:
+            args.body_reaction = identify_filter(load_robot(args.robot), source)
+            write_json_atomic(out / "body_reaction_filter.json", {**args.body_reaction.to_dict(), "source": source,
+                                                                   "identification_s": time.perf_counter() - t0})
+            print(f"body-reaction filter ({source}) identified in {time.perf_counter() - t0:.1f} s, written to "
+                  f"{out / 'body_reaction_filter.json'}", flush=True)
     progress = not args.no_progress and args.workers <= 1
     if args.workers > 1 and len(todo) > 1:
         with ProcessPoolExecutor(max_workers=args.workers) as pool:
