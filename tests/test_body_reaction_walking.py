@@ -147,7 +147,8 @@ def test_walk_study_identifies_once_and_passes_the_filter(tmp_path, monkeypatch)
 @pytest.mark.parametrize("argv, field, names", [
     (["--balance-model", "bogus"], "--balance-model", "body-reaction-walking"),
     (["--mode", "consistent", "--body-reaction-filter", "f.json"], "--body-reaction-filter", "body-reaction"),
-    (["--balance-model", "body-reaction-walking", "--body-reaction-filter", "f.json"], "--body-reaction-filter",
+    # the paper mode (default) has no balance model to choose: the first error names --balance-model
+    (["--balance-model", "body-reaction-walking", "--body-reaction-filter", "f.json"], "--balance-model",
      "consistent"),
 ])
 def test_walk_bad_balance_model_is_one_line(tmp_path, capsys, argv, field, names):
