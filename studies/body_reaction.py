@@ -66,7 +66,7 @@ from ocp_preview.models.body_reaction import BodyReaction, arx_output
 from ocp_preview.models.hand import FecMode
 from ocp_preview.problem.cost import evaluate_cost
 from ocp_preview.problem.instance import PreviewInstance, Weights
-from ocp_preview.problem.symbolic import global_parameters, stage_functions, stage_parameters, state_rollout
+from ocp_preview.problem.symbolic import stage_zmp
 from ocp_preview.robots import load_robot
 from ocp_preview.sim import body_reaction_id as bri
 from ocp_preview.studies import consistency as cs
@@ -179,11 +179,7 @@ def ocp_zmp_shift(inst: PreviewInstance) -> tuple[np.ndarray, float]:
     n = inst.n_steps
     k, c, u = np.full(n, inst.kbar_s2), np.full(n, inst.cbar_s1), np.zeros((n, 2))
     zmp = evaluate_cost(inst, k, c, u).zmp_m
-    _, cost = stage_functions(inst.fec_mode)
-    xs, ps, pg = state_rollout(inst, k, c, u), stage_parameters(inst), global_parameters(inst)
-    w = np.column_stack([k, c, u])
-    stage = np.array([np.asarray(cost(xs[i], w[i], ps[i], pg)[1]).ravel() for i in range(n)])
-    return zmp - inst.chat0[0], float(np.max(np.abs(stage - zmp)))
+    return zmp - inst.chat0[0], float(np.max(np.abs(stage_zmp(inst, k, c, u) - zmp)))
 
 
 def _identified(body: BodyReaction) -> dict:

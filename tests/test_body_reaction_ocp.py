@@ -27,11 +27,9 @@ from ocp_preview.problem.instance import PreviewInstance, load_instance, save_in
 from ocp_preview.problem.optimal_jerks import reduced_cost
 from ocp_preview.problem.symbolic import (
     condensed_functions,
-    global_parameters,
     pack_chi,
     parameter_vector,
-    stage_functions,
-    stage_parameters,
+    stage_zmp,
     state_rollout,
     state_size,
 )
@@ -67,12 +65,7 @@ def test_casadi_cost_and_zmp_match_numpy(seed: int) -> None:
     ev = evaluate_cost(inst, k, c, u)
     f, _ = condensed_functions(N, inst.fec_mode)
     assert float(f(pack_chi(k, c, u), parameter_vector(inst))) == pytest.approx(ev.total, rel=1e-12)
-    _, cost = stage_functions(inst.fec_mode)
-    xs = state_rollout(inst, k, c, u)
-    ps, pg = stage_parameters(inst), global_parameters(inst)
-    w = np.column_stack([k, c, u])
-    zmp = np.array([np.asarray(cost(xs[i], w[i], ps[i], pg)[1]).ravel() for i in range(N)])
-    np.testing.assert_allclose(zmp, ev.zmp_m, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(stage_zmp(inst, k, c, u), ev.zmp_m, rtol=0, atol=1e-13)
     # the filter adds something the rigid-arm model has not (else the test could not tell them apart)
     rigid = evaluate_cost(inst.with_changes(fec_mode=FecMode.RIGID_ARM, body_reaction=None, body_state0_m=None),
                           k, c, u)

@@ -24,7 +24,7 @@ from ocp_preview.problem.symbolic import (
     parameter_vector,
     stage_functions,
     stage_parameters,
-    state_rollout,
+    stage_zmp,
 )
 from ocp_preview.robots.icub import load_icub
 from ocp_preview.sim.zmp import static_zmp_with_hand_force
@@ -47,12 +47,7 @@ def test_casadi_cost_and_zmp_match_numpy(seed: int) -> None:
     ev = evaluate_cost(inst, k, c, u)
     f, _ = condensed_functions(N, inst.fec_mode)
     assert float(f(pack_chi(k, c, u), parameter_vector(inst))) == pytest.approx(ev.total, rel=1e-12)
-    _, cost = stage_functions(inst.fec_mode)
-    xs = state_rollout(inst, k, c, u)
-    ps, pg = stage_parameters(inst), global_parameters(inst)
-    w = np.column_stack([k, c, u])
-    zmp = np.array([np.asarray(cost(xs[i], w[i], ps[i], pg)[1]).ravel() for i in range(N)])
-    np.testing.assert_allclose(zmp, ev.zmp_m, atol=1e-13)
+    np.testing.assert_allclose(stage_zmp(inst, k, c, u), ev.zmp_m, rtol=0, atol=1e-13)
     # the model differs from Eq. 1 (else the test could not tell them apart)
     coupled = evaluate_cost(inst.with_changes(fec_mode=FecMode.COUPLED, arm=None), k, c, u)
     assert np.max(np.abs(coupled.zmp_m - ev.zmp_m)) > 1e-3

@@ -317,3 +317,12 @@ def state_rollout(inst: PreviewInstance, k_s2: np.ndarray, c_s1: np.ndarray, u_m
     w = np.vstack([k_s2, c_s1, np.asarray(u_m_s3).T])
     xs = f(initial_state(inst), w, stage_parameters(inst).T, global_parameters(inst))
     return np.asarray(xs).T
+
+
+def stage_zmp(inst: PreviewInstance, k_s2: np.ndarray, c_s1: np.ndarray, u_m_s3: np.ndarray) -> np.ndarray:
+    """ZMP p_1..p_N (N x 2, m) of a decision by the CasADi stage cost function on its rollout (the
+    twin of :func:`ocp_preview.problem.cost.evaluate_cost`'s ``zmp_m``)."""
+    _, cost = stage_functions(inst.fec_mode)
+    xs, ps, pg = state_rollout(inst, k_s2, c_s1, u_m_s3), stage_parameters(inst), global_parameters(inst)
+    w = np.column_stack([k_s2, c_s1, u_m_s3])
+    return np.array([np.asarray(cost(xs[i], w[i], ps[i], pg)[1]).ravel() for i in range(inst.n_steps)])
