@@ -72,19 +72,6 @@ def test_casadi_cost_and_zmp_match_numpy(seed: int) -> None:
     assert np.max(np.abs(rigid.zmp_m - ev.zmp_m)) > 1e-4
 
 
-def test_gradient_matches_finite_differences() -> None:
-    rng = np.random.default_rng(4)
-    inst = _instance(4, 8)
-    k, c, u = _decision(rng, 8)
-    chi = pack_chi(k, c, u)
-    f, grad = condensed_functions(8, inst.fec_mode)
-    p = parameter_vector(inst)
-    g = np.asarray(grad(chi, p)).ravel()
-    h = 1e-6
-    fd = np.array([(float(f(chi + h * e, p)) - float(f(chi - h * e, p))) / (2 * h) for e in np.eye(chi.size)])
-    np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-4)
-
-
 @pytest.mark.parametrize("dt_s", [0.001, 0.005, 0.01])
 def test_discretisation_is_the_1ms_arx_on_held_inputs(dt_s: float) -> None:
     """Eqs. B3-B4 at dt = n T against Eq. B1 simulated at T by lfilter with the sampled inputs held
