@@ -129,21 +129,6 @@ def test_zero_filter_is_the_rigid_arm_model() -> None:
     np.testing.assert_array_equal(state_rollout(inst, k, c, u)[:, :15], state_rollout(rigid, k, c, u))
 
 
-def test_eq14_is_the_minimiser_over_the_jerks() -> None:
-    """For fixed K, C the filter's addition is a fixed offset in D: Eq. 14 zeroes the cost gradient in u."""
-    rng = np.random.default_rng(5)
-    inst = _instance(5)
-    k, c, u = _decision(rng, N)
-    r = reduced_cost(inst, k, c)
-    _, grad = condensed_functions(N, inst.fec_mode)
-    g_opt = np.asarray(grad(pack_chi(k, c, r.u_m_s3), parameter_vector(inst))).ravel()[2 * N:]
-    g_rand = np.asarray(grad(pack_chi(k, c, u), parameter_vector(inst))).ravel()[2 * N:]
-    assert np.max(np.abs(g_opt)) < 1e-9 * np.max(np.abs(g_rand))
-    ev = evaluate_cost(inst, k, c, r.u_m_s3)
-    assert r.cost == pytest.approx(ev.total, rel=1e-12)
-    np.testing.assert_allclose(r.zmp_m, ev.zmp_m, rtol=0, atol=1e-13)
-
-
 def test_fast_solver_matches_ipopt() -> None:
     inst = _instance(6)
     r = FastSolver().solve(inst)

@@ -88,8 +88,11 @@ def test_eq14_is_the_argmin_over_u(mode):
     g_opt = np.asarray(grad_fn(pack_chi(k, c, u), p)).ravel()[2 * n:]
     g_zero = np.asarray(grad_fn(pack_chi(k, c, np.zeros((n, 2))), p)).ravel()[2 * n:]
     assert np.abs(g_opt).max() < 1e-8 * np.abs(g_zero).max()
-    # and the reduced cost is f at that u
-    assert reduced_cost(inst, k, c).cost == pytest.approx(evaluate_cost(inst, k, c, u).total, rel=1e-12)
+    # and the reduced cost and ZMP are those of the numpy cost at that u (every mode's offset D_i of
+    # Eq. 14 included: the rigid-arm terms, the body-reaction filter's output)
+    r, ev = reduced_cost(inst, k, c), evaluate_cost(inst, k, c, u)
+    assert r.cost == pytest.approx(ev.total, rel=1e-12)
+    np.testing.assert_allclose(r.zmp_m, ev.zmp_m, rtol=0, atol=1e-12)
 
 
 def _lq_preview_dp(inst):
