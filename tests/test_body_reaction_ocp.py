@@ -129,15 +129,13 @@ def test_zero_filter_is_the_rigid_arm_model() -> None:
     np.testing.assert_array_equal(state_rollout(inst, k, c, u)[:, :15], state_rollout(rigid, k, c, u))
 
 
-def test_fast_solver_matches_ipopt() -> None:
+def test_fast_solver_optimality_and_warm_start() -> None:
+    """The fast solver's optimum on a body-reaction instance (its agreement with IPOPT:
+    tests/test_fast_solver.py, parametrised over the fec_modes): the projected gradient of the
+    numpy twin vanishes there and a warm start from it re-solves to the same cost."""
     inst = _instance(6)
     r = FastSolver().solve(inst)
-    ref = IpoptSolver().solve(inst)
-    assert r.success and ref.success, (r.status, ref.status)
-    assert abs(r.cost - ref.cost) / max(1.0, abs(ref.cost)) < 1e-8
-    assert r.kkt_residual < 1e-8
-    assert abs(evaluate_cost(inst, r.k_s2, r.c_s1, r.u_m_s3).total - r.cost) / max(1.0, r.cost) < 1e-10
-    np.testing.assert_allclose(r.k_s2, ref.k_s2, atol=1e-3 * (1 + np.max(np.abs(ref.k_s2))))
+    assert r.success, r.status
     g = projected_gradient(inst, r.k_s2, r.c_s1, r.u_m_s3)
     assert np.max(np.abs(g)) < 1e-6 * max(1.0, r.cost)
     # warm start: the shifted plan re-solves to the same optimum

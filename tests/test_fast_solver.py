@@ -43,7 +43,7 @@ def _rel(a: float, b: float) -> float:
 
 
 @pytest.mark.parametrize(("seed", "fec_mode"), [(0, "coupled"), (1, "coupled"), (2, "coupled"),
-                                                 (3, "direct"), (4, "none")])
+                                                 (3, "direct"), (4, "none"), (5, "rigid-arm"), (6, "body-reaction")])
 def test_matches_ipopt_and_numpy_cost(fast: FastSolver, ipopt: IpoptSolver, seed: int, fec_mode: str) -> None:
     inst = random_instance(np.random.default_rng(seed), N, fec_mode)
     r = fast.solve(inst)

@@ -28,8 +28,6 @@ from ocp_preview.problem.symbolic import (
 )
 from ocp_preview.robots.icub import load_icub
 from ocp_preview.sim.zmp import static_zmp_with_hand_force
-from ocp_preview.solvers.fast import FastSolver
-from ocp_preview.solvers.ipopt import IpoptSolver
 
 N = 20
 G = 9.81
@@ -80,17 +78,6 @@ def test_eq14_is_the_minimiser_over_the_jerks() -> None:
     ev = evaluate_cost(inst, k, c, r.u_m_s3)
     assert r.cost == pytest.approx(ev.total, rel=1e-12)
     np.testing.assert_allclose(r.zmp_m, ev.zmp_m, atol=1e-13)
-
-
-def test_fast_solver_matches_ipopt() -> None:
-    inst = random_instance(np.random.default_rng(6), N, FecMode.RIGID_ARM, force_scale_n=10.0)
-    r = FastSolver().solve(inst)
-    ref = IpoptSolver().solve(inst)
-    assert r.success and ref.success, (r.status, ref.status)
-    assert abs(r.cost - ref.cost) / max(1.0, abs(ref.cost)) < 1e-8
-    assert r.kkt_residual < 1e-8
-    assert abs(evaluate_cost(inst, r.k_s2, r.c_s1, r.u_m_s3).total - r.cost) / max(1.0, r.cost) < 1e-10
-    np.testing.assert_allclose(r.k_s2, ref.k_s2, atol=1e-3 * (1 + np.max(np.abs(ref.k_s2))))
 
 
 @pytest.fixture(scope="module")
