@@ -94,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
                       description="Reduced models of the consistent QP's closed loop against the DART "
                       "measurements of a consistency study.")
     p.add_argument("--from", dest="source", metavar="FILE", type=Path, required=True,
-                   help="results.json of `ocp-preview study consistency` with standing consistent cases")
+                   help="results.json of `ocp-preview study consistency` with consistent cases of the --plant scored")
     p.add_argument("--out", type=Path, default=Path("results/body_reaction"),
                    help="output folder (results.json), default results/body_reaction")
     p.add_argument("--plant", choices=PLANTS, default=PLANTS[0],
