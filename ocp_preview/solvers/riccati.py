@@ -114,17 +114,24 @@ def riccati_steps(fec_mode: FecMode) -> tuple[ca.Function, ca.Function]:
     return riccati_steps_for(newton_stage_function(FecMode(fec_mode)))
 
 
-def riccati_steps_for(stage: ca.Function, with_factor: bool = False) -> tuple[ca.Function, ca.Function]:
-    """(backward, forward) Riccati stage functions for the block sparsity of ``stage`` (outputs as
-    :func:`newton_stage_function`'s; the constrained stage has a denser h_xx). ``with_factor``:
-    the backward function also returns the Cholesky factor L of Quu (for
-    :func:`riccati_vector_step`, a re-solve with the same factorisation)."""
+def _stage_symbols(stage: ca.Function) -> tuple[int, ca.SX, ca.SX, ca.SX, ca.SX, ca.SX]:
+    """(nx, A, B, P, p, c): the state size of ``stage`` and the symbols of one backward stage's
+    dynamics (A, B with the stage's sparsity) and cost-to-go (P, p)."""
     nx = stage.size1_in(0)
     a = ca.SX.sym("a", stage.sparsity_out(1))
     b = ca.SX.sym("b", stage.sparsity_out(2))
     p_mat = ca.SX.sym("P", nx, nx)
     p_vec = ca.SX.sym("p", nx)
     c = ca.SX.sym("c", nx)
+    return nx, a, b, p_mat, p_vec, c
+
+
+def riccati_steps_for(stage: ca.Function, with_factor: bool = False) -> tuple[ca.Function, ca.Function]:
+    """(backward, forward) Riccati stage functions for the block sparsity of ``stage`` (outputs as
+    :func:`newton_stage_function`'s; the constrained stage has a denser h_xx). ``with_factor``:
+    the backward function also returns the Cholesky factor L of Quu (for
+    :func:`riccati_vector_step`, a re-solve with the same factorisation)."""
+    nx, a, b, p_mat, p_vec, c = _stage_symbols(stage)
     h_ww = ca.SX.sym("h_ww", stage.sparsity_out(5))
     dhess = ca.SX.sym("dhess", NW)
     delta = ca.SX.sym("delta")
@@ -174,12 +181,7 @@ def riccati_vector_step(stage: ca.Function) -> ca.Function:
     """The vector part of one backward stage with the factorisation of :func:`riccati_steps_for`
     (``with_factor``) given: p_prev = qx + K' qu, k = -Quu^-1 qu with qu = r + B' (P c + p),
     qx = q + A' (P c + p) (Qux' k = K' qu). A new right-hand side costs matrix-vector products only."""
-    nx = stage.size1_in(0)
-    a = ca.SX.sym("a", stage.sparsity_out(1))
-    b = ca.SX.sym("b", stage.sparsity_out(2))
-    p_mat = ca.SX.sym("P", nx, nx)
-    p_vec = ca.SX.sym("p", nx)
-    c = ca.SX.sym("c", nx)
+    nx, a, b, p_mat, p_vec, c = _stage_symbols(stage)
     k_mat = ca.SX.sym("K", NW, nx)
     low = ca.SX.sym("L", ca.Sparsity.lower(NW))
     r_vec = ca.SX.sym("r", NW)
