@@ -27,7 +27,7 @@ u_0 = (F0, edd0). Robot-agnostic: only the coefficients are the robot's.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -55,6 +55,9 @@ class BodyReaction:
     a: np.ndarray
     b_force_m_n: np.ndarray
     b_acceleration_s2: np.ndarray
+    #: :func:`discretise`'s result per preview period (a derived value, computed once: the
+    #: controller, the instance's parameters and its initial state each ask for it every update)
+    _steps: dict[float, FilterStep] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "sample_s", as_float("body_reaction.sample_dt", self.sample_s, low=0.0,
@@ -152,7 +155,15 @@ def samples_per_step(body: BodyReaction, dt_s: float) -> int:
 
 
 def discretise(body: BodyReaction, dt_s: float) -> FilterStep:
-    """Eqs. B3-B4: the filter over one preview step with the inputs held over it."""
+    """Eqs. B3-B4: the filter over one preview step with the inputs held over it (computed once per
+    filter and dt; the arrays are read-only)."""
+    step = body._steps.get(dt_s)
+    if step is None:
+        step = body._steps[dt_s] = _discretise(body, dt_s)
+    return step
+
+
+def _discretise(body: BodyReaction, dt_s: float) -> FilterStep:
     n = samples_per_step(body, dt_s)
     ad, bd, cw, dw = (np.zeros((2, 2, 2)), np.zeros((2, 2, 2)), np.zeros((2, 2)), np.zeros((2, 2)))
     for j in range(2):
@@ -164,6 +175,8 @@ def discretise(body: BodyReaction, dt_s: float) -> FilterStep:
         ad[j], bd[j] = power, total @ ss.b
         cw[j] = np.linalg.solve(ad[j].T, ss.c)  # C Ad^-1
         dw[j] = ss.d - cw[j] @ bd[j]
+    for x in (ad, bd, cw, dw):
+        x.setflags(write=False)
     return FilterStep(dt_s, ad, bd, cw, dw)
 
 
