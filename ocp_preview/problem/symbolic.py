@@ -49,15 +49,6 @@ def global_size(fec_mode: FecMode) -> int:
     return NP_GLOBAL
 
 
-def state_size_of_globals(n_global: int) -> int:
-    """The state size of a global parameter vector of ``n_global`` entries (inverse of
-    :func:`global_size` over the modes)."""
-    for mode in (FecMode.COUPLED, FecMode.BODY_REACTION):
-        if global_size(mode) == n_global:
-            return state_size(mode)
-    raise ValueError(f"no fec_mode has {n_global} global parameters")
-
-
 def global_parameters(inst: PreviewInstance) -> np.ndarray:
     """Instance data shared by all stages, in the order the stage functions read them."""
     w = inst.weights
@@ -93,13 +84,13 @@ def parameter_vector(inst: PreviewInstance) -> np.ndarray:
     return np.concatenate([global_parameters(inst), stage_parameters(inst).ravel()])
 
 
-def _unpack_global(pg: ca.SX) -> dict[str, ca.SX]:
-    """The named global parameters; the layout (15 or 19 states) is read from the size of ``pg``."""
+def _unpack_global(pg: ca.SX, fec_mode: FecMode) -> dict[str, ca.SX]:
+    """The named global parameters of ``fec_mode``'s layout (:func:`global_size`)."""
     out: dict[str, ca.SX] = {}
     i = 0
-    nx = state_size_of_globals(pg.numel())
+    nx = state_size(fec_mode)
     body = (("Ad_x", 4), ("Bd_x", 4), ("Cw_x", 2), ("Dw_x", 2), ("Ad_y", 4), ("Bd_y", 4), ("Cw_y", 2),
-            ("Dw_y", 2)) if nx != NX else ()
+            ("Dw_y", 2)) if FecMode(fec_mode) is FecMode.BODY_REACTION else ()
     for name, size in (("dt", 1), ("M", 1), ("z", 1), ("g", 1), ("Me", 9), ("Me_inv", 9),
                        ("G", 9), ("b", 3), ("w_e", 1), ("w_p", 1), ("w_eh", 1), ("w_ph", 1),
                        ("w_pos", 1), ("w_vel", 1), ("w_acc", 1), ("Kbar", 1), ("Cbar", 1),
@@ -107,7 +98,7 @@ def _unpack_global(pg: ca.SX) -> dict[str, ca.SX]:
         v = pg[i:i + size]
         out[name] = ca.reshape(v, 3, 3).T if size == 9 else ca.reshape(v, 2, 2).T if size == 4 else v
         i += size
-    assert i == pg.numel()
+    assert i == pg.numel() == global_size(fec_mode)
     return out
 
 
@@ -119,7 +110,7 @@ def stage_functions(fec_mode: FecMode) -> tuple[ca.Function, ca.Function]:
     w = ca.SX.sym("w", NW)
     ps = ca.SX.sym("p_stage", NP_STAGE)
     pg = ca.SX.sym("p_global", global_size(fec_mode))
-    g = _unpack_global(pg)
+    g = _unpack_global(pg, fec_mode)
     dt = g["dt"]
     k, c, u = w[0], w[1], w[2:4]
     eref, edref, eddref, f, pref = ps[0:3], ps[3:6], ps[6:9], ps[9:12], ps[12:14]
@@ -250,7 +241,7 @@ def lifted_nlp(n_steps: int, fec_mode: FecMode) -> LiftedNlp:
     ps = ca.SX.sym("p_stage", NP_STAGE, n_steps)
     ws = ca.SX.sym("w", NW, n_steps)
     xs = ca.SX.sym("x", state_size(fec_mode), n_steps)
-    x_prev = _unpack_global(pg)["x0"]
+    x_prev = _unpack_global(pg, fec_mode)["x0"]
     f = 0
     g = []
     for i in range(n_steps):
@@ -275,7 +266,7 @@ def condensed_functions(n_steps: int, fec_mode: FecMode) -> tuple[ca.Function, c
     n_global = global_size(fec_mode)
     p = ca.SX.sym("p", n_global + NP_STAGE * n_steps)
     pg = p[:n_global]
-    x = _unpack_global(pg)["x0"]
+    x = _unpack_global(pg, fec_mode)["x0"]
     f = 0
     for i in range(n_steps):
         w = ca.vertcat(chi[2 * i], chi[2 * i + 1], chi[2 * n_steps + 2 * i], chi[2 * n_steps + 2 * i + 1])

@@ -46,7 +46,7 @@ def stage_constraint_function(fec_mode: FecMode) -> ca.Function:
     ps = ca.SX.sym("p_stage", NP_STAGE)
     pc = ca.SX.sym("p_constraint", NP_CONSTRAINT_STAGE)
     pg = ca.SX.sym("p_global", global_size(fec_mode))
-    g = _unpack_global(pg)
+    g = _unpack_global(pg, fec_mode)
     zmp = cost(x, ca.SX.zeros(NW), ps, pg)[1]  # Eq. 1 (the ZMP does not depend on w_i)
     omega = ca.sqrt(g["g"] / g["z"])  # Eq. C2
     xi = ca.vertcat(x[9] + x[10] / omega, x[12] + x[13] / omega)

@@ -68,7 +68,7 @@ def _constraint_terms(x: ca.SX, ps: ca.SX, pc: ca.SX, pg: ca.SX, fec_mode: FecMo
                       ) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX, ca.SX, ca.SX, ca.SX]:
     """(h, zmp, dzmp/dx, dxi/dx, A_zmp, A_dcm, offsets) of one step (symbolic)."""
     _, cost = stage_functions(fec_mode)
-    g = _unpack_global(pg)
+    g = _unpack_global(pg, fec_mode)
     zmp = cost(x, ca.SX.zeros(NW), ps, pg)[1]  # Eq. 1
     omega = ca.sqrt(g["g"] / g["z"])  # Eq. C2
     xi = ca.vertcat(x[9] + x[10] / omega, x[12] + x[13] / omega)
