@@ -77,10 +77,16 @@ class IdentificationSample:
 def bump_force(axis: int, duration_s: float, peak_n: float, start_s: float = BUMP_START_S,
                settle_s: float = SETTLE_S) -> np.ndarray:
     """(n, 3) a 1 - cos bump along ``axis`` at the 1 ms samples (N): rest, the bump, ``settle_s`` of rest."""
+    n = int(round((start_s + duration_s + settle_s) / SAMPLE_S))
+    return _sampled_bump(axis, start_s + duration_s / 2, duration_s, peak_n, n)
+
+
+def _sampled_bump(axis: int, centre_s: float, duration_s: float, peak_n: float, n: int) -> np.ndarray:
+    """(n, 3) the 1 - cos bump of ``peak_n`` (N) along ``axis`` centred at ``centre_s``, at the n
+    samples k SAMPLE_S."""
     vec = [0.0, 0.0, 0.0]
     vec[axis] = peak_n
-    event = ForceEvent(start_s + duration_s / 2, duration_s, tuple(vec))
-    n = int(round((start_s + duration_s + settle_s) / SAMPLE_S))
+    event = ForceEvent(centre_s, duration_s, tuple(vec))
     return np.array([event.value(k * SAMPLE_S) for k in range(n)])
 
 
@@ -218,10 +224,7 @@ def segment_force(segment: WalkSegment, axis: int, duration_s: float, peak_n: fl
     if not (half <= segment.bump_centre_s and segment.bump_centre_s + half <= len(segment.inputs) * SAMPLE_S):
         raise InvalidInputError("bump_centre_s", f"a {duration_s} s bump centred at {segment.bump_centre_s} s "
                                 f"does not fit in the {len(segment.inputs) * SAMPLE_S:.3f} s segment")
-    vec = [0.0, 0.0, 0.0]
-    vec[axis] = peak_n
-    event = ForceEvent(segment.bump_centre_s, duration_s, tuple(vec))
-    return np.array([event.value(k * SAMPLE_S) for k in range(len(segment.inputs))])
+    return _sampled_bump(axis, segment.bump_centre_s, duration_s, peak_n, len(segment.inputs))
 
 
 def contact_match(base_impacts: tuple[int, ...], bump_impacts: tuple[int, ...], n: int, guard: int) -> np.ndarray:
