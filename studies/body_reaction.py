@@ -60,7 +60,6 @@ from ocp_preview.argparsing import OneLineParser
 from ocp_preview.errors import InvalidInputError
 from ocp_preview.io import json_safe, write_json_atomic
 from ocp_preview.models.arm_balance import rigid_arm_from_terms
-from ocp_preview.models.arm_reach import hand_reach_m
 from ocp_preview.models.arm_zmp import ArmMomentumTerms
 from ocp_preview.models.body_reaction import BodyReaction, arx_output
 from ocp_preview.models.hand import FecMode
@@ -243,12 +242,10 @@ def main(argv: list[str] | None = None) -> int:
                            for c in cases]
     summary = {name: cs.summarise(r) for name, r in rows.items()}
     # the cases whose measured hand stays within the arm's reach along the push, and the others
-    reach = {d: hand_reach_m(robot.model, robot.q_nominal, robot.hand_frame, robot.arm_joints, np.eye(3)[axis])
-             for d, axis in cs.DIRECTIONS.items()}
+    reach = cs.push_reach_m(robot)
     by_reach = {}
     for name, r in rows.items():
-        inside = [c for c in r if "hand_dev_measured_m" in c and abs(c["hand_dev_measured_m"]) <= reach[c["direction"]]]
-        outside = [c for c in r if "hand_dev_measured_m" in c and abs(c["hand_dev_measured_m"]) > reach[c["direction"]]]
+        inside, outside = cs.split_by_reach(r, reach)
         by_reach[name] = {"within": cs.summarise(inside), "beyond": cs.summarise(outside)}
     limit = cs.force_linear_limits(cases)
     identified = _identified(body)

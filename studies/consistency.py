@@ -440,10 +440,22 @@ def model_terms(robot) -> dict:
     me = {"fixed-base": fixed, "arm": arm.me_kg,
           "constrained": constrained_hand_mass(model, q, robot.hand_frame, robot.sole_frames)}
     z = float(pin.centerOfMass(model, model.createData(), q)[2])
-    # how far the hand moves along each push (+x forward, +y lateral) with the arm alone
-    reach = {d: hand_reach_m(model, q, robot.hand_frame, robot.arm_joints, np.eye(3)[axis])
-             for d, axis in DIRECTIONS.items()}
-    return {"arm": {"dynamic": arm, "euclidean": arm_qp}, "me": me, "z": z, "hand_reach_m": reach}
+    return {"arm": {"dynamic": arm, "euclidean": arm_qp}, "me": me, "z": z, "hand_reach_m": push_reach_m(robot)}
+
+
+def push_reach_m(robot) -> dict[str, float]:
+    """How far (m) the arm alone carries the hand from the nominal posture along each push
+    direction (``DIRECTIONS``: +x forward, +y lateral), :func:`hand_reach_m`."""
+    return {d: hand_reach_m(robot.model, robot.q_nominal, robot.hand_frame, robot.arm_joints, np.eye(3)[axis])
+            for d, axis in DIRECTIONS.items()}
+
+
+def split_by_reach(rows: list[dict], reach_m: dict[str, float]) -> tuple[list[dict], list[dict]]:
+    """(within, beyond): the rows whose measured hand deviation stays within the arm's reach along
+    their push and the others (rows without a measured hand deviation in neither)."""
+    rows = [c for c in rows if "hand_dev_measured_m" in c]
+    within = [c for c in rows if abs(c["hand_dev_measured_m"]) <= reach_m[c["direction"]]]
+    return within, [c for c in rows if abs(c["hand_dev_measured_m"]) > reach_m[c["direction"]]]
 
 
 def _variants(K: float, C: float, force: np.ndarray, axis: int, terms: dict, loop: StandingClosedLoop) -> dict:
@@ -562,23 +574,22 @@ def _median_worst(x: list[float]) -> dict:
     return {"median": float(np.median(x)), "worst": float(np.max(x)), "n": len(x)} if x else None
 
 
-def summarise_mode(cases: list[dict], mode: str, hand_reach_m: dict[str, float] | None = None) -> dict:
+def summarise_mode(cases: list[dict], mode: str, reach_m: dict[str, float] | None = None) -> dict:
     """Summary of one mode over every plant and per plant: ZMP and hand sign agreement and errors,
     falls, variants (each over the cases that carry it), realised K / K for K in [20, 200]
     (configuration-aware fit, and ``..._constant_mass``: k over the model's hand mass), the
     linearisation errors (cases with the rigid variant; cases that fell are left out), the bound of
-    force-linear models (:func:`force_linear_limits`) and, given the arm's reach along each push
-    direction (m, :func:`~ocp_preview.models.arm_reach.hand_reach_m`), the errors of the cases
+    force-linear models (:func:`force_linear_limits`) and, given the arm's reach ``reach_m`` along
+    each push direction (m, :func:`push_reach_m`), the errors of the cases
     whose measured hand deviation stays within it and of those beyond it (``by_reach``)."""
     def one(sel: list[dict]) -> dict:
         rows = [c for c in sel if not c["fell"]]
         s = summarise(rows)
         s["hand"] = summarise(rows, "hand_dev_predicted_m", "hand_dev_measured_m")
         s["force_linear_limit"] = force_linear_limits(rows)
-        if hand_reach_m is not None:
-            within = [c for c in rows if abs(c["hand_dev_measured_m"]) <= hand_reach_m[c["direction"]]]
-            beyond = [c for c in rows if abs(c["hand_dev_measured_m"]) > hand_reach_m[c["direction"]]]
-            s["by_reach"] = {"reach_m": dict(hand_reach_m), "within": summarise(within), "beyond": summarise(beyond)}
+        if reach_m is not None:
+            within, beyond = split_by_reach(rows, reach_m)
+            s["by_reach"] = {"reach_m": dict(reach_m), "within": summarise(within), "beyond": summarise(beyond)}
         s["falls"] = sum(c["fell"] for c in sel)
         names = dict.fromkeys(name for c in rows for name in c["variants"])
         s["variants"] = {}
